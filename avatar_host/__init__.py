@@ -1,0 +1,1 @@
+"""avatar_host: the live 3D copy of the robot and its world, logged to the Rerun viewer."""

@@ -1,0 +1,147 @@
+"""operator-host: streams the pilot's commands (here from a mission file) to the vehicle."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+from schemas import ArmCommand, ModeCommand, Setpoint, VehicleStatus
+from schemas.bus import Bus
+from schemas.cli import StopSignal, add_common_arguments, keyspace, options_from, setup_logging, zenoh_config
+from operator_host.mission import Mission, MissionError, load_mission
+
+ROLE = "operator-host"
+VEHICLE_ROLE = "sim-host"
+log = logging.getLogger("operator_host")
+
+
+class MissionPlayer:
+    """Plays a mission against the wall clock, streaming the current commands at a fixed rate."""
+
+    def __init__(self, bus: Bus, mission: Mission, rate_hz: float) -> None:
+        self.bus = bus
+        self.mission = mission
+        self.period_s = 1.0 / rate_hz
+        self.setpoints = bus.publisher(Setpoint)
+        self.arm_commands = bus.publisher(ArmCommand)
+        self.mode_commands = bus.publisher(ModeCommand)
+        self.status = bus.latest(VehicleStatus)
+        self.presence = bus.presence()
+        self.vehicle_mode = ""
+
+    def wait_for_vehicle(self, stop: StopSignal, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        log.info("waiting up to %.0f s for a vehicle (%s) to come online", timeout_s, VEHICLE_ROLE)
+        while not stop.is_set() and time.monotonic() < deadline:
+            if self.presence.wait_for(VEHICLE_ROLE, 0.1):
+                remaining = max(0.1, deadline - time.monotonic())
+                publishers = (self.setpoints, self.arm_commands, self.mode_commands)
+                if all(p.wait_matched(remaining) for p in publishers):
+                    return True
+        return False
+
+    def _watch(self) -> None:
+        for event in self.presence.drain():
+            state = "online" if event.online else "offline"
+            level = logging.WARNING if event.role == VEHICLE_ROLE and not event.online else logging.INFO
+            log.log(level, "%s %s %s", event.role, event.host_id, state)
+        status = self.status.newest()
+        if status is not None and status.body.mode != self.vehicle_mode:
+            log.info("vehicle mode: %s", status.body.mode)
+            self.vehicle_mode = status.body.mode
+
+    def play(self, stop: StopSignal) -> None:
+        mission = self.mission
+        log.info("flying mission '%s' (%.1f s, %d steps)", mission.name, mission.duration_s,
+                 len(mission.steps))
+        start = time.monotonic()
+        previous_s = -math.inf
+        next_tick = start
+        while not stop.is_set():
+            now_s = time.monotonic() - start
+            if now_s >= mission.duration_s:
+                log.info("mission '%s' complete", mission.name)
+                return
+            self._watch()
+            if self.presence.is_online(VEHICLE_ROLE):
+                self._send(previous_s, now_s)
+            else:
+                log.warning("no vehicle online: not streaming commands (t=%.1f s)", now_s)
+            previous_s = now_s
+            next_tick += self.period_s
+            stop.wait(max(0.0, next_tick - time.monotonic()))
+
+    def _send(self, previous_s: float, now_s: float) -> None:
+        for request in self.mission.modes_between(previous_s, now_s):
+            log.info("t=%.2f s: request %s", now_s, request.request)
+            self.mode_commands.publish(request)
+        setpoint = self.mission.setpoint_at(now_s)
+        if setpoint is not None:
+            self.setpoints.publish(setpoint)
+        arm = self.mission.arm_at(now_s)
+        if arm is not None:
+            self.arm_commands.publish(arm)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="operator-host",
+        description="Operator station: maps pilot input to cmd/setpoint, cmd/arm and cmd/mode, "
+        "streamed at a fixed rate.",
+    )
+    parser.add_argument("--input", choices=("script",), default="script",
+                        help="input source; 'script' plays --mission (default: %(default)s)")
+    parser.add_argument("--mission", type=Path, default=None, metavar="FILE",
+                        help="mission file (TOML) for --input script; see operator_host/missions/")
+    parser.add_argument("--rate-hz", type=float, default=50.0,
+                        help="command stream rate, Hz (default: %(default)s)")
+    parser.add_argument("--wait-for-vehicle-s", type=float, default=60.0,
+                        help="how long to wait for a vehicle before giving up, s (default: %(default)s)")
+    add_common_arguments(parser, ROLE)
+    return parser
+
+
+def main(args: argparse.Namespace) -> int:
+    options = options_from(args)
+    setup_logging(options.log_level)
+    if args.mission is None:
+        log.error("--input script needs --mission FILE")
+        return 2
+    if args.rate_hz <= 0:
+        log.error("--rate-hz must be positive")
+        return 2
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as error:
+        log.error("%s", error)
+        return 2
+    stop = StopSignal()
+    with zenoh.open(zenoh_config(options)) as session:
+        bus = Bus(session, keyspace(options), ROLE, options.host_id)
+        player = MissionPlayer(bus, mission, args.rate_hz)
+        bus.announce()
+        try:
+            if not player.wait_for_vehicle(stop, args.wait_for_vehicle_s):
+                if stop.is_set():
+                    return 0
+                log.error("no vehicle came online within %.0f s", args.wait_for_vehicle_s)
+                return 1
+            player.play(stop)
+        finally:
+            bus.close()
+    return 0
+
+
+def cli(argv: Sequence[str] | None = None) -> None:
+    sys.exit(main(build_parser().parse_args(argv)))
+
+
+if __name__ == "__main__":
+    cli()

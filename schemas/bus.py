@@ -1,0 +1,241 @@
+"""A typed bus over Zenoh: hosts publish and receive messages, never raw Zenoh samples or msgpack."""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+from dataclasses import dataclass, field
+from typing import Generic
+
+import zenoh
+
+from schemas.codec import M, decode, encode
+from schemas.fields import MessageError
+from schemas.keys import KeySpace
+from schemas.messages import SCHEMA_VERSION, Header
+
+_HOST_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+_LOG_FIRST_REJECTIONS = 10
+_LOG_EVERY_NTH_REJECTION = 100
+
+log = logging.getLogger(__name__)
+
+
+def check_host_id(host_id: str) -> str:
+    if not _HOST_ID_PATTERN.match(host_id):
+        raise ValueError(
+            f"host id '{host_id}' is not valid: 1 to 64 letters, digits, '_', '.' or '-'"
+        )
+    return host_id
+
+
+@dataclass(frozen=True, slots=True)
+class Received(Generic[M]):
+    """A validated message with the receiver's wall-clock time when it was taken from the bus."""
+
+    header: Header
+    body: M
+    received_ns: int
+
+    @property
+    def delay_ns(self) -> int:
+        """One-way delay publish → taken in; exact on one machine, offset by clock skew across two."""
+        return self.received_ns - self.header.stamp_ns
+
+
+class Publisher(Generic[M]):
+    """Publishes one message type; fills in the header (seq, wall-clock stamp, source, version)."""
+
+    def __init__(self, publisher: zenoh.Publisher, message_type: type[M], source: str) -> None:
+        self._publisher = publisher
+        self._message_type = message_type
+        self._source = source
+        self._next_seq = 0
+
+    def publish(self, body: M) -> Header:
+        if not isinstance(body, self._message_type):
+            raise TypeError(f"publisher of {self._message_type.__name__} got {type(body).__name__}")
+        header = Header(self._next_seq, time.time_ns(), self._source, SCHEMA_VERSION)
+        self._next_seq += 1
+        self._publisher.put(encode(body, header))
+        return header
+
+    def wait_matched(self, timeout_s: float) -> bool:
+        """Wait until at least one subscriber on the network matches this publisher's key."""
+        deadline = time.monotonic() + timeout_s
+        while not self._publisher.matching_status.matching:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+
+@dataclass(slots=True)
+class InboxStats:
+    accepted: int = 0
+    rejected: int = 0
+    gaps: int = 0
+    last_rejection: str = ""
+    last_seq_by_source: dict[str, int] = field(default_factory=dict)
+
+
+class Inbox(Generic[M]):
+    """Receives one message type into a Zenoh-side channel; drain() validates and returns them.
+
+    Latest-only inboxes (a ring of one) keep just the newest message, which is what a command
+    consumer wants; lossless inboxes keep every message up to their capacity, for recordings.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        message_type: type[M],
+        relative_key: str,
+        capacity: int,
+        latest_only: bool,
+    ) -> None:
+        self._message_type = message_type
+        self.key = relative_key
+        self.latest_only = latest_only
+        self.stats = InboxStats()
+        handler = zenoh.handlers.RingChannel(1) if latest_only else zenoh.handlers.FifoChannel(capacity)
+        self._subscriber = session.declare_subscriber(key, handler)
+
+    def drain(self, limit: int = 100_000) -> list[Received[M]]:
+        """Every valid message waiting now, oldest first; invalid ones are counted and logged."""
+        out: list[Received[M]] = []
+        for _ in range(limit):
+            sample = self._subscriber.try_recv()
+            if sample is None:
+                break
+            received = self._accept(sample.payload.to_bytes(), time.time_ns())
+            if received is not None:
+                out.append(received)
+        return out
+
+    def newest(self) -> Received[M] | None:
+        messages = self.drain()
+        return messages[-1] if messages else None
+
+    def _accept(self, payload: bytes, received_ns: int) -> Received[M] | None:
+        try:
+            envelope = decode(self._message_type, payload, self.key)
+        except MessageError as error:
+            self._reject(str(error))
+            return None
+        header = envelope.header
+        last_seq = self.stats.last_seq_by_source.get(header.source)
+        if last_seq is not None and header.seq > last_seq + 1 and not self.latest_only:
+            self.stats.gaps += header.seq - last_seq - 1
+        self.stats.last_seq_by_source[header.source] = header.seq
+        self.stats.accepted += 1
+        return Received(header, envelope.body, received_ns)
+
+    def _reject(self, reason: str) -> None:
+        self.stats.rejected += 1
+        self.stats.last_rejection = reason
+        count = self.stats.rejected
+        if count <= _LOG_FIRST_REJECTIONS or count % _LOG_EVERY_NTH_REJECTION == 0:
+            log.warning("rejected message #%d on %s: %s", count, self.key, reason)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
+@dataclass(frozen=True, slots=True)
+class PresenceEvent:
+    role: str
+    host_id: str
+    online: bool
+
+
+class Presence:
+    """Watches the liveliness tokens of all hosts in the namespace."""
+
+    def __init__(self, session: zenoh.Session, keys: KeySpace) -> None:
+        self._keys = keys
+        self.online: dict[str, set[str]] = {}
+        self._subscriber = session.liveliness().declare_subscriber(
+            keys.all_hosts(), zenoh.handlers.FifoChannel(1024), history=True
+        )
+
+    def drain(self) -> list[PresenceEvent]:
+        events: list[PresenceEvent] = []
+        while (sample := self._subscriber.try_recv()) is not None:
+            parts = self._keys.relative(str(sample.key_expr)).split("/")
+            if len(parts) != 3:
+                log.warning("ignoring liveliness token with unexpected key %s", sample.key_expr)
+                continue
+            _, role, host_id = parts
+            online = sample.kind == zenoh.SampleKind.PUT
+            hosts = self.online.setdefault(role, set())
+            if online:
+                hosts.add(host_id)
+            else:
+                hosts.discard(host_id)
+            events.append(PresenceEvent(role, host_id, online))
+        return events
+
+    def is_online(self, role: str) -> bool:
+        return bool(self.online.get(role))
+
+    def wait_for(self, role: str, timeout_s: float) -> bool:
+        """Drain presence until a host of `role` is online or the timeout passes."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.drain()
+            if self.is_online(role):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
+class Bus:
+    """One host's view of the network: typed publishers, inboxes, presence and its own token."""
+
+    def __init__(self, session: zenoh.Session, keys: KeySpace, role: str, host_id: str) -> None:
+        self.session = session
+        self.keys = keys
+        self.role = role
+        self.host_id = check_host_id(host_id)
+        self._token: zenoh.LivelinessToken | None = None
+
+    def announce(self) -> None:
+        """Declare this host's liveliness token: call after declaring every inbox and publisher,
+        so a host that sees the token can rely on this host's subscriptions being in place."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(
+                self.keys.host_token(self.role, self.host_id)
+            )
+
+    def publisher(self, message_type: type[M]) -> Publisher[M]:
+        zenoh_publisher = self.session.declare_publisher(
+            self.keys.of(message_type),
+            congestion_control=zenoh.CongestionControl.DROP,
+            express=True,
+        )
+        return Publisher(zenoh_publisher, message_type, self.host_id)
+
+    def latest(self, message_type: type[M]) -> Inbox[M]:
+        return Inbox(
+            self.session, self.keys.of(message_type), message_type, message_type.KEY, 1, True
+        )
+
+    def lossless(self, message_type: type[M], capacity: int = 16_384) -> Inbox[M]:
+        return Inbox(
+            self.session, self.keys.of(message_type), message_type, message_type.KEY, capacity, False
+        )
+
+    def presence(self) -> Presence:
+        return Presence(self.session, self.keys)
+
+    def close(self) -> None:
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None

@@ -1,0 +1,132 @@
+"""The flags every host shares (Zenoh connection, namespace, logging) and clean shutdown on signals."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import socket
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from schemas.keys import KeySpace
+
+
+@dataclass(frozen=True, slots=True)
+class ZenohOptions:
+    mode: str | None
+    connect: tuple[str, ...]
+    listen: tuple[str, ...]
+    config_file: Path | None
+    multicast_scouting: bool
+    namespace: str
+    host_id: str
+    log_level: str
+
+
+def add_common_arguments(
+    parser: argparse.ArgumentParser,
+    role: str,
+    connect_help: str = "endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
+) -> None:
+    group = parser.add_argument_group("network (Zenoh)")
+    group.add_argument(
+        "--mode", choices=("peer", "client", "router"), default=None,
+        help="Zenoh session mode (default: the config file's, else peer)",
+    )
+    group.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT", help=connect_help,
+    )
+    group.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+    )
+    group.add_argument(
+        "--zenoh-config", type=Path, default=None, metavar="FILE",
+        help="Zenoh JSON5 config file; the flags above override it",
+    )
+    group.add_argument(
+        "--no-multicast-scouting", action="store_true",
+        help="do not look for peers by UDP multicast (use with --connect/--listen)",
+    )
+    group.add_argument(
+        "--namespace", default="", metavar="NS",
+        help="prefix every key with NS/ so several vehicles share one network (default: none)",
+    )
+    group.add_argument(
+        "--host-id", default=f"{role}-{socket.gethostname()}"[:64], metavar="ID",
+        help="this host's id in message headers and presence (default: %(default)s)",
+    )
+    group.add_argument(
+        "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="log verbosity (default: %(default)s)",
+    )
+
+
+def options_from(args: argparse.Namespace) -> ZenohOptions:
+    host_id = "".join(c if c.isalnum() or c in "_.-" else "-" for c in args.host_id)
+    return ZenohOptions(
+        mode=args.mode,
+        connect=tuple(args.connect),
+        listen=tuple(args.listen),
+        config_file=args.zenoh_config,
+        multicast_scouting=not args.no_multicast_scouting,
+        namespace=args.namespace,
+        host_id=host_id,
+        log_level=args.log_level,
+    )
+
+
+def zenoh_config(options: ZenohOptions) -> zenoh.Config:
+    if options.config_file is not None:
+        if not options.config_file.is_file():
+            raise FileNotFoundError(f"Zenoh config file {options.config_file} does not exist")
+        config = zenoh.Config.from_file(str(options.config_file))
+    else:
+        config = zenoh.Config()
+    if options.mode is not None:
+        config.insert_json5("mode", json.dumps(options.mode))
+    if options.connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(options.connect)))
+    if options.listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(options.listen)))
+    if not options.multicast_scouting:
+        config.insert_json5("scouting/multicast/enabled", "false")
+    return config
+
+
+def keyspace(options: ZenohOptions) -> KeySpace:
+    return KeySpace(options.namespace)
+
+
+def setup_logging(level: str) -> None:
+    logging.basicConfig(
+        level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True
+    )
+
+
+class StopSignal:
+    """Set by SIGINT or SIGTERM; daemon loops poll it and leave so sessions close cleanly."""
+
+    def __init__(self, signals: Sequence[signal.Signals] = (signal.SIGINT, signal.SIGTERM)) -> None:
+        self._event = threading.Event()
+        for signum in signals:
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        logging.getLogger(__name__).info("received %s, shutting down", signal.Signals(signum).name)
+        self._event.set()
+
+    def set(self) -> None:
+        self._event.set()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._event.wait(timeout_s)

@@ -1,0 +1,242 @@
+"""Field validators: each checks one decoded msgpack value and names the field when it is wrong."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+
+class MessageError(ValueError):
+    """A payload that must not be acted on: names the key expression, the field and the reason."""
+
+    def __init__(self, key: str, field: str, reason: str) -> None:
+        super().__init__(f"{key}: field '{field}': {reason}")
+        self.key = key
+        self.field = field
+        self.reason = reason
+
+
+class FieldError(ValueError):
+    """Raised by a validator; the codec adds the key expression and turns it into MessageError."""
+
+    def __init__(self, path: str, reason: str) -> None:
+        super().__init__(f"{path}: {reason}")
+        self.path = path
+        self.reason = reason
+
+
+class Spec(Protocol):
+    """Checks one wire value and returns it in its Python form."""
+
+    def check(self, value: object, path: str) -> object: ...
+
+    def describe(self) -> str: ...
+
+
+def _type_name(value: object) -> str:
+    return "nil" if value is None else type(value).__name__
+
+
+def _number(value: object, path: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise FieldError(path, f"expected a number, got {_type_name(value)}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise FieldError(path, f"must be finite, got {number}")
+    return number
+
+
+@dataclass(frozen=True, slots=True)
+class Float:
+    low: float
+    high: float
+
+    def check(self, value: object, path: str) -> float:
+        number = _number(value, path)
+        if not self.low <= number <= self.high:
+            raise FieldError(path, f"{number} is outside [{self.low}, {self.high}]")
+        return number
+
+    def describe(self) -> str:
+        return f"float64 in [{self.low}, {self.high}]"
+
+
+@dataclass(frozen=True, slots=True)
+class Int:
+    low: int
+    high: int
+
+    def check(self, value: object, path: str) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise FieldError(path, f"expected an integer, got {_type_name(value)}")
+        if not self.low <= value <= self.high:
+            raise FieldError(path, f"{value} is outside [{self.low}, {self.high}]")
+        return value
+
+    def describe(self) -> str:
+        return f"integer in [{self.low}, {self.high}]"
+
+
+@dataclass(frozen=True, slots=True)
+class Bool:
+    def check(self, value: object, path: str) -> bool:
+        if not isinstance(value, bool):
+            raise FieldError(path, f"expected a boolean, got {_type_name(value)}")
+        return value
+
+    def describe(self) -> str:
+        return "boolean"
+
+
+@dataclass(frozen=True, slots=True)
+class Text:
+    max_length: int
+
+    def check(self, value: object, path: str) -> str:
+        if not isinstance(value, str):
+            raise FieldError(path, f"expected a string, got {_type_name(value)}")
+        if len(value) > self.max_length:
+            raise FieldError(path, f"string of {len(value)} characters, at most {self.max_length}")
+        return value
+
+    def describe(self) -> str:
+        return f"string, at most {self.max_length} characters"
+
+
+@dataclass(frozen=True, slots=True)
+class Choice:
+    values: tuple[str, ...]
+
+    def check(self, value: object, path: str) -> str:
+        if not isinstance(value, str):
+            raise FieldError(path, f"expected a string, got {_type_name(value)}")
+        if value not in self.values:
+            raise FieldError(path, f"'{value[:40]}' is not one of {list(self.values)}")
+        return value
+
+    def describe(self) -> str:
+        return "one of " + ", ".join(f'"{v}"' for v in self.values)
+
+
+@dataclass(frozen=True, slots=True)
+class Vector:
+    """A fixed-length array of finite floats, each within [low, high]."""
+
+    length: int
+    low: float
+    high: float
+
+    def check(self, value: object, path: str) -> tuple[float, ...]:
+        if not isinstance(value, list | tuple):
+            raise FieldError(path, f"expected an array of {self.length} numbers, got {_type_name(value)}")
+        if len(value) != self.length:
+            raise FieldError(path, f"expected {self.length} numbers, got {len(value)}")
+        element = Float(self.low, self.high)
+        return tuple(element.check(item, f"{path}[{index}]") for index, item in enumerate(value))
+
+    def describe(self) -> str:
+        return f"array of {self.length} float64 in [{self.low}, {self.high}]"
+
+
+@dataclass(frozen=True, slots=True)
+class UnitQuaternion:
+    """[x, y, z, w] with norm 1 within tolerance; returned normalised."""
+
+    tolerance: float = 1e-3
+
+    def check(self, value: object, path: str) -> tuple[float, ...]:
+        xyzw = Vector(4, -1.0 - self.tolerance, 1.0 + self.tolerance).check(value, path)
+        norm = math.sqrt(sum(c * c for c in xyzw))
+        if abs(norm - 1.0) > self.tolerance:
+            raise FieldError(path, f"quaternion norm {norm:.6f} is not 1 (tolerance {self.tolerance})")
+        return tuple(c / norm for c in xyzw)
+
+    def describe(self) -> str:
+        return f"array of 4 float64 [x, y, z, w], unit norm within {self.tolerance}"
+
+
+@dataclass(frozen=True, slots=True)
+class Counts:
+    """A map from short strings to non-negative integer counters."""
+
+    max_entries: int
+
+    def check(self, value: object, path: str) -> dict[str, int]:
+        if not isinstance(value, dict):
+            raise FieldError(path, f"expected a map, got {_type_name(value)}")
+        if len(value) > self.max_entries:
+            raise FieldError(path, f"{len(value)} entries, at most {self.max_entries}")
+        counter = Int(0, 2**63 - 1)
+        name = Text(200)
+        return {
+            name.check(key, f"{path}.<key>"): counter.check(count, f"{path}.{key}")
+            for key, count in value.items()
+        }
+
+    def describe(self) -> str:
+        return f"map string → non-negative integer, at most {self.max_entries} entries"
+
+
+@dataclass(frozen=True, slots=True)
+class Maybe:
+    """The inner spec, or nil (msgpack nil / Python None) meaning 'not available'."""
+
+    inner: Spec
+
+    def check(self, value: object, path: str) -> object:
+        return None if value is None else self.inner.check(value, path)
+
+    def describe(self) -> str:
+        return f"nil, or {self.inner.describe()}"
+
+
+@dataclass(frozen=True, slots=True)
+class Nested:
+    """A map decoded into a dataclass whose fields carry their own specs."""
+
+    struct: type
+
+    def check(self, value: object, path: str) -> object:
+        return check_struct(self.struct, value, path)
+
+    def describe(self) -> str:
+        return f"map, see {self.struct.__name__}"
+
+
+def wire(spec: Spec, doc: str) -> Any:
+    """Declare a dataclass field: its validator and its one-line protocol description."""
+    return dataclasses.field(metadata={"spec": spec, "doc": doc})
+
+
+def spec_of(field: dataclasses.Field[Any]) -> Spec:
+    spec: Spec = field.metadata["spec"]
+    return spec
+
+
+def check_struct(struct: type, value: object, path: str) -> object:
+    """Validate a decoded map against every field of `struct`; unknown keys are ignored."""
+    if not isinstance(value, dict):
+        raise FieldError(path or "<payload>", f"expected a map, got {_type_name(value)}")
+    arguments: dict[str, object] = {}
+    for field in dataclasses.fields(struct):
+        field_path = f"{path}.{field.name}" if path else field.name
+        if field.name not in value:
+            raise FieldError(field_path, "missing")
+        arguments[field.name] = spec_of(field).check(value[field.name], field_path)
+    return struct(**arguments)
+
+
+def to_wire(struct: object) -> dict[str, object]:
+    """The msgpack-ready map of a dataclass instance (tuples become arrays)."""
+    out: dict[str, object] = {}
+    for field in dataclasses.fields(struct):  # type: ignore[arg-type]
+        value = getattr(struct, field.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            out[field.name] = to_wire(value)
+        elif isinstance(value, tuple):
+            out[field.name] = list(value)
+        else:
+            out[field.name] = value
+    return out

@@ -1,0 +1,170 @@
+"""The wire messages: one frozen dataclass per key expression, each field with its validator.
+
+Frames: world is ENU (x east, y north, z up) in metres; body is FLU (x forward, y left, z up).
+Quaternions are [x, y, z, w] and rotate body vectors into the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from schemas.fields import (
+    Bool,
+    Choice,
+    Counts,
+    Float,
+    Int,
+    Maybe,
+    Nested,
+    Text,
+    UnitQuaternion,
+    Vector,
+    wire,
+)
+
+SCHEMA_VERSION = 1
+MAX_STAMP_NS = 2**63 - 1
+MAX_SEQ = 2**63 - 1
+WORLD_LIMIT_M = 10_000.0
+SPEED_LIMIT_MPS = 100.0
+ANGULAR_RATE_LIMIT_RPS = 100.0
+JOINT_LIMIT_RAD = 2 * math.pi
+HOST_ID_MAX_CHARS = 64
+
+MODE_REQUESTS = ("arm", "takeoff", "land", "hold", "disarm")
+VEHICLE_MODES = ("disarmed", "armed", "takeoff", "flying", "landing")
+
+
+@dataclass(frozen=True, slots=True)
+class Header:
+    """Carried by every message under the key "header"."""
+
+    seq: int = wire(Int(0, MAX_SEQ), "per-publisher sequence number, +1 per message, from 0")
+    stamp_ns: int = wire(Int(0, MAX_STAMP_NS), "publisher wall clock at publish, ns since Unix epoch")
+    source: str = wire(Text(HOST_ID_MAX_CHARS), "id of the publishing host, e.g. 'sim-host@vehicle1'")
+    version: int = wire(Int(0, 255), f"schema version of this message type (now {SCHEMA_VERSION})")
+
+
+@dataclass(frozen=True, slots=True)
+class CommandRef:
+    """Which command a state message reflects: one message then tells the whole command → state delay."""
+
+    seq: int = wire(Int(0, MAX_SEQ), "header.seq of the command")
+    stamp_ns: int = wire(Int(0, MAX_STAMP_NS), "header.stamp_ns of the command (operator clock)")
+    source: str = wire(Text(HOST_ID_MAX_CHARS), "header.source of the command")
+    received_ns: int = wire(Int(0, MAX_STAMP_NS), "when the sim took the command in, ns (sim clock)")
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """Where the vehicle must be: position, feed-forward velocity and heading."""
+
+    KEY: ClassVar[str] = "cmd/setpoint"
+
+    position_enu_m: tuple[float, ...] = wire(
+        Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "target position, world ENU, m"
+    )
+    velocity_enu_mps: tuple[float, ...] = wire(
+        Vector(3, -SPEED_LIMIT_MPS, SPEED_LIMIT_MPS), "feed-forward velocity, world ENU, m/s"
+    )
+    yaw_rad: float = wire(
+        Float(-2 * math.pi, 2 * math.pi), "heading, rad, about world z, 0 = body x along east"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class ArmCommand:
+    """Target angles of the arm's three joints and the gripper state."""
+
+    KEY: ClassVar[str] = "cmd/arm"
+
+    joint_positions_rad: tuple[float, ...] = wire(
+        Vector(3, -JOINT_LIMIT_RAD, JOINT_LIMIT_RAD),
+        "[arm_yaw, arm_pitch, wrist] targets, rad; the sim clamps to the model's joint limits",
+    )
+    gripper_closed: bool = wire(Bool(), "true closes the gripper, false opens it")
+
+
+@dataclass(frozen=True, slots=True)
+class ModeCommand:
+    """A request to change the vehicle's flight mode."""
+
+    KEY: ClassVar[str] = "cmd/mode"
+
+    request: str = wire(Choice(MODE_REQUESTS), "the mode change asked for")
+
+
+@dataclass(frozen=True, slots=True)
+class VehiclePose:
+    """The vehicle's base state as simulated (or estimated, on a real vehicle)."""
+
+    KEY: ClassVar[str] = "vehicle/pose"
+
+    position_enu_m: tuple[float, ...] = wire(
+        Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "base origin, world ENU, m"
+    )
+    orientation_xyzw: tuple[float, ...] = wire(
+        UnitQuaternion(), "rotation body FLU → world ENU, [x, y, z, w]"
+    )
+    velocity_enu_mps: tuple[float, ...] = wire(
+        Vector(3, -SPEED_LIMIT_MPS, SPEED_LIMIT_MPS), "base velocity, world ENU, m/s"
+    )
+    angular_velocity_flu_rps: tuple[float, ...] = wire(
+        Vector(3, -ANGULAR_RATE_LIMIT_RPS, ANGULAR_RATE_LIMIT_RPS), "body rates, body FLU, rad/s"
+    )
+    sim_time_s: float = wire(Float(0.0, 1e9), "simulation time of this state, s")
+    reflects: CommandRef | None = wire(
+        Maybe(Nested(CommandRef)), "the newest cmd/setpoint applied, nil before the first"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class ArmJoints:
+    """The arm's measured joint state and the gripper."""
+
+    KEY: ClassVar[str] = "arm/joints"
+
+    positions_rad: tuple[float, ...] = wire(
+        Vector(3, -100.0, 100.0), "[arm_yaw, arm_pitch, wrist] angles, rad"
+    )
+    velocities_rps: tuple[float, ...] = wire(
+        Vector(3, -ANGULAR_RATE_LIMIT_RPS, ANGULAR_RATE_LIMIT_RPS), "joint rates, rad/s"
+    )
+    gripper_opening_m: float = wire(Float(0.0, 1.0), "distance between the finger pads, m")
+    gripper_closed: bool = wire(Bool(), "the gripper's commanded state")
+    sim_time_s: float = wire(Float(0.0, 1e9), "simulation time of this state, s")
+    reflects: CommandRef | None = wire(
+        Maybe(Nested(CommandRef)), "the newest cmd/arm applied, nil before the first"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleStatus:
+    """The vehicle's mode and health, including what it refused and why."""
+
+    KEY: ClassVar[str] = "vehicle/status"
+
+    mode: str = wire(Choice(VEHICLE_MODES), "flight mode")
+    armed: bool = wire(Bool(), "motors armed")
+    last_setpoint_seq: int = wire(
+        Int(-1, MAX_SEQ), "header.seq of the newest accepted cmd/setpoint, -1 before the first"
+    )
+    accepted: dict[str, int] = wire(Counts(32), "accepted messages per key expression (no namespace)")
+    rejected: dict[str, int] = wire(Counts(32), "rejected messages per key expression (no namespace)")
+    last_rejection: str = wire(Text(500), "reason for the newest rejection, '' if none")
+    loop_overruns: int = wire(Int(0, MAX_SEQ), "physics ticks that started late by > 1 tick")
+    physics_rate_hz: float = wire(Float(0.0, 1e6), "configured physics rate, Hz")
+    sim_time_s: float = wire(Float(0.0, 1e9), "simulation time, s")
+
+
+Message = Setpoint | ArmCommand | ModeCommand | VehiclePose | ArmJoints | VehicleStatus
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    Setpoint,
+    ArmCommand,
+    ModeCommand,
+    VehiclePose,
+    ArmJoints,
+    VehicleStatus,
+)

@@ -1,0 +1,108 @@
+<?xml version="1.0"?>
+<!-- The seed's aerial manipulator: a Typhoon H480 hexarotor body (PX4 typhoon_h480 numbers)
+     with its gimbal replaced by a 3-joint arm and a two-finger gripper.
+     Frames: base is body FLU (x forward, y left, z up); lengths in m, masses in kg, inertia in kg*m^2. -->
+<robot name="aerial_manipulator">
+  <material name="body"><color rgba="0.15 0.15 0.18 1"/></material>
+  <material name="arm"><color rgba="0.85 0.45 0.1 1"/></material>
+  <material name="finger"><color rgba="0.2 0.5 0.9 1"/></material>
+
+  <link name="base_link">
+    <inertial>
+      <origin xyz="0.001005 0 -0.0090035"/>
+      <mass value="2.02"/>
+      <inertia ixx="0.011" ixy="0" ixz="0" iyy="0.015" iyz="0" izz="0.021"/>
+    </inertial>
+    <visual><geometry><box size="0.30 0.30 0.08"/></geometry><material name="body"/></visual>
+    <visual>
+      <origin xyz="0 0 0.0822"/>
+      <geometry><cylinder radius="0.243" length="0.01"/></geometry><material name="body"/>
+    </visual>
+    <collision><geometry><box size="0.30 0.30 0.08"/></geometry></collision>
+  </link>
+
+  <link name="leg_left">
+    <inertial><origin xyz="0 0 -0.1"/><mass value="0.1"/>
+      <inertia ixx="4e-4" ixy="0" ixz="0" iyy="4e-4" iyz="0" izz="1e-5"/></inertial>
+    <visual><origin xyz="0 0 -0.1"/><geometry><box size="0.25 0.02 0.22"/></geometry>
+      <material name="body"/></visual>
+    <collision><origin xyz="0 0 -0.2"/><geometry><box size="0.25 0.03 0.02"/></geometry></collision>
+  </link>
+  <joint name="leg_left_mount" type="fixed">
+    <parent link="base_link"/><child link="leg_left"/><origin xyz="0 0.13 0"/>
+  </joint>
+
+  <link name="leg_right">
+    <inertial><origin xyz="0 0 -0.1"/><mass value="0.1"/>
+      <inertia ixx="4e-4" ixy="0" ixz="0" iyy="4e-4" iyz="0" izz="1e-5"/></inertial>
+    <visual><origin xyz="0 0 -0.1"/><geometry><box size="0.25 0.02 0.22"/></geometry>
+      <material name="body"/></visual>
+    <collision><origin xyz="0 0 -0.2"/><geometry><box size="0.25 0.03 0.02"/></geometry></collision>
+  </link>
+  <joint name="leg_right_mount" type="fixed">
+    <parent link="base_link"/><child link="leg_right"/><origin xyz="0 -0.13 0"/>
+  </joint>
+
+  <!-- Arm: yaw about body z ("vertical arm"), pitch about x ("horizontal arm"), wrist about -y ("pinza"). -->
+  <link name="arm_yaw_link">
+    <inertial><origin xyz="0 0 -0.03"/><mass value="0.15"/>
+      <inertia ixx="6e-5" ixy="0" ixz="0" iyy="6e-5" iyz="0" izz="3e-5"/></inertial>
+    <visual><origin xyz="0 0 -0.03"/><geometry><cylinder radius="0.02" length="0.06"/></geometry>
+      <material name="arm"/></visual>
+  </link>
+  <joint name="arm_yaw" type="continuous">
+    <parent link="base_link"/><child link="arm_yaw_link"/><origin xyz="0 0 -0.10"/>
+    <axis xyz="0 0 1"/><limit effort="2.0" velocity="3.0"/><dynamics damping="0.01"/>
+  </joint>
+
+  <link name="arm_upper_link">
+    <inertial><origin xyz="0 0 -0.06"/><mass value="0.15"/>
+      <inertia ixx="1.9e-4" ixy="0" ixz="0" iyy="1.9e-4" iyz="0" izz="1e-5"/></inertial>
+    <visual><origin xyz="0 0 -0.06"/><geometry><box size="0.02 0.02 0.12"/></geometry>
+      <material name="arm"/></visual>
+    <collision><origin xyz="0 0 -0.06"/><geometry><box size="0.02 0.02 0.12"/></geometry></collision>
+  </link>
+  <joint name="arm_pitch" type="revolute">
+    <parent link="arm_yaw_link"/><child link="arm_upper_link"/><origin xyz="0 0 -0.06"/>
+    <axis xyz="1 0 0"/><limit lower="-0.785" upper="0.785" effort="2.0" velocity="3.0"/>
+    <dynamics damping="0.01"/>
+  </joint>
+
+  <link name="gripper_base_link">
+    <inertial><origin xyz="0 0 -0.015"/><mass value="0.08"/>
+      <inertia ixx="2e-5" ixy="0" ixz="0" iyy="2e-5" iyz="0" izz="2e-5"/></inertial>
+    <visual><origin xyz="0 0 -0.015"/><geometry><box size="0.03 0.08 0.03"/></geometry>
+      <material name="arm"/></visual>
+    <collision><origin xyz="0 0 -0.015"/><geometry><box size="0.03 0.08 0.03"/></geometry></collision>
+  </link>
+  <joint name="wrist" type="revolute">
+    <parent link="arm_upper_link"/><child link="gripper_base_link"/><origin xyz="0 0 -0.12"/>
+    <axis xyz="0 -1 0"/><limit lower="-1.05" upper="2.09" effort="1.0" velocity="3.0"/>
+    <dynamics damping="0.005"/>
+  </joint>
+
+  <!-- Fingers slide along gripper y; opening between the pads = 2 * finger joint + 0.01 m. -->
+  <link name="finger_left_link">
+    <inertial><origin xyz="0 0 -0.03"/><mass value="0.01"/>
+      <inertia ixx="3e-6" ixy="0" ixz="0" iyy="3e-6" iyz="0" izz="1e-6"/></inertial>
+    <visual><origin xyz="0 0.005 -0.03"/><geometry><box size="0.02 0.01 0.05"/></geometry>
+      <material name="finger"/></visual>
+    <collision><origin xyz="0 0.005 -0.03"/><geometry><box size="0.02 0.01 0.05"/></geometry></collision>
+  </link>
+  <joint name="finger_left" type="prismatic">
+    <parent link="gripper_base_link"/><child link="finger_left_link"/><origin xyz="0 0.005 -0.03"/>
+    <axis xyz="0 1 0"/><limit lower="0" upper="0.035" effort="10" velocity="0.2"/>
+  </joint>
+
+  <link name="finger_right_link">
+    <inertial><origin xyz="0 0 -0.03"/><mass value="0.01"/>
+      <inertia ixx="3e-6" ixy="0" ixz="0" iyy="3e-6" iyz="0" izz="1e-6"/></inertial>
+    <visual><origin xyz="0 -0.005 -0.03"/><geometry><box size="0.02 0.01 0.05"/></geometry>
+      <material name="finger"/></visual>
+    <collision><origin xyz="0 -0.005 -0.03"/><geometry><box size="0.02 0.01 0.05"/></geometry></collision>
+  </link>
+  <joint name="finger_right" type="prismatic">
+    <parent link="gripper_base_link"/><child link="finger_right_link"/><origin xyz="0 -0.005 -0.03"/>
+    <axis xyz="0 -1 0"/><limit lower="0" upper="0.035" effort="10" velocity="0.2"/>
+  </joint>
+</robot>
