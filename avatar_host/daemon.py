@@ -4,19 +4,25 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import rerun as rr
-import zenoh
 
 from avatar_host import scene
 from avatar_host.latency import DelayStats, format_summary
 from schemas import ArmJoints, VehiclePose, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import StopSignal, add_common_arguments, keyspace, options_from, setup_logging, zenoh_config
+from schemas.cli import (
+    StopSignal,
+    add_common_arguments,
+    keyspace,
+    open_session,
+    options_from,
+    run_host,
+    setup_logging,
+)
 
 ROLE = "avatar-host"
 APPLICATION_ID = "aerial-avatar"
@@ -43,9 +49,9 @@ class AvatarHost:
     def __init__(self, bus: Bus, rec: rr.RecordingStream) -> None:
         self.bus = bus
         self.rec = rec
-        self.poses = bus.lossless(VehiclePose)
-        self.joints = bus.lossless(ArmJoints)
-        self.status = bus.lossless(VehicleStatus, capacity=1024)
+        self.poses = bus.inbox(VehiclePose)
+        self.joints = bus.inbox(ArmJoints)
+        self.status = bus.inbox(VehicleStatus, capacity=1024)
         self.presence = bus.presence()
         self.delays = {key: DelayStats() for key in (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY)}
         self.vehicle_mode = ""
@@ -86,9 +92,14 @@ class AvatarHost:
         for key, stats in self.delays.items():
             log.info("%s", format_summary(key, stats.summary_ms()))
         for inbox in (self.poses, self.joints, self.status):
-            stats = inbox.stats
-            log.info("%s: accepted %d, rejected %d, sequence gaps %d",
-                     inbox.key, stats.accepted, stats.rejected, stats.gaps)
+            counts = inbox.stats
+            log.info(
+                "%s: accepted %d, rejected %d, sequence gaps %d",
+                inbox.key,
+                counts.accepted,
+                counts.rejected,
+                counts.gaps,
+            )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -98,12 +109,21 @@ def build_parser() -> argparse.ArgumentParser:
         "logs the scene and per-key delays to Rerun. Give at least one of --save, --spawn, or "
         "--connect with a viewer URL.",
     )
-    parser.add_argument("--save", type=Path, default=None, metavar="FILE.rrd",
-                        help="write the recording to this file (every state message is kept)")
-    parser.add_argument("--spawn", action="store_true",
-                        help="start the native Rerun viewer on this machine and stream to it")
+    parser.add_argument(
+        "--save",
+        type=Path,
+        default=None,
+        metavar="FILE.rrd",
+        help="write the recording to this file (every state message is kept)",
+    )
+    parser.add_argument(
+        "--spawn",
+        action="store_true",
+        help="start the native Rerun viewer on this machine and stream to it",
+    )
     add_common_arguments(
-        parser, ROLE,
+        parser,
+        ROLE,
         connect_help="a Zenoh endpoint (tcp/192.168.1.10:7447) to connect to, or a Rerun viewer URL "
         "(rerun+http://127.0.0.1:9876/proxy) to stream to; tell them apart by '://' (repeatable)",
     )
@@ -126,7 +146,7 @@ def main(args: argparse.Namespace) -> int:
     stop = StopSignal()
     rec = open_recording(args.save, args.spawn, viewer_urls)
     try:
-        with zenoh.open(zenoh_config(options)) as session:
+        with open_session(options) as session:
             bus = Bus(session, keyspace(options), ROLE, options.host_id)
             AvatarHost(bus, rec).run(stop)
             bus.close()
@@ -138,7 +158,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    sys.exit(main(build_parser().parse_args(argv)))
+    run_host(main, build_parser(), argv)
 
 
 if __name__ == "__main__":

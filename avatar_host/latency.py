@@ -23,13 +23,20 @@ class DelayStats:
             return {"count": 0}
         delays_ms = self._window_ns[: min(self.count, len(self._window_ns))] * 1e-6
         p50, p90, p99 = np.percentile(delays_ms, [50, 90, 99])
-        return {"count": self.count, "p50_ms": float(p50), "p90_ms": float(p90),
-                "p99_ms": float(p99), "max_ms": float(delays_ms.max())}
+        return {
+            "count": self.count,
+            "p50_ms": float(p50),
+            "p90_ms": float(p90),
+            "p99_ms": float(p99),
+            "max_ms": float(delays_ms.max()),
+        }
 
 
 def format_summary(key: str, summary: dict[str, float]) -> str:
     if not summary.get("count"):
         return f"{key}: no messages"
-    return (f"{key}: {int(summary['count'])} msgs, delay p50 {summary['p50_ms']:.2f} ms, "
-            f"p90 {summary['p90_ms']:.2f} ms, p99 {summary['p99_ms']:.2f} ms, "
-            f"max {summary['max_ms']:.2f} ms")
+    return (
+        f"{key}: {int(summary['count'])} msgs, delay p50 {summary['p50_ms']:.2f} ms, "
+        f"p90 {summary['p90_ms']:.2f} ms, p99 {summary['p99_ms']:.2f} ms, "
+        f"max {summary['max_ms']:.2f} ms"
+    )

@@ -12,7 +12,9 @@ from rerun.chunk import RrdReader
 STAMP_TIMELINE = "stamp"
 
 
-def _columns(path: Path, entity: str, columns: tuple[str, ...]) -> tuple[NDArray[np.int64], list[NDArray[np.float64]]]:
+def _columns(
+    path: Path, entity: str, columns: tuple[str, ...]
+) -> tuple[NDArray[np.int64], list[NDArray[np.float64]]]:
     stamps: list[NDArray[np.int64]] = []
     values: list[list[NDArray[np.float64]]] = [[] for _ in columns]
     for chunk in RrdReader(path).stream().filter(content=entity):
@@ -29,8 +31,10 @@ def _columns(path: Path, entity: str, columns: tuple[str, ...]) -> tuple[NDArray
     return np.concatenate(stamps)[order], [np.concatenate(v, axis=0)[order] for v in values]
 
 
-def read_transforms(path: Path, entity: str) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-    """Stamps (ns), translations (N×3, m) and quaternions (N×4, [x,y,z,w]) logged on `entity`."""
+def read_transforms(
+    path: Path, entity: str
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Stamps (ns), translations (Nx3, m) and quaternions (Nx4, [x,y,z,w]) logged on `entity`."""
     stamps, (translations, quaternions) = _columns(
         path, entity, ("Transform3D:translation", "Transform3D:quaternion")
     )
@@ -38,6 +42,6 @@ def read_transforms(path: Path, entity: str) -> tuple[NDArray[np.int64], NDArray
 
 
 def read_scalars(path: Path, entity: str) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """Stamps (ns) and values (N×K) of the Scalars logged on `entity`."""
+    """Stamps (ns) and values (NxK) of the Scalars logged on `entity`."""
     stamps, (values,) = _columns(path, entity, ("Scalars:scalars",))
     return stamps, values.reshape(len(stamps), -1)

@@ -24,8 +24,12 @@ def log_static_scene(rec: rr.RecordingStream) -> None:
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(
         "world/ground",
-        rr.Boxes3D(centers=[[0.0, 0.0, -0.005]], half_sizes=[[10.0, 10.0, 0.005]],
-                   colors=[[90, 110, 90]], fill_mode="solid"),
+        rr.Boxes3D(
+            centers=[[0.0, 0.0, -0.005]],
+            half_sizes=[[10.0, 10.0, 0.005]],
+            colors=[[90, 110, 90]],
+            fill_mode="solid",
+        ),
         static=True,
     )
     rec.log(
@@ -40,7 +44,11 @@ def _at_stamp(rec: rr.RecordingStream, stamp_ns: int) -> None:
     rec.set_time(STAMP_TIMELINE, timestamp=np.datetime64(stamp_ns, "ns"))
 
 
-def log_delay(rec: rr.RecordingStream, key: str, message: Received[VehiclePose] | Received[ArmJoints] | Received[VehicleStatus]) -> None:
+def log_delay(
+    rec: rr.RecordingStream,
+    key: str,
+    message: Received[VehiclePose] | Received[ArmJoints] | Received[VehicleStatus],
+) -> None:
     rec.log(delay_entity(key), rr.Scalars([message.delay_ns * 1e-6]))
 
 
@@ -49,8 +57,7 @@ def log_pose(rec: rr.RecordingStream, message: Received[VehiclePose]) -> None:
     _at_stamp(rec, message.header.stamp_ns)
     rec.log(
         VEHICLE_ENTITY,
-        rr.Transform3D(translation=pose.position_enu_m,
-                       quaternion=rr.Quaternion(xyzw=pose.orientation_xyzw)),
+        rr.Transform3D(translation=pose.position_enu_m, quaternion=rr.Quaternion(xyzw=pose.orientation_xyzw)),
     )
     log_delay(rec, VehiclePose.KEY, message)
 

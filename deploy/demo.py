@@ -15,10 +15,10 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from launch import free_tcp_port, loopback_flags, start_host, wait_for_hosts
 
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.scene import VEHICLE_ENTITY, delay_entity
-from launch import free_tcp_port, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import Mission, load_mission
 from schemas import ArmJoints, VehiclePose, VehicleStatus
 
@@ -41,7 +41,9 @@ def fly(mission_path: Path, out_dir: Path, recording: Path) -> int:
             print("sim-host and avatar-host did not come online within 30 s; see", logs)
             return 1
         operator = start_host(
-            "operator-host", [*loopback_flags(port, listen=False), "--mission", str(mission_path)], logs
+            "operator-host",
+            [*loopback_flags(port, listen=False), "--mission", str(mission_path)],
+            logs,
         )
         return operator.process.wait(timeout=load_mission(mission_path).duration_s + 60.0)
     finally:
@@ -52,36 +54,51 @@ def fly(mission_path: Path, out_dir: Path, recording: Path) -> int:
 
 def summarise(mission: Mission, recording: Path) -> bool:
     stamps_ns, positions_m, _ = read_transforms(recording, f"/{VEHICLE_ENTITY}")
-    print(f"recording {recording}: {len(stamps_ns)} vehicle poses "
-          f"over {(stamps_ns[-1] - stamps_ns[0]) * 1e-9 if len(stamps_ns) else 0:.1f} s")
+    print(
+        f"recording {recording}: {len(stamps_ns)} vehicle poses "
+        f"over {(stamps_ns[-1] - stamps_ns[0]) * 1e-9 if len(stamps_ns) else 0:.1f} s"
+    )
     if len(stamps_ns) == 0:
         return False
-    print(f"  highest altitude {positions_m[:, 2].max():.2f} m, "
-          f"final position {np.round(positions_m[-1], 3).tolist()} m")
+    print(
+        f"  highest altitude {positions_m[:, 2].max():.2f} m, "
+        f"final position {np.round(positions_m[-1], 3).tolist()} m"
+    )
     reached = True
     for setpoint in mission.setpoints():
         target = np.array(setpoint.position_enu_m)
         closest_m = float(np.linalg.norm(positions_m - target, axis=1).min())
         ok = closest_m <= WAYPOINT_TOLERANCE_M
         reached &= ok
-        print(f"  waypoint {target.tolist()} m: closest approach {closest_m * 100:.1f} cm "
-              f"{'reached' if ok else 'MISSED'}")
+        print(
+            f"  waypoint {target.tolist()} m: closest approach {closest_m * 100:.1f} cm "
+            f"{'reached' if ok else 'MISSED'}"
+        )
     for key in (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY):
         _, delays_ms = read_scalars(recording, f"/{delay_entity(key)}")
         if len(delays_ms):
             p50, p99 = np.percentile(delays_ms, [50, 99])
-            print(f"  {key}: {len(delays_ms)} messages, sim → avatar delay p50 {p50:.2f} ms, "
-                  f"p99 {p99:.2f} ms")
+            print(
+                f"  {key}: {len(delays_ms)} messages, sim → avatar delay p50 {p50:.2f} ms, p99 {p99:.2f} ms"
+            )
     return reached
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--mission", type=Path, default=default_mission(), help="mission file (TOML)")
-    parser.add_argument("--out", type=Path, default=Path("demo-output"),
-                        help="folder for the recording and host logs (default: %(default)s)")
-    parser.add_argument("--viewer", action=argparse.BooleanOptionalAction, default=None,
-                        help="open the recording in the Rerun viewer (default: when a display exists)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("demo-output"),
+        help="folder for the recording and host logs (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--viewer",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="open the recording in the Rerun viewer (default: when a display exists)",
+    )
     args = parser.parse_args()
     recording = args.out / "demo.rrd"
     recording.unlink(missing_ok=True)

@@ -62,7 +62,9 @@ def start_host(executable: str, arguments: list[str], log_dir: Path, name: str |
     with log_path.open("wb") as log_file:
         process = subprocess.Popen(
             [str(BIN_DIR / executable), *arguments],
-            stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
     return HostProcess(name, process, log_path)

@@ -5,17 +5,22 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import zenoh
-
+from operator_host.mission import Mission, MissionError, load_mission
 from schemas import ArmCommand, ModeCommand, Setpoint, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import StopSignal, add_common_arguments, keyspace, options_from, setup_logging, zenoh_config
-from operator_host.mission import Mission, MissionError, load_mission
+from schemas.cli import (
+    StopSignal,
+    add_common_arguments,
+    keyspace,
+    open_session,
+    options_from,
+    run_host,
+    setup_logging,
+)
 
 ROLE = "operator-host"
 VEHICLE_ROLE = "sim-host"
@@ -32,7 +37,7 @@ class MissionPlayer:
         self.setpoints = bus.publisher(Setpoint)
         self.arm_commands = bus.publisher(ArmCommand)
         self.mode_commands = bus.publisher(ModeCommand)
-        self.status = bus.latest(VehicleStatus)
+        self.status = bus.inbox(VehicleStatus)
         self.presence = bus.presence()
         self.vehicle_mode = ""
 
@@ -59,8 +64,12 @@ class MissionPlayer:
 
     def play(self, stop: StopSignal) -> None:
         mission = self.mission
-        log.info("flying mission '%s' (%.1f s, %d steps)", mission.name, mission.duration_s,
-                 len(mission.steps))
+        log.info(
+            "flying mission '%s' (%.1f s, %d steps)",
+            mission.name,
+            mission.duration_s,
+            len(mission.steps),
+        )
         start = time.monotonic()
         previous_s = -math.inf
         next_tick = start
@@ -96,14 +105,28 @@ def build_parser() -> argparse.ArgumentParser:
         description="Operator station: maps pilot input to cmd/setpoint, cmd/arm and cmd/mode, "
         "streamed at a fixed rate.",
     )
-    parser.add_argument("--input", choices=("script",), default="script",
-                        help="input source; 'script' plays --mission (default: %(default)s)")
-    parser.add_argument("--mission", type=Path, default=None, metavar="FILE",
-                        help="mission file (TOML) for --input script; see operator_host/missions/")
-    parser.add_argument("--rate-hz", type=float, default=50.0,
-                        help="command stream rate, Hz (default: %(default)s)")
-    parser.add_argument("--wait-for-vehicle-s", type=float, default=60.0,
-                        help="how long to wait for a vehicle before giving up, s (default: %(default)s)")
+    parser.add_argument(
+        "--input",
+        choices=("script",),
+        default="script",
+        help="input source; 'script' plays --mission (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--mission",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="mission file (TOML) for --input script; see operator_host/missions/",
+    )
+    parser.add_argument(
+        "--rate-hz", type=float, default=50.0, help="command stream rate, Hz (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--wait-for-vehicle-s",
+        type=float,
+        default=60.0,
+        help="how long to wait for a vehicle before giving up, s (default: %(default)s)",
+    )
     add_common_arguments(parser, ROLE)
     return parser
 
@@ -123,7 +146,7 @@ def main(args: argparse.Namespace) -> int:
         log.error("%s", error)
         return 2
     stop = StopSignal()
-    with zenoh.open(zenoh_config(options)) as session:
+    with open_session(options) as session:
         bus = Bus(session, keyspace(options), ROLE, options.host_id)
         player = MissionPlayer(bus, mission, args.rate_hz)
         bus.announce()
@@ -140,7 +163,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    sys.exit(main(build_parser().parse_args(argv)))
+    run_host(main, build_parser(), argv)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,8 @@ File format (times in s from the mission start, positions world ENU in m, angles
     end = true                        # the mission is over at this time
 
 A setpoint or arm command holds until the next one; the operator streams the current one at a
-fixed rate; a land or disarm step stops the setpoint stream. A mission without an end step ends 1 s after its last step.
+fixed rate; a land or disarm step stops the setpoint stream. A mission without an end step ends
+1 s after its last step.
 Pure: parsing and timeline lookup, no I/O except reading the file in load_mission.
 """
 

@@ -24,10 +24,14 @@ log = logging.getLogger(__name__)
 
 def check_host_id(host_id: str) -> str:
     if not _HOST_ID_PATTERN.match(host_id):
-        raise ValueError(
-            f"host id '{host_id}' is not valid: 1 to 64 letters, digits, '_', '.' or '-'"
-        )
+        raise ValueError(f"host id '{host_id}' is not valid: 1 to 64 letters, digits, '_', '.' or '-'")
     return host_id
+
+
+def _is_matched(publisher: zenoh.Publisher) -> bool:
+    status: object = publisher.matching_status
+    # zenoh's stub says bool; at runtime it is a MatchingStatus with a .matching flag.
+    return bool(getattr(status, "matching", status))
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,7 +68,7 @@ class Publisher(Generic[M]):
     def wait_matched(self, timeout_s: float) -> bool:
         """Wait until at least one subscriber on the network matches this publisher's key."""
         deadline = time.monotonic() + timeout_s
-        while not self._publisher.matching_status.matching:
+        while not _is_matched(self._publisher):
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.005)
@@ -81,10 +85,11 @@ class InboxStats:
 
 
 class Inbox(Generic[M]):
-    """Receives one message type into a Zenoh-side channel; drain() validates and returns them.
+    """Receives one message type into a Zenoh-side FIFO; drain() validates and returns them.
 
-    Latest-only inboxes (a ring of one) keep just the newest message, which is what a command
-    consumer wants; lossless inboxes keep every message up to their capacity, for recordings.
+    Every payload is looked at, so every bad one is counted and a flood of garbage cannot push
+    a valid command out. A consumer that wants only the newest command calls newest(). Drain
+    every inbox regularly: a full FIFO stalls the session's receive thread.
     """
 
     def __init__(
@@ -94,14 +99,11 @@ class Inbox(Generic[M]):
         message_type: type[M],
         relative_key: str,
         capacity: int,
-        latest_only: bool,
     ) -> None:
         self._message_type = message_type
         self.key = relative_key
-        self.latest_only = latest_only
         self.stats = InboxStats()
-        handler = zenoh.handlers.RingChannel(1) if latest_only else zenoh.handlers.FifoChannel(capacity)
-        self._subscriber = session.declare_subscriber(key, handler)
+        self._subscriber = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
 
     def drain(self, limit: int = 100_000) -> list[Received[M]]:
         """Every valid message waiting now, oldest first; invalid ones are counted and logged."""
@@ -116,6 +118,7 @@ class Inbox(Generic[M]):
         return out
 
     def newest(self) -> Received[M] | None:
+        """The newest valid message waiting now (older ones are counted and dropped)."""
         messages = self.drain()
         return messages[-1] if messages else None
 
@@ -127,7 +130,7 @@ class Inbox(Generic[M]):
             return None
         header = envelope.header
         last_seq = self.stats.last_seq_by_source.get(header.source)
-        if last_seq is not None and header.seq > last_seq + 1 and not self.latest_only:
+        if last_seq is not None and header.seq > last_seq + 1:
             self.stats.gaps += header.seq - last_seq - 1
         self.stats.last_seq_by_source[header.source] = header.seq
         self.stats.accepted += 1
@@ -216,21 +219,15 @@ class Bus:
 
     def publisher(self, message_type: type[M]) -> Publisher[M]:
         zenoh_publisher = self.session.declare_publisher(
-            self.keys.of(message_type),
+            self.keys.full(message_type.KEY),
             congestion_control=zenoh.CongestionControl.DROP,
             express=True,
         )
         return Publisher(zenoh_publisher, message_type, self.host_id)
 
-    def latest(self, message_type: type[M]) -> Inbox[M]:
-        return Inbox(
-            self.session, self.keys.of(message_type), message_type, message_type.KEY, 1, True
-        )
-
-    def lossless(self, message_type: type[M], capacity: int = 16_384) -> Inbox[M]:
-        return Inbox(
-            self.session, self.keys.of(message_type), message_type, message_type.KEY, capacity, False
-        )
+    def inbox(self, message_type: type[M], capacity: int = 16_384) -> Inbox[M]:
+        """Subscribe to `message_type`; `capacity` messages may wait between two drains."""
+        return Inbox(self.session, self.keys.full(message_type.KEY), message_type, message_type.KEY, capacity)
 
     def presence(self) -> Presence:
         return Presence(self.session, self.keys)

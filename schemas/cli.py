@@ -7,8 +7,9 @@ import json
 import logging
 import signal
 import socket
+import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,40 +37,59 @@ def add_common_arguments(
 ) -> None:
     group = parser.add_argument_group("network (Zenoh)")
     group.add_argument(
-        "--mode", choices=("peer", "client", "router"), default=None,
+        "--mode",
+        choices=("peer", "client", "router"),
+        default=None,
         help="Zenoh session mode (default: the config file's, else peer)",
     )
     group.add_argument(
-        "--connect", action="append", default=[], metavar="ENDPOINT", help=connect_help,
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=connect_help,
     )
     group.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT",
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
     )
     group.add_argument(
-        "--zenoh-config", type=Path, default=None, metavar="FILE",
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
         help="Zenoh JSON5 config file; the flags above override it",
     )
     group.add_argument(
-        "--no-multicast-scouting", action="store_true",
+        "--no-multicast-scouting",
+        action="store_true",
         help="do not look for peers by UDP multicast (use with --connect/--listen)",
     )
     group.add_argument(
-        "--namespace", default="", metavar="NS",
+        "--namespace",
+        default="",
+        metavar="NS",
         help="prefix every key with NS/ so several vehicles share one network (default: none)",
     )
     group.add_argument(
-        "--host-id", default=f"{role}-{socket.gethostname()}"[:64], metavar="ID",
+        "--host-id",
+        default=f"{role}-{socket.gethostname()}"[:64],
+        metavar="ID",
         help="this host's id in message headers and presence (default: %(default)s)",
     )
     group.add_argument(
-        "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
         help="log verbosity (default: %(default)s)",
     )
 
 
 def options_from(args: argparse.Namespace) -> ZenohOptions:
-    host_id = "".join(c if c.isalnum() or c in "_.-" else "-" for c in args.host_id)
+    host_id = "".join(c if c.isascii() and (c.isalnum() or c in "_.-") else "-" for c in args.host_id)[:64]
     return ZenohOptions(
         mode=args.mode,
         connect=tuple(args.connect),
@@ -101,13 +121,14 @@ def zenoh_config(options: ZenohOptions) -> zenoh.Config:
 
 
 def keyspace(options: ZenohOptions) -> KeySpace:
-    return KeySpace(options.namespace)
+    try:
+        return KeySpace(options.namespace)
+    except ValueError as error:
+        raise StartupError(f"--namespace: {error}") from None
 
 
 def setup_logging(level: str) -> None:
-    logging.basicConfig(
-        level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True
-    )
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
 
 
 class StopSignal:
@@ -130,3 +151,34 @@ class StopSignal:
 
     def wait(self, timeout_s: float) -> bool:
         return self._event.wait(timeout_s)
+
+
+class StartupError(RuntimeError):
+    """A host cannot start; the message says what to fix."""
+
+
+def open_session(options: ZenohOptions) -> zenoh.Session:
+    """Open the Zenoh session, turning config and endpoint problems into a StartupError."""
+    try:
+        config = zenoh_config(options)
+    except (OSError, zenoh.ZError) as error:
+        raise StartupError(f"Zenoh config: {error}") from None
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as error:
+        raise StartupError(
+            f"cannot open the Zenoh session ({error}); check --listen, --connect and --zenoh-config"
+        ) from None
+
+
+def run_host(
+    main: Callable[[argparse.Namespace], int], parser: argparse.ArgumentParser, argv: Sequence[str] | None
+) -> None:
+    """Parse the flags, run the host's main, and exit with its code (2 when it cannot start)."""
+    args = parser.parse_args(argv)
+    try:
+        code = main(args)
+    except StartupError as error:
+        logging.getLogger(parser.prog).error("%s", error)
+        code = 2
+    sys.exit(code)

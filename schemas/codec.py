@@ -56,7 +56,8 @@ def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
         assert isinstance(header, Header)
         if header.version != SCHEMA_VERSION:
             raise FieldError(
-                "header.version", f"version {header.version} unknown, this reader knows {SCHEMA_VERSION}"
+                "header.version",
+                f"version {header.version} unknown, this reader knows {SCHEMA_VERSION}",
             )
         body = check_struct(message_type, raw, "")
     except FieldError as error:

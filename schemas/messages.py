@@ -43,7 +43,7 @@ class Header:
 
     seq: int = wire(Int(0, MAX_SEQ), "per-publisher sequence number, +1 per message, from 0")
     stamp_ns: int = wire(Int(0, MAX_STAMP_NS), "publisher wall clock at publish, ns since Unix epoch")
-    source: str = wire(Text(HOST_ID_MAX_CHARS), "id of the publishing host, e.g. 'sim-host@vehicle1'")
+    source: str = wire(Text(HOST_ID_MAX_CHARS), "id of the publishing host, e.g. 'sim-host-vehicle1'")
     version: int = wire(Int(0, 255), f"schema version of this message type (now {SCHEMA_VERSION})")
 
 

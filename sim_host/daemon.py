@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import zenoh
 
 from schemas import (
     ArmCommand,
@@ -23,7 +22,15 @@ from schemas import (
     VehicleStatus,
 )
 from schemas.bus import Bus, Inbox, Received
-from schemas.cli import StopSignal, add_common_arguments, keyspace, options_from, setup_logging, zenoh_config
+from schemas.cli import (
+    StopSignal,
+    add_common_arguments,
+    keyspace,
+    open_session,
+    options_from,
+    run_host,
+    setup_logging,
+)
 from sim_host import modes
 from sim_host.control import Gains, Target, control_wrench
 from sim_host.physics import PhysicsWorld, default_urdf
@@ -67,9 +74,9 @@ class SimHost:
         self.refused: dict[str, int] = {}
         self.last_rejection = ""
         self.loop_overruns = 0
-        self.setpoints = bus.latest(Setpoint)
-        self.arm_commands = bus.latest(ArmCommand)
-        self.mode_commands = bus.lossless(ModeCommand, capacity=256)
+        self.setpoints = bus.inbox(Setpoint)
+        self.arm_commands = bus.inbox(ArmCommand)
+        self.mode_commands = bus.inbox(ModeCommand, capacity=256)
         self.presence = bus.presence()
         self.pose_out = bus.publisher(VehiclePose)
         self.joints_out = bus.publisher(ArmJoints)
@@ -85,7 +92,10 @@ class SimHost:
         for request in self.mode_commands.drain():
             before = self.flight.mode
             self.flight, reason = modes.on_request(
-                self.flight, request.body.request, state.position_enu_m, yaw_of(state.orientation_xyzw)
+                self.flight,
+                request.body.request,
+                state.position_enu_m,
+                yaw_of(state.orientation_xyzw),
             )
             if reason is not None:
                 self._refuse(ModeCommand.KEY, reason)
@@ -110,12 +120,21 @@ class SimHost:
     def step_physics(self) -> None:
         state = self.world.base_state()
         self.flight = modes.on_tick(
-            self.flight, state.position_enu_m, self.ground_height_m, self.world.sim_time_s, self.world.dt_s
+            self.flight,
+            state.position_enu_m,
+            self.ground_height_m,
+            self.world.sim_time_s,
+            self.world.dt_s,
         )
         if self.flight.motors_on:
             self.world.apply_wrench(
-                control_wrench(state, self.flight.target, self.world.mass_kg,
-                               self.world.base_inertia_kgm2, Gains())
+                control_wrench(
+                    state,
+                    self.flight.target,
+                    self.world.mass_kg,
+                    self.world.base_inertia_kgm2,
+                    Gains(),
+                )
             )
         self.world.command_arm(self.arm_targets_rad, self.gripper_closed)
         self.world.step()
@@ -125,16 +144,23 @@ class SimHost:
         sim_time_s = self.world.sim_time_s
         self.pose_out.publish(
             VehiclePose(
-                tuple(state.position_enu_m), tuple(state.orientation_xyzw),
-                tuple(state.velocity_enu_mps), tuple(state.angular_velocity_flu_rps),
-                sim_time_s, self.setpoint_ref,
+                tuple(state.position_enu_m),
+                tuple(state.orientation_xyzw),
+                tuple(state.velocity_enu_mps),
+                tuple(state.angular_velocity_flu_rps),
+                sim_time_s,
+                self.setpoint_ref,
             )
         )
         joints = self.world.joints()
         self.joints_out.publish(
             ArmJoints(
-                tuple(joints.arm_positions_rad), tuple(joints.arm_velocities_rps),
-                joints.gripper_opening_m, self.gripper_closed, sim_time_s, self.arm_ref,
+                tuple(joints.arm_positions_rad),
+                tuple(joints.arm_velocities_rps),
+                joints.gripper_opening_m,
+                self.gripper_closed,
+                sim_time_s,
+                self.arm_ref,
             )
         )
 
@@ -143,16 +169,24 @@ class SimHost:
 
     def publish_status(self) -> None:
         accepted = {inbox.key: inbox.stats.accepted for inbox in self.inboxes()}
-        rejected = {inbox.key: inbox.stats.rejected + self.refused.get(inbox.key, 0)
-                    for inbox in self.inboxes()}
+        rejected = {
+            inbox.key: inbox.stats.rejected + self.refused.get(inbox.key, 0) for inbox in self.inboxes()
+        }
         newest_invalid = next(
-            (inbox.stats.last_rejection for inbox in self.inboxes() if inbox.stats.last_rejection), ""
+            (inbox.stats.last_rejection for inbox in self.inboxes() if inbox.stats.last_rejection),
+            "",
         )
         self.status_out.publish(
             VehicleStatus(
-                self.flight.mode, self.flight.armed, self.last_setpoint_seq, accepted, rejected,
-                (self.last_rejection or newest_invalid)[:500], self.loop_overruns,
-                self.config.physics_rate_hz, self.world.sim_time_s,
+                self.flight.mode,
+                self.flight.armed,
+                self.last_setpoint_seq,
+                accepted,
+                rejected,
+                (self.last_rejection or newest_invalid)[:500],
+                self.loop_overruns,
+                self.config.physics_rate_hz,
+                self.world.sim_time_s,
             )
         )
 
@@ -167,8 +201,12 @@ class SimHost:
         ticks_per_state = max(1, round(config.physics_rate_hz / config.state_rate_hz))
         ticks_per_status = max(1, round(config.physics_rate_hz / config.status_rate_hz))
         self.bus.announce()
-        log.info("running: physics %.0f Hz, state %.0f Hz, mass %.3f kg",
-                 config.physics_rate_hz, config.state_rate_hz, self.world.mass_kg)
+        log.info(
+            "running: physics %.0f Hz, state %.0f Hz, mass %.3f kg",
+            config.physics_rate_hz,
+            config.state_rate_hz,
+            self.world.mass_kg,
+        )
         next_tick = time.monotonic()
         tick = 0
         while not stop.is_set():
@@ -197,17 +235,38 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulated aerial manipulator: PyBullet physics, flight modes and control. "
         "Subscribes cmd/setpoint, cmd/arm, cmd/mode; publishes vehicle/pose, arm/joints, vehicle/status.",
     )
-    parser.add_argument("--physics-rate-hz", type=float, default=1000.0,
-                        help="physics and control rate, Hz (default: %(default)s)")
-    parser.add_argument("--state-rate-hz", type=float, default=200.0,
-                        help="vehicle/pose and arm/joints publish rate, Hz (default: %(default)s)")
-    parser.add_argument("--status-rate-hz", type=float, default=10.0,
-                        help="vehicle/status publish rate, Hz (default: %(default)s)")
-    parser.add_argument("--start-position", type=float, nargs=3, default=[0.0, 0.0, 0.3],
-                        metavar=("X_M", "Y_M", "Z_M"),
-                        help="initial base position, world ENU, m (default: 0 0 0.3, drops onto its legs)")
-    parser.add_argument("--urdf", type=Path, default=None,
-                        help="robot model (default: the shipped aerial_manipulator.urdf)")
+    parser.add_argument(
+        "--physics-rate-hz",
+        type=float,
+        default=1000.0,
+        help="physics and control rate, Hz (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--state-rate-hz",
+        type=float,
+        default=200.0,
+        help="vehicle/pose and arm/joints publish rate, Hz (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--status-rate-hz",
+        type=float,
+        default=10.0,
+        help="vehicle/status publish rate, Hz (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--start-position",
+        type=float,
+        nargs=3,
+        default=[0.0, 0.0, 0.3],
+        metavar=("X_M", "Y_M", "Z_M"),
+        help="initial base position, world ENU, m (default: 0 0 0.3, drops onto its legs)",
+    )
+    parser.add_argument(
+        "--urdf",
+        type=Path,
+        default=None,
+        help="robot model (default: the shipped aerial_manipulator.urdf)",
+    )
     add_common_arguments(parser, ROLE)
     return parser
 
@@ -221,11 +280,14 @@ def main(options_args: argparse.Namespace) -> int:
             log.error("--%s must be positive", name.replace("_", "-"))
             return 2
     config = SimConfig(
-        options_args.physics_rate_hz, options_args.state_rate_hz, options_args.status_rate_hz,
-        tuple(options_args.start_position), options_args.urdf or default_urdf(),
+        options_args.physics_rate_hz,
+        options_args.state_rate_hz,
+        options_args.status_rate_hz,
+        tuple(options_args.start_position),
+        options_args.urdf or default_urdf(),
     )
     stop = StopSignal()
-    with zenoh.open(zenoh_config(options)) as session:
+    with open_session(options) as session:
         bus = Bus(session, keyspace(options), ROLE, options.host_id)
         host = SimHost(bus, config)
         host.run(stop)
@@ -235,7 +297,7 @@ def main(options_args: argparse.Namespace) -> int:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    sys.exit(main(build_parser().parse_args(argv)))
+    run_host(main, build_parser(), argv)
 
 
 if __name__ == "__main__":

@@ -98,9 +98,7 @@ class PhysicsWorld:
         velocity, angular_world = pybullet.getBaseVelocity(self.robot, physicsClientId=self._client)
         q_xyzw = np.array(orientation)
         rotation = matrix_from_quaternion(q_xyzw)
-        return BaseState(
-            np.array(position), np.array(velocity), q_xyzw, rotation.T @ np.array(angular_world)
-        )
+        return BaseState(np.array(position), np.array(velocity), q_xyzw, rotation.T @ np.array(angular_world))
 
     def joints(self) -> JointReadings:
         arm = pybullet.getJointStates(self.robot, self._arm, physicsClientId=self._client)
@@ -115,11 +113,18 @@ class PhysicsWorld:
         """World-frame force at the base centre of mass and torque; cleared after each step."""
         position, _ = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         pybullet.applyExternalForce(
-            self.robot, -1, wrench.force_enu_n.tolist(), position, pybullet.WORLD_FRAME,
+            self.robot,
+            -1,
+            wrench.force_enu_n.tolist(),
+            position,
+            pybullet.WORLD_FRAME,
             physicsClientId=self._client,
         )
         pybullet.applyExternalTorque(
-            self.robot, -1, wrench.torque_enu_nm.tolist(), pybullet.WORLD_FRAME,
+            self.robot,
+            -1,
+            wrench.torque_enu_nm.tolist(),
+            pybullet.WORLD_FRAME,
             physicsClientId=self._client,
         )
 
@@ -130,14 +135,23 @@ class PhysicsWorld:
             for q, (low, high) in zip(joint_targets_rad, self.arm_limits_rad, strict=True)
         ]
         pybullet.setJointMotorControlArray(
-            self.robot, self._arm, pybullet.POSITION_CONTROL, targetPositions=targets,
-            positionGains=[ARM_POSITION_GAIN] * 3, velocityGains=[ARM_VELOCITY_GAIN] * 3,
-            forces=[ARM_MAX_TORQUE_NM] * 3, physicsClientId=self._client,
+            self.robot,
+            self._arm,
+            pybullet.POSITION_CONTROL,
+            targetPositions=targets,
+            positionGains=[ARM_POSITION_GAIN] * 3,
+            velocityGains=[ARM_VELOCITY_GAIN] * 3,
+            forces=[ARM_MAX_TORQUE_NM] * 3,
+            physicsClientId=self._client,
         )
         finger = 0.0 if gripper_closed else FINGER_OPEN_M
         pybullet.setJointMotorControlArray(
-            self.robot, self._fingers, pybullet.POSITION_CONTROL, targetPositions=[finger] * 2,
-            forces=[FINGER_MAX_FORCE_N] * 2, physicsClientId=self._client,
+            self.robot,
+            self._fingers,
+            pybullet.POSITION_CONTROL,
+            targetPositions=[finger] * 2,
+            forces=[FINGER_MAX_FORCE_N] * 2,
+            physicsClientId=self._client,
         )
 
     def step(self) -> None:

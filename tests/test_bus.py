@@ -1,0 +1,157 @@
+"""The typed bus over two real Zenoh sessions on a loopback endpoint (scouting off)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import zenoh
+from conftest import wait_until
+from samples import SAMPLES
+
+from schemas import MESSAGE_TYPES, SCHEMA_VERSION, KeySpace, Setpoint, VehiclePose
+from schemas.bus import Bus, Received
+
+
+@pytest.mark.parametrize("message_type", MESSAGE_TYPES, ids=lambda t: t.KEY)
+def test_every_message_type_crosses_the_bus_with_its_header(
+    session_pair: tuple[zenoh.Session, zenoh.Session], message_type: type
+) -> None:
+    sender = Bus(session_pair[0], KeySpace(), "sim-host", "sender-1")
+    receiver = Bus(session_pair[1], KeySpace(), "avatar-host", "receiver-1")
+    inbox = receiver.inbox(message_type)
+    publisher = sender.publisher(message_type)
+    assert publisher.wait_matched(5.0)
+    before_ns = time.time_ns()
+    headers = [publisher.publish(SAMPLES[message_type]) for _ in range(3)]
+    received: list[Received[object]] = []
+    assert wait_until(lambda: len(received.__iadd__(inbox.drain())) >= 3, 5.0)
+    assert [r.body for r in received] == [SAMPLES[message_type]] * 3
+    assert [r.header.seq for r in received] == [0, 1, 2] == [h.seq for h in headers]
+    assert all(r.header.source == "sender-1" and r.header.version == SCHEMA_VERSION for r in received)
+    assert all(before_ns <= r.header.stamp_ns <= r.received_ns for r in received)
+    assert 0 < received[0].delay_ns < 5_000_000_000
+    assert inbox.stats.accepted == 3 and inbox.stats.rejected == 0 and inbox.stats.gaps == 0
+
+
+def test_newest_returns_the_last_valid_message_even_behind_garbage(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    sender = Bus(session_pair[0], KeySpace(), "operator-host", "op")
+    inbox = Bus(session_pair[1], KeySpace(), "sim-host", "sim").inbox(Setpoint)
+    publisher = sender.publisher(Setpoint)
+    raw = session_pair[0].declare_publisher("cmd/setpoint")
+    assert publisher.wait_matched(5.0)
+    for _ in range(20):
+        last = publisher.publish(SAMPLES[Setpoint])
+    for _ in range(20):
+        raw.put(b"garbage after the last valid setpoint")
+    newest: list[Received[Setpoint]] = []
+
+    def all_arrived() -> bool:
+        message = inbox.newest()
+        if message is not None:
+            newest.append(message)
+        return inbox.stats.accepted + inbox.stats.rejected == 40
+
+    assert wait_until(all_arrived, 5.0)
+    assert newest[-1].header.seq == last.seq
+    assert inbox.stats.rejected == 20
+
+
+def test_garbage_is_rejected_counted_and_not_returned(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    inbox = Bus(session_pair[1], KeySpace(), "sim-host", "sim").inbox(Setpoint)
+    raw = session_pair[0].declare_publisher("cmd/setpoint")
+    deadline = time.monotonic() + 5.0
+    while not raw.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.01)
+    for garbage in (b"", b"\xff\xfe", b"\x93\x01\x02\x03", b"{not json either}"):
+        raw.put(garbage)
+    accepted: list[Received[Setpoint]] = []
+
+    def all_rejected() -> bool:
+        accepted.extend(inbox.drain())
+        return inbox.stats.rejected == 4
+
+    assert wait_until(all_rejected, 5.0)
+    assert accepted == [] and inbox.stats.accepted == 0
+    assert "cmd/setpoint: field '<payload>'" in inbox.stats.last_rejection
+
+
+def test_namespaces_keep_vehicles_apart(session_pair: tuple[zenoh.Session, zenoh.Session]) -> None:
+    namespaces = ("fleet/v1", "fleet/v2", "")
+    publishers = [
+        Bus(session_pair[0], KeySpace(ns), "sim-host", f"vehicle{i}").publisher(VehiclePose)
+        for i, ns in enumerate(namespaces)
+    ]
+    inboxes = [
+        Bus(session_pair[1], KeySpace(ns), "avatar-host", f"avatar{i}").inbox(VehiclePose)
+        for i, ns in enumerate(namespaces)
+    ]
+    assert all(p.wait_matched(5.0) for p in publishers)
+    for publisher in publishers:  # every vehicle publishes once; each avatar must see only its own
+        publisher.publish(SAMPLES[VehiclePose])
+    received: list[list[Received[VehiclePose]]] = [[], [], []]
+
+    def each_got_one() -> bool:
+        for inbox, messages in zip(inboxes, received, strict=True):
+            messages.extend(inbox.drain())
+        return all(messages for messages in received)
+
+    assert wait_until(each_got_one, 5.0)
+    each_got_one()
+    sources = [[m.header.source for m in messages] for messages in received]
+    assert sources == [["vehicle0"], ["vehicle1"], ["vehicle2"]]
+
+
+def test_presence_sees_hosts_come_and_go(session_pair: tuple[zenoh.Session, zenoh.Session]) -> None:
+    watcher = Bus(session_pair[1], KeySpace(), "avatar-host", "watcher").presence()
+    vehicle = Bus(session_pair[0], KeySpace(), "sim-host", "vehicle-7")
+    vehicle.announce()
+    assert watcher.wait_for("sim-host", 5.0)
+    assert watcher.online["sim-host"] == {"vehicle-7"}
+    vehicle.close()
+    assert wait_until(lambda: not watcher.drain() and not watcher.is_online("sim-host"), 5.0)
+
+
+def test_invalid_host_id_is_refused(session_pair: tuple[zenoh.Session, zenoh.Session]) -> None:
+    with pytest.raises(ValueError, match="host id"):
+        Bus(session_pair[0], KeySpace(), "sim-host", "bad/id*")
+
+
+def test_invalid_namespace_is_refused() -> None:
+    with pytest.raises(ValueError, match="namespace"):
+        KeySpace("fleet/**")
+
+
+@pytest.mark.parametrize("name", ["vehicle.json5", "ground.json5"])
+def test_shipped_zenoh_configs_load_with_a_one_second_lease(name: str) -> None:
+    from pathlib import Path
+
+    config = zenoh.Config.from_file(str(Path(__file__).resolve().parent.parent / "deploy" / "zenoh" / name))
+    assert config.get_json("transport/link/tx/lease") == "1000"
+    assert config.get_json("scouting/multicast/enabled") == "false"
+
+
+def test_command_line_flags_override_the_config_file() -> None:
+    from pathlib import Path
+
+    from schemas.cli import ZenohOptions, zenoh_config
+
+    config_file = Path(__file__).resolve().parent.parent / "deploy" / "zenoh" / "vehicle.json5"
+    options = ZenohOptions("peer", (), ("tcp/127.0.0.1:17999",), config_file, True, "", "h", "INFO")
+    config = zenoh_config(options)
+    assert config.get_json("listen/endpoints") == '["tcp/127.0.0.1:17999"]'
+    assert config.get_json("transport/link/tx/lease") == "1000"
+
+
+def test_a_missing_config_file_is_named() -> None:
+    from pathlib import Path
+
+    from schemas.cli import ZenohOptions, zenoh_config
+
+    options = ZenohOptions(None, (), (), Path("/nonexistent/z.json5"), True, "", "h", "INFO")
+    with pytest.raises(FileNotFoundError, match=r"/nonexistent/z\.json5"):
+        zenoh_config(options)

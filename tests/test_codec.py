@@ -1,0 +1,174 @@
+"""The codec: every message round-trips, and every kind of bad payload is rejected by field name."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import msgpack
+import pytest
+from samples import SAMPLES
+
+from schemas import (
+    MAX_PAYLOAD_BYTES,
+    MESSAGE_TYPES,
+    Header,
+    MessageError,
+    Setpoint,
+    VehiclePose,
+    decode,
+    encode,
+)
+from schemas.fields import to_wire
+
+HEADER = Header(seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=1)
+
+
+def wire_map(message_type: type) -> dict[str, Any]:
+    payload = to_wire(SAMPLES[message_type])
+    payload["header"] = to_wire(HEADER)
+    return payload
+
+
+def rejection(message_type: type, payload: Any) -> MessageError:
+    packed = payload if isinstance(payload, bytes) else msgpack.packb(payload)
+    with pytest.raises(MessageError) as caught:
+        decode(message_type, packed, message_type.KEY)
+    return caught.value
+
+
+def test_every_message_type_has_a_sample() -> None:
+    assert set(SAMPLES) == set(MESSAGE_TYPES)
+
+
+@pytest.mark.parametrize("message_type", MESSAGE_TYPES, ids=lambda t: t.KEY)
+def test_round_trip_returns_the_same_message_and_header(message_type: type) -> None:
+    envelope = decode(message_type, encode(SAMPLES[message_type], HEADER), message_type.KEY)
+    assert envelope.header == HEADER
+    assert envelope.body == SAMPLES[message_type]
+
+
+@pytest.mark.parametrize("message_type", MESSAGE_TYPES, ids=lambda t: t.KEY)
+def test_payload_is_a_map_with_string_keys(message_type: type) -> None:
+    raw = msgpack.unpackb(encode(SAMPLES[message_type], HEADER))
+    assert isinstance(raw, dict) and all(isinstance(k, str) for k in raw)
+    assert set(raw["header"]) == {"seq", "stamp_ns", "source", "version"}
+
+
+@pytest.mark.parametrize("message_type", MESSAGE_TYPES, ids=lambda t: t.KEY)
+def test_unknown_extra_fields_are_ignored_for_forward_compatibility(message_type: type) -> None:
+    payload = wire_map(message_type) | {"added_in_a_later_version": [1, 2, 3]}
+    assert decode(message_type, msgpack.packb(payload), message_type.KEY).body == SAMPLES[message_type]
+
+
+def test_not_msgpack_is_rejected() -> None:
+    error = rejection(Setpoint, b"\xc1\xc1 definitely not msgpack")
+    assert error.field == "<payload>" and "msgpack" in error.reason
+
+
+def test_a_non_map_payload_is_rejected() -> None:
+    assert rejection(Setpoint, [1, 2, 3]).field == "<payload>"
+
+
+def test_oversized_payload_is_rejected_before_decoding() -> None:
+    error = rejection(Setpoint, b"\x00" * (MAX_PAYLOAD_BYTES + 1))
+    assert error.field == "<payload>" and "bytes" in error.reason
+
+
+def test_wrong_type_names_the_field() -> None:
+    payload = wire_map(Setpoint) | {"yaw_rad": "north"}
+    error = rejection(Setpoint, payload)
+    assert error.field == "yaw_rad" and "number" in error.reason
+    assert str(error).startswith("cmd/setpoint: field 'yaw_rad'")
+
+
+def test_boolean_is_not_accepted_as_a_number() -> None:
+    assert rejection(Setpoint, wire_map(Setpoint) | {"yaw_rad": True}).field == "yaw_rad"
+
+
+def test_missing_field_names_the_field() -> None:
+    payload = wire_map(Setpoint)
+    del payload["position_enu_m"]
+    error = rejection(Setpoint, payload)
+    assert (error.field, error.reason) == ("position_enu_m", "missing")
+
+
+def test_missing_header_is_rejected() -> None:
+    payload = wire_map(Setpoint)
+    del payload["header"]
+    assert rejection(Setpoint, payload).field == "header"
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+def test_non_finite_numbers_name_the_element(bad: float) -> None:
+    payload = wire_map(Setpoint) | {"position_enu_m": [1.0, bad, 2.0]}
+    error = rejection(Setpoint, payload)
+    assert error.field == "position_enu_m[1]" and "finite" in error.reason
+
+
+def test_out_of_range_value_is_rejected() -> None:
+    payload = wire_map(Setpoint) | {"position_enu_m": [1.0, 2.0, 1e6]}
+    error = rejection(Setpoint, payload)
+    assert error.field == "position_enu_m[2]" and "outside" in error.reason
+
+
+def test_wrong_array_length_is_rejected() -> None:
+    assert (
+        rejection(Setpoint, wire_map(Setpoint) | {"velocity_enu_mps": [0.0, 0.0]}).field == "velocity_enu_mps"
+    )
+
+
+def test_unknown_enum_value_is_rejected() -> None:
+    from schemas import ModeCommand
+
+    error = rejection(ModeCommand, wire_map(ModeCommand) | {"request": "loop-the-loop"})
+    assert error.field == "request" and "not one of" in error.reason
+
+
+def test_non_unit_quaternion_is_rejected() -> None:
+    payload = wire_map(VehiclePose) | {"orientation_xyzw": [0.0, 0.0, 0.0, 0.5]}
+    error = rejection(VehiclePose, payload)
+    assert error.field == "orientation_xyzw" and "norm" in error.reason
+
+
+def test_nested_command_reference_is_validated() -> None:
+    payload = wire_map(VehiclePose)
+    payload["reflects"]["seq"] = -3
+    assert rejection(VehiclePose, payload).field == "reflects.seq"
+
+
+@pytest.mark.parametrize("version", [0, 2, 99])
+def test_unknown_schema_version_is_rejected(version: int) -> None:
+    payload = wire_map(Setpoint)
+    payload["header"]["version"] = version
+    error = rejection(Setpoint, payload)
+    assert error.field == "header.version" and "unknown" in error.reason
+
+
+def test_negative_sequence_number_is_rejected() -> None:
+    payload = wire_map(Setpoint)
+    payload["header"]["seq"] = -1
+    assert rejection(Setpoint, payload).field == "header.seq"
+
+
+def test_huge_array_is_rejected_as_not_decodable() -> None:
+    payload = wire_map(Setpoint) | {"position_enu_m": [0.0] * 5000}
+    assert rejection(Setpoint, payload).field == "<payload>"
+
+
+def test_protocol_document_holds_the_generated_field_tables() -> None:
+    from pathlib import Path
+
+    from schemas.doc import generated_tables
+
+    readme = (Path(__file__).resolve().parent.parent / "schemas" / "README.md").read_text()
+    assert generated_tables() in readme, "regenerate the tables: python -m schemas.doc"
+
+
+def test_protocol_document_example_decodes() -> None:
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parent.parent / "schemas" / "README.md").read_text()
+    hex_block = readme.split("and its msgpack bytes in hex:\n\n```\n")[1].split("```")[0]
+    envelope = decode(Setpoint, bytes.fromhex("".join(hex_block.split())), "cmd/setpoint")
+    assert envelope.body == Setpoint((1.0, 0.5, 1.5), (0.0, 0.0, 0.0), 0.5)
+    assert envelope.header == Header(1042, 1765530000123456789, "operator-host-ground1", 1)

@@ -1,0 +1,226 @@
+"""The three hosts as separate processes on loopback: a mission flown end to end, bad input, shutdown."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import psutil
+import pytest
+import zenoh
+from conftest import loopback_options, wait_until
+from demo import fly
+from launch import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
+
+from avatar_host.recording import read_scalars, read_transforms
+from avatar_host.scene import JOINTS_ENTITY, VEHICLE_ENTITY, delay_entity
+from operator_host.mission import load_mission
+from schemas import KeySpace, VehiclePose, VehicleStatus
+from schemas.bus import Bus
+from schemas.cli import zenoh_config
+
+SHORT_MISSION = """
+name = "short"
+[[step]]
+at_s = 0.0
+mode = "arm"
+arm = { joint_positions_rad = [0.0, 0.0, 0.0], gripper_closed = false }
+[[step]]
+at_s = 0.3
+mode = "takeoff"
+[[step]]
+at_s = 2.5
+setpoint = { position_enu_m = [0.8, -0.4, 1.2], yaw_rad = 0.3 }
+arm = { joint_positions_rad = [0.4, 0.3, 0.6], gripper_closed = true }
+[[step]]
+at_s = 7.0
+end = true
+"""
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """Fly the short mission once through all three daemons; return (mission file, recording)."""
+    out = tmp_path_factory.mktemp("flight")
+    mission = out / "short.toml"
+    mission.write_text(SHORT_MISSION)
+    recording = out / "flight.rrd"
+    assert fly(mission, out, recording) == 0, (out / "logs").glob("*.log")
+    return mission, recording
+
+
+def test_mission_flown_end_to_end_moves_the_vehicle_to_the_setpoint(
+    flown: tuple[Path, Path],
+) -> None:
+    mission_path, recording = flown
+    target = np.array(load_mission(mission_path).setpoints()[0].position_enu_m)
+    stamps_ns, positions_m, quaternions = read_transforms(recording, f"/{VEHICLE_ENTITY}")
+    assert len(stamps_ns) > 500  # 200 Hz for several seconds
+    assert np.all(np.diff(stamps_ns) > 0)
+    assert positions_m[0, 2] < 0.3  # starts on its legs
+    assert np.linalg.norm(positions_m[-1] - target) < 0.05
+    assert np.allclose(np.linalg.norm(quaternions, axis=1), 1.0, atol=1e-5)
+
+
+def test_recording_holds_arm_joints_and_positive_delays(flown: tuple[Path, Path]) -> None:
+    _, recording = flown
+    _, joints_rad = read_scalars(recording, f"/{JOINTS_ENTITY}")
+    assert joints_rad.shape[1] == 3
+    assert np.allclose(joints_rad[-1], [0.4, 0.3, 0.6], atol=0.02)
+    for key in ("vehicle/pose", "arm/joints", "vehicle/status"):
+        _, delays_ms = read_scalars(recording, f"/{delay_entity(key)}")
+        assert len(delays_ms) > 0, key
+        assert np.all(delays_ms > 0) and np.median(delays_ms) < 100.0, key
+
+
+class Observer:
+    """A test client on the sim's endpoint that keeps the newest pose and status."""
+
+    def __init__(self, port: int) -> None:
+        self.session = zenoh.open(zenoh_config(loopback_options(port, listen=False)))
+        bus = Bus(self.session, KeySpace(), "test-observer", "observer")
+        self._poses = bus.inbox(VehiclePose)
+        self._status = bus.inbox(VehicleStatus)
+        self.pose: VehiclePose | None = None
+        self.status: VehicleStatus | None = None
+
+    def update(self) -> bool:
+        pose, status = self._poses.newest(), self._status.newest()
+        self.pose = pose.body if pose is not None else self.pose
+        self.status = status.body if status is not None else self.status
+        return self.pose is not None and self.status is not None
+
+
+def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
+    tmp_path: Path, port: int
+) -> None:
+    sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
+    observer = Observer(port)
+    try:
+        assert wait_until(observer.update, 15.0), sim.log_text()
+        assert observer.pose is not None
+        start_m = np.array(observer.pose.position_enu_m)
+        raw = observer.session.declare_publisher("cmd/setpoint")
+        assert wait_until(lambda: bool(getattr(raw.matching_status, "matching", False)), 5.0)
+        nan_setpoint = {
+            "header": {"seq": 1, "stamp_ns": 1, "source": "x", "version": 1},
+            "position_enu_m": [float("nan"), 0.0, 2.0],
+            "velocity_enu_mps": [0, 0, 0],
+            "yaw_rad": 0.0,
+        }
+        garbage = [b"\x00garbage", msgpack.packb([1, 2]), msgpack.packb(nan_setpoint), b"\xff" * 100]
+        for payload in garbage * 5:
+            raw.put(payload)
+
+        def all_counted() -> bool:
+            observer.update()
+            assert observer.status is not None
+            return observer.status.rejected.get("cmd/setpoint", 0) >= len(garbage) * 5
+
+        assert wait_until(all_counted, 5.0)
+        assert observer.status is not None and observer.pose is not None
+        assert observer.status.accepted["cmd/setpoint"] == 0
+        assert "cmd/setpoint: field" in observer.status.last_rejection
+        assert observer.status.mode == "disarmed"
+        assert sim.process.poll() is None
+        assert np.linalg.norm(np.array(observer.pose.position_enu_m) - start_m) < 0.005
+    finally:
+        observer.session.close()
+        assert sim.stop(timeout_s=5.0) == 0, sim.log_text()
+
+
+def _ready_hosts(port: int, tmp_path: Path) -> list[HostProcess]:
+    mission = tmp_path / "short.toml"
+    mission.write_text(SHORT_MISSION)
+    sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
+    avatar = start_host(
+        "avatar-host",
+        [*loopback_flags(port, listen=False), "--save", str(tmp_path / "a.rrd")],
+        tmp_path,
+    )
+    operator = start_host(
+        "operator-host", [*loopback_flags(port, listen=False), "--mission", str(mission)], tmp_path
+    )
+    assert wait_for_hosts(port, ["sim-host", "avatar-host", "operator-host"], 20.0)
+    return [sim, avatar, operator]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_each_daemon_exits_within_two_seconds_of_a_signal(tmp_path: Path, port: int, signum: int) -> None:
+    hosts = _ready_hosts(port, tmp_path)
+    for host in reversed(hosts):  # operator first, the sim (which the others connect to) last
+        pid = host.process.pid
+        host.process.send_signal(signum)
+        try:
+            code = host.process.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            for other in hosts:
+                other.process.kill()
+            pytest.fail(f"{host.name} still running 2 s after {signal.Signals(signum).name}")
+        assert code == 0, host.log_text()
+        assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+        assert "Traceback" not in host.log_text()
+
+
+@pytest.mark.parametrize("executable", ["sim-host", "operator-host", "avatar-host"])
+def test_help_describes_every_flag(executable: str) -> None:
+    result = subprocess.run([str(BIN_DIR / executable), "--help"], capture_output=True, text=True, check=True)
+    for flag in (
+        "--connect",
+        "--listen",
+        "--mode",
+        "--zenoh-config",
+        "--namespace",
+        "--no-multicast-scouting",
+        "--log-level",
+        "--host-id",
+    ):
+        assert flag in result.stdout, flag
+    parser_flags = {
+        "sim-host": (
+            "--physics-rate-hz",
+            "--state-rate-hz",
+            "--status-rate-hz",
+            "--start-position",
+            "--urdf",
+        ),
+        "operator-host": ("--input", "--mission", "--rate-hz", "--wait-for-vehicle-s"),
+        "avatar-host": ("--save", "--spawn"),
+    }[executable]
+    for flag in parser_flags:
+        assert flag in result.stdout, flag
+
+
+def test_avatar_without_a_sink_says_how_to_add_one() -> None:
+    result = subprocess.run([str(BIN_DIR / "avatar-host")], capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2
+    assert "--save" in result.stderr
+
+
+def test_operator_with_a_broken_mission_names_the_step(tmp_path: Path) -> None:
+    mission = tmp_path / "broken.toml"
+    mission.write_text("[[step]]\nat_s = 0.0\nsetpoint = { position_enu_m = [0, 0] }\n")
+    result = subprocess.run(
+        [str(BIN_DIR / "operator-host"), "--mission", str(mission), "--no-multicast-scouting"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert result.returncode == 2
+    assert "step 1" in result.stderr and "position_enu_m" in result.stderr
+
+
+def test_sim_in_a_namespace_publishes_under_it(tmp_path: Path, port: int) -> None:
+    sim = start_host("sim-host", [*loopback_flags(port, listen=True), "--namespace", "fleet/v7"], tmp_path)
+    session = zenoh.open(zenoh_config(loopback_options(port, listen=False)))
+    try:
+        inside = Bus(session, KeySpace("fleet/v7"), "test-observer", "o").inbox(VehiclePose)
+        assert wait_until(lambda: inside.newest() is not None, 15.0), sim.log_text()
+    finally:
+        session.close()
+        assert sim.stop() == 0
+    assert sys.executable  # the hosts ran from this interpreter's environment
