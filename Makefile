@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python deploy/demo.py
+	$(BIN)/aerial-avatar-demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

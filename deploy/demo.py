@@ -15,10 +15,10 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from launch import free_tcp_port, loopback_flags, start_host, wait_for_hosts
 
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.scene import VEHICLE_ENTITY, delay_entity
+from deploy.launch import free_tcp_port, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import Mission, load_mission
 from schemas import ArmJoints, VehiclePose, VehicleStatus
 
@@ -117,5 +117,9 @@ def main() -> int:
     return 0 if reached else 1
 
 
-if __name__ == "__main__":
+def cli() -> None:
     sys.exit(main())
+
+
+if __name__ == "__main__":
+    cli()

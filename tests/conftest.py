@@ -2,19 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import pytest
 import zenoh
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO / "deploy"))
-
-from launch import free_tcp_port  # noqa: E402  (deploy/ is a folder of scripts, put on the path above)
-
-from schemas.cli import ZenohOptions, zenoh_config  # noqa: E402
+from deploy.launch import free_tcp_port
+from schemas.cli import ZenohOptions, zenoh_config
 
 
 def loopback_options(port: int, listen: bool, namespace: str = "") -> ZenohOptions:

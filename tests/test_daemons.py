@@ -13,11 +13,11 @@ import psutil
 import pytest
 import zenoh
 from conftest import loopback_options, wait_until
-from demo import fly
-from launch import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.scene import JOINTS_ENTITY, VEHICLE_ENTITY, delay_entity
+from deploy.demo import fly
+from deploy.launch import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import load_mission
 from schemas import KeySpace, VehiclePose, VehicleStatus
 from schemas.bus import Bus
