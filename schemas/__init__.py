@@ -12,9 +12,15 @@ from schemas.messages import (
     Header,
     Message,
     ModeCommand,
+    ObjectPose,
+    RobotModel,
     Setpoint,
     VehiclePose,
     VehicleStatus,
+    WorldBody,
+    WorldDescription,
+    WorldObjects,
+    WorldZone,
 )
 
 __all__ = [
@@ -30,9 +36,15 @@ __all__ = [
     "Message",
     "MessageError",
     "ModeCommand",
+    "ObjectPose",
+    "RobotModel",
     "Setpoint",
     "VehiclePose",
     "VehicleStatus",
+    "WorldBody",
+    "WorldDescription",
+    "WorldObjects",
+    "WorldZone",
     "decode",
     "encode",
 ]

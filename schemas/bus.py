@@ -208,6 +208,7 @@ class Bus:
         self.role = role
         self.host_id = check_host_id(host_id)
         self._token: zenoh.LivelinessToken | None = None
+        self._queryables: list[zenoh.Queryable[None]] = []
 
     def announce(self) -> None:
         """Declare this host's liveliness token: call after declaring every inbox and publisher,
@@ -232,7 +233,38 @@ class Bus:
     def presence(self) -> Presence:
         return Presence(self.session, self.keys)
 
+    def serve(self, message_type: type[M], body: M) -> None:
+        """Answer every query on message_type's key with `body` (e.g. the robot model, the world).
+
+        The payload is encoded once; the header's stamp is when the answer was made."""
+        header = Header(0, time.time_ns(), self.host_id, SCHEMA_VERSION)
+        payload = encode(body, header)
+        key = self.keys.full(message_type.KEY)
+
+        def reply(query: zenoh.Query) -> None:
+            query.reply(key, payload)
+
+        self._queryables.append(self.session.declare_queryable(key, reply))
+
+    def query(self, message_type: type[M], timeout_s: float) -> Received[M] | None:
+        """Ask for message_type's key and return the first valid reply, or None (logged) if none."""
+        key = self.keys.full(message_type.KEY)
+        for reply in self.session.get(key, timeout=timeout_s):
+            if reply.ok is None:
+                log.warning("query %s: error reply %s", key, reply.err)
+                continue
+            try:
+                envelope = decode(message_type, reply.ok.payload.to_bytes(), message_type.KEY)
+            except MessageError as error:
+                log.warning("query %s: rejected reply: %s", key, error)
+                continue
+            return Received(envelope.header, envelope.body, time.time_ns())
+        return None
+
     def close(self) -> None:
+        for queryable in self._queryables:
+            queryable.undeclare()
+        self._queryables.clear()
         if self._token is not None:
             self._token.undeclare()
             self._token = None

@@ -205,6 +205,24 @@ class Nested:
         return f"map, see {self.struct.__name__}"
 
 
+@dataclass(frozen=True, slots=True)
+class Items:
+    """A variable-length array of values of one spec, at most max_items long."""
+
+    inner: Spec
+    max_items: int
+
+    def check(self, value: object, path: str) -> tuple[object, ...]:
+        if not isinstance(value, list | tuple):
+            raise FieldError(path, f"expected an array, got {_type_name(value)}")
+        if len(value) > self.max_items:
+            raise FieldError(path, f"{len(value)} items, at most {self.max_items}")
+        return tuple(self.inner.check(item, f"{path}[{index}]") for index, item in enumerate(value))
+
+    def describe(self) -> str:
+        return f"array of at most {self.max_items} items, each {self.inner.describe()}"
+
+
 def wire(spec: Spec, doc: str) -> Any:
     """Declare a dataclass field: its validator and its one-line protocol description."""
     return dataclasses.field(metadata={"spec": spec, "doc": doc})
@@ -233,10 +251,13 @@ def to_wire(struct: object) -> dict[str, object]:
     out: dict[str, object] = {}
     for field in dataclasses.fields(struct):  # type: ignore[arg-type]
         value = getattr(struct, field.name)
-        if dataclasses.is_dataclass(value) and not isinstance(value, type):
-            out[field.name] = to_wire(value)
-        elif isinstance(value, tuple):
-            out[field.name] = list(value)
-        else:
-            out[field.name] = value
+        out[field.name] = _wire_value(value)
     return out
+
+
+def _wire_value(value: object) -> object:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return to_wire(value)
+    if isinstance(value, tuple | list):
+        return [_wire_value(item) for item in value]
+    return value

@@ -16,6 +16,7 @@ from schemas.fields import (
     Counts,
     Float,
     Int,
+    Items,
     Maybe,
     Nested,
     Text,
@@ -33,8 +34,12 @@ ANGULAR_RATE_LIMIT_RPS = 100.0
 JOINT_LIMIT_RAD = 2 * math.pi
 HOST_ID_MAX_CHARS = 64
 
-MODE_REQUESTS = ("arm", "takeoff", "land", "hold", "disarm")
+MODE_REQUESTS = ("arm", "takeoff", "land", "hold", "resume", "disarm")
 VEHICLE_MODES = ("disarmed", "armed", "takeoff", "flying", "landing")
+FAILSAFES = ("none", "hold", "land")
+SHAPES = ("box", "cylinder")
+MAX_OBJECTS = 256
+URDF_MAX_CHARS = 60_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +98,10 @@ class ModeCommand:
 
     KEY: ClassVar[str] = "cmd/mode"
 
-    request: str = wire(Choice(MODE_REQUESTS), "the mode change asked for")
+    request: str = wire(
+        Choice(MODE_REQUESTS),
+        "the mode change asked for; 'resume' re-engages setpoints after a failsafe or a hold",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,6 +156,15 @@ class VehicleStatus:
 
     mode: str = wire(Choice(VEHICLE_MODES), "flight mode")
     armed: bool = wire(Bool(), "motors armed")
+    offboard: bool = wire(Bool(), "flying on the cmd/setpoint stream")
+    failsafe: str = wire(
+        Choice(FAILSAFES), "link-loss failsafe: 'hold' after 1 s without setpoints, then 'land'"
+    )
+    setpoints_blocked: str = wire(
+        Text(200), "why setpoints are refused until a 'resume' request, '' when they are accepted"
+    )
+    grasped_object: str = wire(Text(64), "name of the object held by the gripper, '' if none")
+    rotor_speeds_rad_s: tuple[float, ...] = wire(Vector(6, 0.0, 2000.0), "the six rotor speeds, rad/s")
     last_setpoint_seq: int = wire(
         Int(-1, MAX_SEQ), "header.seq of the newest accepted cmd/setpoint, -1 before the first"
     )
@@ -159,7 +176,80 @@ class VehicleStatus:
     sim_time_s: float = wire(Float(0.0, 1e9), "simulation time, s")
 
 
-Message = Setpoint | ArmCommand | ModeCommand | VehiclePose | ArmJoints | VehicleStatus
+@dataclass(frozen=True, slots=True)
+class ObjectPose:
+    name: str = wire(Text(64), "object name, as in world/description")
+    position_enu_m: tuple[float, ...] = wire(Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "centre, world ENU, m")
+    orientation_xyzw: tuple[float, ...] = wire(UnitQuaternion(), "rotation object → world, [x, y, z, w]")
+    grasped: bool = wire(Bool(), "held by the gripper")
+
+
+@dataclass(frozen=True, slots=True)
+class WorldObjects:
+    """Poses of every movable object in the world."""
+
+    KEY: ClassVar[str] = "world/objects"
+
+    objects: tuple[ObjectPose, ...] = wire(Items(Nested(ObjectPose), MAX_OBJECTS), "movable objects")
+    sim_time_s: float = wire(Float(0.0, 1e9), "simulation time of these poses, s")
+
+
+@dataclass(frozen=True, slots=True)
+class RobotModel:
+    """The robot's URDF, the same the sim simulates (reply to a query on this key)."""
+
+    KEY: ClassVar[str] = "vehicle/model"
+
+    name: str = wire(Text(64), "robot name")
+    urdf_xml: str = wire(Text(URDF_MAX_CHARS), "URDF document; frames as in the protocol (base = body FLU)")
+
+
+@dataclass(frozen=True, slots=True)
+class WorldBody:
+    name: str = wire(Text(64), "unique name")
+    shape: str = wire(
+        Choice(SHAPES), "'box' (size = x, y, z extents) or 'cylinder' (diameter, diameter, height)"
+    )
+    size_m: tuple[float, ...] = wire(Vector(3, 0.0, 1000.0), "extents, m")
+    position_enu_m: tuple[float, ...] = wire(
+        Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "initial centre, world ENU, m"
+    )
+    yaw_rad: float = wire(Float(-2 * math.pi, 2 * math.pi), "rotation about world z, rad")
+    mass_kg: float = wire(Float(0.0, 1000.0), "mass, kg; 0 = static scenery")
+    color_rgb: tuple[float, ...] = wire(Vector(3, 0.0, 255.0), "display colour, 0-255")
+    graspable: bool = wire(Bool(), "the gripper can pick it up")
+
+
+@dataclass(frozen=True, slots=True)
+class WorldZone:
+    name: str = wire(Text(64), "unique name, e.g. 'drop_zone'")
+    center_enu_m: tuple[float, ...] = wire(Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "centre, world ENU, m")
+    size_m: tuple[float, ...] = wire(Vector(3, 0.0, 1000.0), "extents, m")
+    color_rgb: tuple[float, ...] = wire(Vector(3, 0.0, 255.0), "display colour, 0-255")
+
+
+@dataclass(frozen=True, slots=True)
+class WorldDescription:
+    """The static world the sim simulates (reply to a query on this key)."""
+
+    KEY: ClassVar[str] = "world/description"
+
+    name: str = wire(Text(64), "world name")
+    bodies: tuple[WorldBody, ...] = wire(Items(Nested(WorldBody), MAX_OBJECTS), "scenery and objects")
+    zones: tuple[WorldZone, ...] = wire(Items(Nested(WorldZone), MAX_OBJECTS), "marked areas (drop zone)")
+
+
+Message = (
+    Setpoint
+    | ArmCommand
+    | ModeCommand
+    | VehiclePose
+    | ArmJoints
+    | VehicleStatus
+    | WorldObjects
+    | RobotModel
+    | WorldDescription
+)
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Setpoint,
     ArmCommand,
@@ -167,4 +257,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     VehiclePose,
     ArmJoints,
     VehicleStatus,
+    WorldObjects,
+    RobotModel,
+    WorldDescription,
 )

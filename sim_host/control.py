@@ -1,25 +1,37 @@
-"""The first vehicle controller: a world-frame force for position and the seed's attitude law.
+"""Geometric tracking control on SE(3) (Lee, Leok, McClamroch), as the seed flies its hexarotor.
 
-A stand-in until the rotor model and full SE(3) controller land: the position loop asks for a force
-applied directly at the centre of mass (no tilting needed), while attitude is held level at the
-commanded yaw by tau = -k_R e_R - k_Omega e_Omega + Omega x J Omega (the seed's eq. for tau).
-Pure functions: no simulator or network calls.
+World ENU (z up), body FLU, quaternions [x, y, z, w]. With e_p = x - x_d and e_v = v - v_d:
+
+    F_d = m (g e3 - K_p e_p - K_v e_v + a_d) - d_hat        desired force, world frame
+    f   = (F_d . e3) / (R e3 . e3)                            collective thrust, altitude first (the
+                                                              seed writes ||F_d||, Lee F_d . R e3;
+                                                              all equal once attitude tracks)
+    tau = -k_R e_R - k_W e_W + W x J W - J (W^ R^T R_d W_d)   body torque
+    e_R = 1/2 (R_d^T R - R^T R_d)^v,  e_W = W - R^T R_d W_d
+
+d_hat is a momentum-based estimate of the external force (the arm's reaction and any payload), and
+tau_hat (subtracted from tau) the same for the external torque (the arm's weight off the axis), so
+unknown loads leave no steady error. W_d is the filtered rate of change of R_d.
+Pure: the caller passes the controller state in and gets the next one back.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_host.rotation import Vec, matrix_from_quaternion, vee, yaw_matrix
+from sim_host.rotation import Vec, cross, matrix_from_quaternion, norm, vee
 
 GRAVITY_MPS2 = 9.81
+_E3 = np.array([0.0, 0.0, 1.0])
+_MIN_UPRIGHT = 0.5  # cos of 60 deg: never more than double the thrust to hold altitude while tilted
 
 
 @dataclass(frozen=True, slots=True)
 class BaseState:
-    """Vehicle base state: world ENU position/velocity, [x,y,z,w] body→world, body FLU rates."""
+    """Vehicle base: world ENU position/velocity, [x,y,z,w] body→world, body FLU rates."""
 
     position_enu_m: Vec
     velocity_enu_mps: Vec
@@ -32,48 +44,158 @@ class Target:
     position_enu_m: Vec
     velocity_enu_mps: Vec
     yaw_rad: float
+    acceleration_enu_mps2: Vec = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass(frozen=True, slots=True)
 class Gains:
-    """Per unit mass (position) and per unit inertia (attitude), so they carry over between models."""
+    """Position gains per unit mass, attitude gains per unit inertia (so they carry across models)."""
 
-    position_per_s2: Vec = field(default_factory=lambda: np.array([4.0, 4.0, 6.0]))
-    velocity_per_s: Vec = field(default_factory=lambda: np.array([4.0, 4.0, 5.0]))
-    attitude_per_s2: float = 150.0
-    rate_per_s: float = 25.0
-    max_force_n: float = 115.0  # six rotors at 1500 rad/s: 6 * 8.54858e-06 * 1500**2 N
+    position_per_s2: Vec = field(default_factory=lambda: np.array([14.0, 14.0, 25.0]))
+    velocity_per_s: Vec = field(default_factory=lambda: np.array([6.5, 6.5, 10.0]))
+    attitude_per_s2: Vec = field(default_factory=lambda: np.array([544.0, 544.0, 200.0]))
+    rate_per_s: Vec = field(default_factory=lambda: np.array([46.64, 46.64, 30.0]))
+    disturbance_bandwidth_rad_s: float = 3.0
+    max_disturbance_n: float = 15.0
+    torque_disturbance_bandwidth_rad_s: float = 5.0
+    max_torque_disturbance_nm: float = 1.0
+    desired_rate_filter_s: float = 0.02
+    max_desired_rate_rad_s: float = 3.0
+    max_tilt_rad: float = 0.7
 
 
 @dataclass(frozen=True, slots=True)
-class Wrench:
+class ControllerState:
+    """What the controller remembers between ticks."""
+
+    disturbance_enu_n: Vec = field(default_factory=lambda: np.zeros(3))
+    momentum_integral_enu_ns: Vec | None = None  # observer's integral of the applied forces
+    torque_disturbance_flu_nm: Vec = field(default_factory=lambda: np.zeros(3))
+    angular_momentum_integral_flu_nms: Vec | None = None
+    desired_rotation: Vec | None = None
+    desired_rate_flu_rps: Vec = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass(frozen=True, slots=True)
+class Applied:
+    """What the rotors actually produced last tick: total force (world) and torque (body)."""
+
     force_enu_n: Vec
-    torque_enu_nm: Vec
+    torque_flu_nm: Vec
 
 
-def control_wrench(
-    state: BaseState, target: Target, mass_kg: float, inertia_kgm2: Vec, gains: Gains
-) -> Wrench:
-    """World-frame force and torque that drive the base to `target` and keep it level."""
-    position_error_m = target.position_enu_m - state.position_enu_m
-    velocity_error_mps = target.velocity_enu_mps - state.velocity_enu_mps
-    acceleration_mps2 = (
-        gains.position_per_s2 * position_error_m
-        + gains.velocity_per_s * velocity_error_mps
-        + np.array([0.0, 0.0, GRAVITY_MPS2])
-    )
-    force_n = mass_kg * acceleration_mps2
-    force_n[2] = max(force_n[2], 0.0)  # rotors push, they do not pull
-    magnitude_n = float(np.linalg.norm(force_n))
-    if magnitude_n > gains.max_force_n:
-        force_n *= gains.max_force_n / magnitude_n
+@dataclass(frozen=True, slots=True)
+class Command:
+    thrust_n: float
+    torque_flu_nm: Vec
+    desired_rotation: Vec
 
-    rotation = matrix_from_quaternion(state.orientation_xyzw)
-    rotation_desired = yaw_matrix(target.yaw_rad)
-    attitude_error = 0.5 * vee(rotation_desired.T @ rotation - rotation.T @ rotation_desired)
+
+def limit_tilt(force_enu_n: Vec, max_tilt_rad: float) -> Vec:
+    """Shrink the horizontal part of a desired force so it tilts at most max_tilt_rad; the
+    vertical part (altitude) is kept whole."""
+    vertical = max(float(force_enu_n[2]), 1e-6)
+    horizontal = norm(force_enu_n[:2])
+    allowed = vertical * math.tan(max_tilt_rad)
+    if horizontal <= allowed:
+        return force_enu_n
+    scale = allowed / horizontal
+    return np.array([force_enu_n[0] * scale, force_enu_n[1] * scale, vertical])
+
+
+def desired_rotation(force_enu_n: Vec, yaw_rad: float) -> Vec:
+    """R_d whose body z points along the desired force, with heading yaw_rad."""
+    b3 = force_enu_n / norm(force_enu_n)
+    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    b2 = cross(b3, heading)
+    b2 /= norm(b2)
+    return np.array([cross(b2, b3), b2, b3]).T
+
+
+def _momentum_observer(
+    momentum: Vec,
+    integral: Vec | None,
+    known_rate: Vec,
+    previous_estimate: Vec,
+    bandwidth: float,
+    limit: float,
+    dt_s: float,
+) -> tuple[Vec, Vec]:
+    """Generalised-momentum observer: d_hat = L (p - integral(known + d_hat) dt), starting at 0."""
+    if integral is None:
+        integral = momentum.copy()
+    integral = integral + (known_rate + previous_estimate) * dt_s
+    estimate = np.minimum(np.maximum(bandwidth * (momentum - integral), -limit), limit)
+    return estimate, integral
+
+
+def control(
+    state: BaseState,
+    target: Target,
+    previous: ControllerState,
+    applied: Applied,
+    mass_kg: float,
+    inertia_kgm2: Vec,
+    gains: Gains,
+    dt_s: float,
+) -> tuple[Command, ControllerState]:
+    """One tick of the controller; `applied` is what the rotors produced on the previous tick."""
     omega = state.angular_velocity_flu_rps
-    inertia = np.diag(inertia_kgm2)
-    torque_body_nm = inertia @ (
-        -gains.attitude_per_s2 * attitude_error - gains.rate_per_s * omega
-    ) + np.cross(omega, inertia @ omega)
-    return Wrench(force_n, rotation @ torque_body_nm)
+    inertia = inertia_kgm2  # diagonal
+    disturbance, integral = _momentum_observer(
+        mass_kg * state.velocity_enu_mps,
+        previous.momentum_integral_enu_ns,
+        applied.force_enu_n - mass_kg * GRAVITY_MPS2 * _E3,
+        previous.disturbance_enu_n,
+        gains.disturbance_bandwidth_rad_s,
+        gains.max_disturbance_n,
+        dt_s,
+    )
+    torque_disturbance, angular_integral = _momentum_observer(
+        inertia * omega,
+        previous.angular_momentum_integral_flu_nms,
+        applied.torque_flu_nm - cross(omega, inertia * omega),
+        previous.torque_disturbance_flu_nm,
+        gains.torque_disturbance_bandwidth_rad_s,
+        gains.max_torque_disturbance_nm,
+        dt_s,
+    )
+    position_error = state.position_enu_m - target.position_enu_m
+    velocity_error = state.velocity_enu_mps - target.velocity_enu_mps
+    force = limit_tilt(
+        mass_kg
+        * (
+            GRAVITY_MPS2 * _E3
+            - gains.position_per_s2 * position_error
+            - gains.velocity_per_s * velocity_error
+            + target.acceleration_enu_mps2
+        )
+        - disturbance,
+        gains.max_tilt_rad,
+    )
+    rotation = matrix_from_quaternion(state.orientation_xyzw)
+    rotation_d = desired_rotation(force, target.yaw_rad)
+    # Altitude first: the thrust whose vertical part is the desired one at the *actual* tilt.
+    thrust_n = max(float(force[2]) / max(float(rotation[2, 2]), _MIN_UPRIGHT), 0.0)
+
+    rate_d = previous.desired_rate_flu_rps
+    if previous.desired_rotation is not None:
+        step = previous.desired_rotation.T @ rotation_d
+        limit = gains.max_desired_rate_rad_s
+        raw = np.minimum(np.maximum(vee(0.5 * (step - step.T)) / dt_s, -limit), limit)
+        blend = dt_s / (gains.desired_rate_filter_s + dt_s)
+        rate_d = rate_d + blend * (raw - rate_d)
+
+    relative = rotation.T @ rotation_d
+    attitude_error = 0.5 * vee(rotation_d.T @ rotation - rotation.T @ rotation_d)
+    rate_error = omega - relative @ rate_d
+    torque = (
+        inertia * (-gains.attitude_per_s2 * attitude_error - gains.rate_per_s * rate_error)
+        + cross(omega, inertia * omega)
+        - inertia * cross(omega, relative @ rate_d)
+        - torque_disturbance
+    )
+    next_state = ControllerState(
+        disturbance, integral, torque_disturbance, angular_integral, rotation_d, rate_d
+    )
+    return Command(thrust_n, torque, rotation_d), next_state

@@ -1,4 +1,5 @@
-"""sim-host: steps the physics at a fixed rate, obeys commands, publishes the vehicle's state."""
+"""sim-host: runs the simulated vehicle in real time (or as fast as it can), obeys commands,
+publishes its state, and answers queries for its model and world."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import logging
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,12 +18,17 @@ from schemas import (
     ArmJoints,
     CommandRef,
     ModeCommand,
+    ObjectPose,
+    RobotModel,
     Setpoint,
     VehiclePose,
     VehicleStatus,
+    WorldDescription,
+    WorldObjects,
 )
-from schemas.bus import Bus, Inbox, Received
+from schemas.bus import Bus, Received
 from schemas.cli import (
+    StartupError,
     StopSignal,
     add_common_arguments,
     keyspace,
@@ -31,22 +37,28 @@ from schemas.cli import (
     run_host,
     setup_logging,
 )
-from sim_host import modes
-from sim_host.control import Gains, Target, control_wrench
-from sim_host.physics import PhysicsWorld, default_urdf
-from sim_host.rotation import yaw_of
+from sim_host.control import Target
+from sim_host.core import CoreConfig, SimCore
+from sim_host.gate import CommandGate
+from sim_host.physics import default_urdf
+from sim_host.safety import SafetyConfig
+from sim_host.world import WorldError, default_world_path, load_world
+from sim_host.world_wire import world_message
 
 ROLE = "sim-host"
+JITTER_WINDOW = 1 << 16
 log = logging.getLogger("sim_host")
 
 
 @dataclass(frozen=True, slots=True)
 class SimConfig:
-    physics_rate_hz: float
-    state_rate_hz: float
-    status_rate_hz: float
-    start_position_enu_m: tuple[float, float, float]
-    urdf_path: Path
+    core: CoreConfig = field(default_factory=CoreConfig)
+    state_rate_hz: float = 200.0
+    status_rate_hz: float = 10.0
+    objects_rate_hz: float = 50.0
+    fast: bool = False
+    duration_s: float | None = None
+    max_command_age_s: float = 0.5
 
 
 def command_ref(message: Received[Setpoint] | Received[ArmCommand]) -> CommandRef:
@@ -55,185 +67,207 @@ def command_ref(message: Received[Setpoint] | Received[ArmCommand]) -> CommandRe
 
 
 class SimHost:
-    """The daemon's state between ticks: physics, flight mode, the newest commands, counters."""
+    """The daemon between ticks: the simulated vehicle, the newest commands, counters."""
 
     def __init__(self, bus: Bus, config: SimConfig) -> None:
         self.bus = bus
         self.config = config
-        self.world = PhysicsWorld(
-            config.urdf_path, config.physics_rate_hz, np.array(config.start_position_enu_m)
-        )
-        start = self.world.base_state()
-        self.ground_height_m = float(start.position_enu_m[2])
-        self.flight = modes.initial_state(start.position_enu_m, yaw_of(start.orientation_xyzw))
-        self.arm_targets_rad = np.zeros(3)
-        self.gripper_closed = False
+        self.core = SimCore(config.core)
+        self.gate = CommandGate(config.max_command_age_s)
         self.setpoint_ref: CommandRef | None = None
         self.arm_ref: CommandRef | None = None
         self.last_setpoint_seq = -1
         self.refused: dict[str, int] = {}
-        self.last_rejection = ""
+        self.last_refusal = ""
         self.loop_overruns = 0
-        self.setpoints = bus.inbox(Setpoint)
-        self.arm_commands = bus.inbox(ArmCommand)
+        self.lateness_s = np.zeros(JITTER_WINDOW)
+        self.ticks = 0
+        self.setpoints = bus.inbox(Setpoint, capacity=4096)
+        self.arm_commands = bus.inbox(ArmCommand, capacity=4096)
         self.mode_commands = bus.inbox(ModeCommand, capacity=256)
         self.presence = bus.presence()
         self.pose_out = bus.publisher(VehiclePose)
         self.joints_out = bus.publisher(ArmJoints)
         self.status_out = bus.publisher(VehicleStatus)
+        self.objects_out = bus.publisher(WorldObjects)
+        urdf = config.core.urdf_path.read_text(encoding="utf-8")
+        bus.serve(RobotModel, RobotModel("aerial_manipulator", urdf))
+        bus.serve(WorldDescription, world_message(self.core.world_description))
 
     def _refuse(self, key: str, reason: str) -> None:
         self.refused[key] = self.refused.get(key, 0) + 1
-        self.last_rejection = reason
-        log.warning("refused %s: %s", key, reason)
+        self.last_refusal = reason
+        count = self.refused[key]
+        if count <= 10 or count % 100 == 0:
+            log.warning("refused %s (#%d): %s", key, count, reason)
+
+    def _gate(
+        self, key: str, message: Received[Setpoint] | Received[ArmCommand] | Received[ModeCommand]
+    ) -> bool:
+        reason = self.gate.check(key, message.header, message.received_ns)
+        if reason is not None:
+            self._refuse(key, reason)
+        return reason is None
 
     def take_commands(self) -> None:
-        state = self.world.base_state()
+        """Drain every inbox; mode requests in order, then the newest setpoint and arm command."""
+        core = self.core
         for request in self.mode_commands.drain():
-            before = self.flight.mode
-            self.flight, reason = modes.on_request(
-                self.flight,
-                request.body.request,
-                state.position_enu_m,
-                yaw_of(state.orientation_xyzw),
-            )
-            if reason is not None:
-                self._refuse(ModeCommand.KEY, reason)
-            elif self.flight.mode != before:
-                log.info("mode %s → %s (%s)", before, self.flight.mode, request.body.request)
+            if self._gate(ModeCommand.KEY, request):
+                before = core.flight.mode
+                reason = core.request_mode(request.body.request)
+                if reason is not None:
+                    self._refuse(ModeCommand.KEY, reason)
+                else:
+                    log.info("%s: %s → %s", request.body.request, before, core.flight.mode)
         setpoint = self.setpoints.newest()
-        if setpoint is not None:
+        if setpoint is not None and self._gate(Setpoint.KEY, setpoint):
             body = setpoint.body
             target = Target(np.array(body.position_enu_m), np.array(body.velocity_enu_mps), body.yaw_rad)
-            self.flight, reason = modes.on_setpoint(self.flight, target)
+            reason = core.setpoint(target)
             if reason is not None:
                 self._refuse(Setpoint.KEY, reason)
             else:
                 self.setpoint_ref = command_ref(setpoint)
                 self.last_setpoint_seq = setpoint.header.seq
         arm = self.arm_commands.newest()
-        if arm is not None:
-            self.arm_targets_rad = np.array(arm.body.joint_positions_rad)
-            self.gripper_closed = arm.body.gripper_closed
-            self.arm_ref = command_ref(arm)
-
-    def step_physics(self) -> None:
-        state = self.world.base_state()
-        self.flight = modes.on_tick(
-            self.flight,
-            state.position_enu_m,
-            self.ground_height_m,
-            self.world.sim_time_s,
-            self.world.dt_s,
-        )
-        if self.flight.motors_on:
-            self.world.apply_wrench(
-                control_wrench(
-                    state,
-                    self.flight.target,
-                    self.world.mass_kg,
-                    self.world.base_inertia_kgm2,
-                    Gains(),
-                )
-            )
-        self.world.command_arm(self.arm_targets_rad, self.gripper_closed)
-        self.world.step()
+        if arm is not None and self._gate(ArmCommand.KEY, arm):
+            reason = core.arm_command(np.array(arm.body.joint_positions_rad), arm.body.gripper_closed)
+            if reason is not None:
+                self._refuse(ArmCommand.KEY, reason)
+            else:
+                self.arm_ref = command_ref(arm)
 
     def publish_state(self) -> None:
-        state = self.world.base_state()
-        sim_time_s = self.world.sim_time_s
+        core = self.core
+        state = core.base_state()
+        sim_time_s = core.sim_time_s
         self.pose_out.publish(
             VehiclePose(
-                tuple(state.position_enu_m),
-                tuple(state.orientation_xyzw),
-                tuple(state.velocity_enu_mps),
-                tuple(state.angular_velocity_flu_rps),
+                tuple(state.position_enu_m.tolist()),
+                tuple(state.orientation_xyzw.tolist()),
+                tuple(state.velocity_enu_mps.tolist()),
+                tuple(state.angular_velocity_flu_rps.tolist()),
                 sim_time_s,
                 self.setpoint_ref,
             )
         )
-        joints = self.world.joints()
+        joints = core.joints()
         self.joints_out.publish(
             ArmJoints(
-                tuple(joints.arm_positions_rad),
-                tuple(joints.arm_velocities_rps),
+                tuple(joints.arm_positions_rad.tolist()),
+                tuple(joints.arm_velocities_rps.tolist()),
                 joints.gripper_opening_m,
-                self.gripper_closed,
+                core.gripper_closed,
                 sim_time_s,
                 self.arm_ref,
             )
         )
 
-    def inboxes(self) -> tuple[Inbox[Setpoint], Inbox[ArmCommand], Inbox[ModeCommand]]:
-        return self.setpoints, self.arm_commands, self.mode_commands
+    def publish_objects(self) -> None:
+        poses = tuple(
+            ObjectPose(
+                o.name, tuple(o.position_enu_m.tolist()), tuple(o.orientation_xyzw.tolist()), o.grasped
+            )
+            for o in self.core.objects()
+        )
+        self.objects_out.publish(WorldObjects(poses, self.core.sim_time_s))
 
     def publish_status(self) -> None:
-        accepted = {inbox.key: inbox.stats.accepted for inbox in self.inboxes()}
-        rejected = {
-            inbox.key: inbox.stats.rejected + self.refused.get(inbox.key, 0) for inbox in self.inboxes()
-        }
-        newest_invalid = next(
-            (inbox.stats.last_rejection for inbox in self.inboxes() if inbox.stats.last_rejection),
-            "",
-        )
+        inboxes = (self.setpoints, self.arm_commands, self.mode_commands)
+        accepted = {inbox.key: inbox.stats.accepted for inbox in inboxes}
+        rejected = {inbox.key: inbox.stats.rejected + self.refused.get(inbox.key, 0) for inbox in inboxes}
+        invalid = next((inbox.stats.last_rejection for inbox in inboxes if inbox.stats.last_rejection), "")
+        core = self.core
+        flight = core.flight
         self.status_out.publish(
             VehicleStatus(
-                self.flight.mode,
-                self.flight.armed,
+                flight.mode,
+                flight.armed,
+                flight.offboard,
+                flight.failsafe,
+                flight.blocked[:200],
+                core.physics.grasped or "",
+                tuple(np.minimum(core.rotor_speeds_rad_s, 2000.0).tolist()),
                 self.last_setpoint_seq,
                 accepted,
                 rejected,
-                (self.last_rejection or newest_invalid)[:500],
+                (self.last_refusal or invalid)[:500],
                 self.loop_overruns,
-                self.config.physics_rate_hz,
-                self.world.sim_time_s,
+                core.config.physics_rate_hz,
+                core.sim_time_s,
             )
         )
 
-    def log_presence(self) -> None:
+    def log_changes(self, previous_mode: str, previous_failsafe: str) -> None:
+        flight = self.core.flight
+        if flight.failsafe != previous_failsafe:
+            log.warning("failsafe: %s → %s (%s)", previous_failsafe, flight.failsafe, flight.mode)
+        elif flight.mode != previous_mode:
+            log.info("mode: %s → %s", previous_mode, flight.mode)
         for event in self.presence.drain():
             log.info("%s %s %s", event.role, event.host_id, "online" if event.online else "offline")
 
     def run(self, stop: StopSignal) -> None:
-        """Tick at the physics rate against the wall clock; publish state and status at their rates."""
+        """Tick at the physics rate (or as fast as possible with --fast), publishing at their rates."""
         config = self.config
-        tick_s = 1.0 / config.physics_rate_hz
-        ticks_per_state = max(1, round(config.physics_rate_hz / config.state_rate_hz))
-        ticks_per_status = max(1, round(config.physics_rate_hz / config.status_rate_hz))
+        core = self.core
+        tick_s = core.dt_s
+        rate_hz = core.config.physics_rate_hz
+        every_state = max(1, round(rate_hz / config.state_rate_hz))
+        every_status = max(1, round(rate_hz / config.status_rate_hz))
+        every_objects = max(1, round(rate_hz / config.objects_rate_hz))
+        last_tick = None if config.duration_s is None else round(config.duration_s * rate_hz)
         self.bus.announce()
         log.info(
-            "running: physics %.0f Hz, state %.0f Hz, mass %.3f kg",
-            config.physics_rate_hz,
+            "running %s: physics %.0f Hz, state %.0f Hz, mass %.3f kg, world '%s'",
+            "as fast as possible" if config.fast else "in real time",
+            rate_hz,
             config.state_rate_hz,
-            self.world.mass_kg,
+            core.physics.mass_kg,
+            core.world_description.name,
         )
-        next_tick = time.monotonic()
-        tick = 0
-        while not stop.is_set():
+        scheduled = time.monotonic()
+        while not stop.is_set() and (last_tick is None or self.ticks < last_tick):
+            if not config.fast:
+                scheduled = self._wait_for_tick(scheduled, tick_s)
+            mode, failsafe = core.flight.mode, core.flight.failsafe
             self.take_commands()
-            self.step_physics()
-            tick += 1
-            if tick % ticks_per_state == 0:
+            core.step()
+            self.ticks += 1
+            if self.ticks % every_state == 0:
                 self.publish_state()
-            if tick % ticks_per_status == 0:
+            if self.ticks % every_objects == 0:
+                self.publish_objects()
+            if self.ticks % every_status == 0:
                 self.publish_status()
-                self.log_presence()
-            next_tick += tick_s
-            lag_s = time.monotonic() - next_tick
-            if lag_s > tick_s:
-                self.loop_overruns += 1
-                if lag_s > 0.1:  # far behind (machine stalled): resynchronise, do not sprint
-                    next_tick = time.monotonic()
-            else:
-                time.sleep(max(0.0, -lag_s))
-        self.world.close()
+            if core.flight.mode != mode or core.flight.failsafe != failsafe or self.ticks % every_status == 0:
+                self.log_changes(mode, failsafe)
+
+    def _wait_for_tick(self, scheduled: float, tick_s: float) -> float:
+        """Sleep until the scheduled tick; record how late it starts; return the next schedule.
+
+        A tick more than one period late is an overrun; far behind (the machine stalled), the
+        schedule restarts from now instead of sprinting to catch up."""
+        delay_s = scheduled - time.monotonic()
+        if delay_s > 0:
+            time.sleep(delay_s)
+        now = time.monotonic()
+        late_s = now - scheduled
+        self.lateness_s[self.ticks % JITTER_WINDOW] = late_s
+        if late_s > tick_s:
+            self.loop_overruns += 1
+            if late_s > 0.1:
+                return now + tick_s
+        return scheduled + tick_s
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sim-host",
-        description="Simulated aerial manipulator: PyBullet physics, flight modes and control. "
-        "Subscribes cmd/setpoint, cmd/arm, cmd/mode; publishes vehicle/pose, arm/joints, vehicle/status.",
+        description="Simulated aerial manipulator: PyBullet physics, rotor model, SE(3) control, arm, "
+        "grasping and failsafe. Subscribes cmd/setpoint, cmd/arm, cmd/mode; publishes vehicle/pose, "
+        "arm/joints, vehicle/status, world/objects; answers queries on vehicle/model and world/description.",
     )
     parser.add_argument(
         "--physics-rate-hz",
@@ -254,45 +288,143 @@ def build_parser() -> argparse.ArgumentParser:
         help="vehicle/status publish rate, Hz (default: %(default)s)",
     )
     parser.add_argument(
+        "--objects-rate-hz",
+        type=float,
+        default=50.0,
+        help="world/objects publish rate, Hz (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--fast",
+        action="store_true",
+        help="step as fast as possible instead of in real time (tests, benchmarks)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="exit after S simulated seconds (default: run until stopped)",
+    )
+    parser.add_argument(
         "--start-position",
         type=float,
         nargs=3,
-        default=[0.0, 0.0, 0.3],
+        default=[0.0, 0.0, 0.25],
         metavar=("X_M", "Y_M", "Z_M"),
-        help="initial base position, world ENU, m (default: 0 0 0.3, drops onto its legs)",
+        help="initial base position, world ENU, m; it settles onto its legs (default: 0 0 0.25)",
+    )
+    parser.add_argument(
+        "--world",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="world file (TOML; default: the shipped pick-and-place yard)",
     )
     parser.add_argument(
         "--urdf",
         type=Path,
         default=None,
+        metavar="FILE",
         help="robot model (default: the shipped aerial_manipulator.urdf)",
+    )
+    parser.add_argument(
+        "--max-command-age-s",
+        type=float,
+        default=0.5,
+        help="refuse commands stamped longer ago than this, s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--setpoint-timeout-s",
+        type=float,
+        default=1.0,
+        help="no setpoint for this long → hold (PX4 COM_OF_LOSS_T), s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--hold-before-land-s",
+        type=float,
+        default=5.0,
+        help="hold this long before landing (PX4 COM_FAIL_ACT_T), s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--disarm-after-touchdown-s",
+        type=float,
+        default=2.0,
+        help="disarm this long after touchdown (PX4 COM_DISARM_LAND), s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--geofence",
+        type=float,
+        nargs=6,
+        default=[-50.0, -50.0, 0.0, 50.0, 50.0, 30.0],
+        metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+        help="box setpoints must stay in, world ENU, m (default: -50 -50 0 50 50 30)",
     )
     add_common_arguments(parser, ROLE)
     return parser
 
 
-def main(options_args: argparse.Namespace) -> int:
-    options = options_from(options_args)
+def config_from(args: argparse.Namespace) -> SimConfig:
+    for name in (
+        "physics_rate_hz",
+        "state_rate_hz",
+        "status_rate_hz",
+        "objects_rate_hz",
+        "max_command_age_s",
+        "setpoint_timeout_s",
+    ):
+        if getattr(args, name) <= 0:
+            raise StartupError(f"--{name.replace('_', '-')} must be positive")
+    low, high = args.geofence[:3], args.geofence[3:]
+    if any(lo >= hi for lo, hi in zip(low, high, strict=True)):
+        raise StartupError("--geofence: each minimum must be below its maximum")
+    world_path = args.world or default_world_path()
+    try:
+        load_world(world_path)
+    except WorldError as error:
+        raise StartupError(str(error)) from None
+    urdf_path = args.urdf or default_urdf()
+    if not urdf_path.is_file():
+        raise StartupError(f"--urdf: {urdf_path} does not exist")
+    safety = SafetyConfig(
+        setpoint_timeout_s=args.setpoint_timeout_s,
+        hold_before_land_s=args.hold_before_land_s,
+        disarm_after_touchdown_s=args.disarm_after_touchdown_s,
+        geofence_min_enu_m=tuple(low),
+        geofence_max_enu_m=tuple(high),
+    )
+    core = CoreConfig(
+        physics_rate_hz=args.physics_rate_hz,
+        start_position_enu_m=tuple(args.start_position),
+        urdf_path=urdf_path,
+        world_path=world_path,
+        safety=safety,
+    )
+    return SimConfig(
+        core,
+        args.state_rate_hz,
+        args.status_rate_hz,
+        args.objects_rate_hz,
+        args.fast,
+        args.duration,
+        args.max_command_age_s,
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    options = options_from(args)
     setup_logging(options.log_level)
     sys.setswitchinterval(0.0005)  # Zenoh callbacks wait less behind the physics thread
-    for name in ("physics_rate_hz", "state_rate_hz", "status_rate_hz"):
-        if getattr(options_args, name) <= 0:
-            log.error("--%s must be positive", name.replace("_", "-"))
-            return 2
-    config = SimConfig(
-        options_args.physics_rate_hz,
-        options_args.state_rate_hz,
-        options_args.status_rate_hz,
-        tuple(options_args.start_position),
-        options_args.urdf or default_urdf(),
-    )
+    config = config_from(args)
     stop = StopSignal()
     with open_session(options) as session:
         bus = Bus(session, keyspace(options), ROLE, options.host_id)
         host = SimHost(bus, config)
-        host.run(stop)
-        bus.close()
-    log.info("stopped")
+        try:
+            host.run(stop)
+        finally:
+            bus.close()
+            host.core.close()
+    log.info("stopped after %.1f s simulated, %d overruns", host.core.sim_time_s, host.loop_overruns)
     return 0
 
 

@@ -1,4 +1,7 @@
-"""The PyBullet world: the robot from its URDF on a ground plane, stepped at a fixed rate."""
+"""The PyBullet world: the robot from its URDF, the scenery from the world file, stepped at a fixed rate.
+
+Everything here is I/O with the physics engine; the control laws live in pure modules.
+"""
 
 from __future__ import annotations
 
@@ -9,19 +12,18 @@ from pathlib import Path
 import numpy as np
 import pybullet
 
-from sim_host.control import BaseState, Wrench
-from sim_host.rotation import Vec, matrix_from_quaternion
+from sim_host.control import BaseState
+from sim_host.rotation import Vec, cross, matrix_from_quaternion
+from sim_host.world import Body, World
 
 ARM_JOINTS = ("arm_yaw", "arm_pitch", "wrist")
 FINGER_JOINTS = ("finger_left", "finger_right")
+FINGER_LINKS = ("finger_left_link", "finger_right_link")
+GRIPPER_LINK = "gripper_base_link"
 FINGER_OPEN_M = 0.035
 FINGER_PAD_OFFSET_M = 0.01  # opening between the pads when both finger joints are at 0
-ARM_POSITION_GAIN = 0.3  # PyBullet's PD motor gains, dimensionless (per-step position/velocity)
-ARM_VELOCITY_GAIN = 1.0
-ARM_MAX_TORQUE_NM = 2.0
 FINGER_MAX_FORCE_N = 10.0
-GROUND_COLLISION_GROUP = 0b10
-_GRAVITY_MPS2 = 9.81
+GRAVITY_MPS2 = 9.81
 
 
 def default_urdf() -> Path:
@@ -35,39 +37,67 @@ class JointReadings:
     gripper_opening_m: float
 
 
+@dataclass(frozen=True, slots=True)
+class ObjectState:
+    name: str
+    position_enu_m: Vec
+    orientation_xyzw: Vec
+    grasped: bool
+
+
+def _rgba(body: Body) -> list[float]:
+    return [c / 255 for c in body.color_rgb] + [1.0]
+
+
 class PhysicsWorld:
     """Owns one PyBullet client in DIRECT mode (no display)."""
 
-    def __init__(self, urdf_path: Path, physics_rate_hz: float, start_position_enu_m: Vec) -> None:
+    def __init__(
+        self, urdf_path: Path, world: World, physics_rate_hz: float, start_position_enu_m: Vec
+    ) -> None:
         self.dt_s = 1.0 / physics_rate_hz
         self.sim_time_s = 0.0
-        self._client = pybullet.connect(pybullet.DIRECT)
-        pybullet.setGravity(0.0, 0.0, -_GRAVITY_MPS2, physicsClientId=self._client)
-        pybullet.setTimeStep(self.dt_s, physicsClientId=self._client)
-        plane = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=self._client)
-        self._ground = pybullet.createMultiBody(0.0, plane, physicsClientId=self._client)
+        self._client = client = pybullet.connect(pybullet.DIRECT)
+        pybullet.setGravity(0.0, 0.0, -GRAVITY_MPS2, physicsClientId=client)
+        pybullet.setTimeStep(self.dt_s, physicsClientId=client)
+        plane = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=client)
+        self._ground = pybullet.createMultiBody(0.0, plane, physicsClientId=client)
         self.robot = pybullet.loadURDF(
             str(urdf_path),
             basePosition=start_position_enu_m.tolist(),
             flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
-            physicsClientId=self._client,
+            physicsClientId=client,
         )
-        self._joint_index = self._index_joints()
-        self._arm = [self._joint_index[name] for name in ARM_JOINTS]
-        self._fingers = [self._joint_index[name] for name in FINGER_JOINTS]
+        self._links = self._index_links()
+        self._arm = [self._links[name] for name in ARM_JOINTS]
+        self._fingers = [self._links[name] for name in FINGER_JOINTS]
+        self._finger_links = [self._links[name] for name in FINGER_LINKS]
+        self._gripper = self._links[GRIPPER_LINK]
         self.mass_kg = self._total_mass_kg()
-        self.base_inertia_kgm2 = np.array(
-            pybullet.getDynamicsInfo(self.robot, -1, physicsClientId=self._client)[2]
-        )
+        base = pybullet.getDynamicsInfo(self.robot, -1, physicsClientId=client)
+        self.base_inertia_kgm2 = np.array(base[2])
+        self._com_offset_m = np.array(base[3])  # base link origin → centre of mass, body frame
         self.arm_limits_rad = self._limits(self._arm)
         self._keep_arm_off_the_ground()
+        # Torque control of the arm needs PyBullet's default velocity motors switched off.
+        pybullet.setJointMotorControlArray(
+            self.robot, self._arm, pybullet.VELOCITY_CONTROL, forces=[0.0] * 3, physicsClientId=client
+        )
+        self.world = world
+        self._objects: dict[str, int] = {}
+        for body in world.bodies:
+            self._objects[body.name] = self._create_body(body)
+        self._graspable = {n: i for n, i in self._objects.items() if world.body(n).graspable}
+        self._grasp: tuple[str, int] | None = None
 
-    def _index_joints(self) -> dict[str, int]:
-        count = pybullet.getNumJoints(self.robot, physicsClientId=self._client)
-        return {
-            pybullet.getJointInfo(self.robot, index, physicsClientId=self._client)[1].decode(): index
-            for index in range(count)
-        }
+    def _index_links(self) -> dict[str, int]:
+        """Joint names and child-link names → the link index PyBullet uses for both."""
+        index: dict[str, int] = {}
+        for i in range(pybullet.getNumJoints(self.robot, physicsClientId=self._client)):
+            info = pybullet.getJointInfo(self.robot, i, physicsClientId=self._client)
+            index[info[1].decode()] = i
+            index[info[12].decode()] = i
+        return index
 
     def _total_mass_kg(self) -> float:
         links = range(-1, pybullet.getNumJoints(self.robot, physicsClientId=self._client))
@@ -84,21 +114,57 @@ class PhysicsWorld:
         return limits
 
     def _keep_arm_off_the_ground(self) -> None:
-        # The arm hangs below the landing feet; on the ground it would tip the vehicle over.
-        # Until takeoff poses are planned, arm links do not collide with the ground plane.
+        # The arm hangs below the landing feet: resting on the ground it would tip the vehicle over,
+        # so the arm and fingers pass through the ground plane (they still touch tables and objects).
         for index in (*self._arm, *self._fingers):
             pybullet.setCollisionFilterPair(
                 self.robot, self._ground, index, -1, 0, physicsClientId=self._client
             )
 
-    def base_state(self) -> BaseState:
-        position, orientation = pybullet.getBasePositionAndOrientation(
-            self.robot, physicsClientId=self._client
+    def _create_body(self, body: Body) -> int:
+        client = self._client
+        sx, sy, sz = body.size_m
+        if body.shape == "box":
+            half = [sx / 2, sy / 2, sz / 2]
+            collision = pybullet.createCollisionShape(
+                pybullet.GEOM_BOX, halfExtents=half, physicsClientId=client
+            )
+            visual = pybullet.createVisualShape(
+                pybullet.GEOM_BOX, halfExtents=half, rgbaColor=_rgba(body), physicsClientId=client
+            )
+        else:
+            collision = pybullet.createCollisionShape(
+                pybullet.GEOM_CYLINDER, radius=sx / 2, height=sz, physicsClientId=client
+            )
+            visual = pybullet.createVisualShape(
+                pybullet.GEOM_CYLINDER,
+                radius=sx / 2,
+                length=sz,
+                rgbaColor=_rgba(body),
+                physicsClientId=client,
+            )
+        orientation = pybullet.getQuaternionFromEuler([0.0, 0.0, body.yaw_rad])
+        handle: int = pybullet.createMultiBody(
+            body.mass_kg, collision, visual, list(body.position_enu_m), orientation, physicsClientId=client
         )
+        if body.movable:
+            pybullet.changeDynamics(handle, -1, lateralFriction=1.0, physicsClientId=client)
+        return handle
+
+    def base_state(self) -> BaseState:
+        """Pose and velocity of the base link origin (the URDF frame, not the centre of mass)."""
+        com, orientation = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         velocity, angular_world = pybullet.getBaseVelocity(self.robot, physicsClientId=self._client)
         q_xyzw = np.array(orientation)
         rotation = matrix_from_quaternion(q_xyzw)
-        return BaseState(np.array(position), np.array(velocity), q_xyzw, rotation.T @ np.array(angular_world))
+        lever = rotation @ self._com_offset_m
+        omega_world = np.array(angular_world)
+        return BaseState(
+            np.array(com) - lever,
+            np.array(velocity) - cross(omega_world, lever),
+            q_xyzw,
+            rotation.T @ omega_world,
+        )
 
     def joints(self) -> JointReadings:
         arm = pybullet.getJointStates(self.robot, self._arm, physicsClientId=self._client)
@@ -109,50 +175,97 @@ class PhysicsWorld:
             float(sum(s[0] for s in fingers)) + FINGER_PAD_OFFSET_M,
         )
 
-    def apply_wrench(self, wrench: Wrench) -> None:
-        """World-frame force at the base centre of mass and torque; cleared after each step."""
-        position, _ = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
-        pybullet.applyExternalForce(
-            self.robot,
-            -1,
-            wrench.force_enu_n.tolist(),
-            position,
-            pybullet.WORLD_FRAME,
-            physicsClientId=self._client,
-        )
+    def apply_rotors(
+        self, state: BaseState, rotor_positions_flu_m: Vec, thrusts_n: Vec, yaw_torque_nm: float
+    ) -> None:
+        """Each rotor's thrust along body z at its position, and their reaction torque; cleared each step."""
+        rotation = matrix_from_quaternion(state.orientation_xyzw)
+        axis = rotation[:, 2]
+        positions = state.position_enu_m + rotor_positions_flu_m @ rotation.T
+        for position, thrust in zip(positions, thrusts_n, strict=True):
+            pybullet.applyExternalForce(
+                self.robot,
+                -1,
+                (axis * thrust).tolist(),
+                position.tolist(),
+                pybullet.WORLD_FRAME,
+                physicsClientId=self._client,
+            )
         pybullet.applyExternalTorque(
             self.robot,
             -1,
-            wrench.torque_enu_nm.tolist(),
+            (axis * yaw_torque_nm).tolist(),
             pybullet.WORLD_FRAME,
             physicsClientId=self._client,
         )
 
-    def command_arm(self, joint_targets_rad: Vec, gripper_closed: bool) -> None:
-        """PD position control of each joint toward its (limit-clamped) target."""
-        targets = [
-            float(np.clip(q, low, high))
-            for q, (low, high) in zip(joint_targets_rad, self.arm_limits_rad, strict=True)
-        ]
+    def apply_arm_torques(self, torques_nm: Vec) -> None:
         pybullet.setJointMotorControlArray(
             self.robot,
             self._arm,
-            pybullet.POSITION_CONTROL,
-            targetPositions=targets,
-            positionGains=[ARM_POSITION_GAIN] * 3,
-            velocityGains=[ARM_VELOCITY_GAIN] * 3,
-            forces=[ARM_MAX_TORQUE_NM] * 3,
+            pybullet.TORQUE_CONTROL,
+            forces=torques_nm.tolist(),
             physicsClientId=self._client,
         )
-        finger = 0.0 if gripper_closed else FINGER_OPEN_M
+
+    def command_gripper(self, closed: bool) -> None:
+        target = 0.0 if closed else FINGER_OPEN_M
         pybullet.setJointMotorControlArray(
             self.robot,
             self._fingers,
             pybullet.POSITION_CONTROL,
-            targetPositions=[finger] * 2,
+            targetPositions=[target] * 2,
             forces=[FINGER_MAX_FORCE_N] * 2,
             physicsClientId=self._client,
         )
+        if not closed and self._grasp is not None:
+            pybullet.removeConstraint(self._grasp[1], physicsClientId=self._client)
+            self._grasp = None
+        if closed and self._grasp is None:
+            self._try_grasp()
+
+    def _touches(self, link: int, handle: int) -> bool:
+        return bool(pybullet.getContactPoints(self.robot, handle, link, -1, physicsClientId=self._client))
+
+    def _try_grasp(self) -> None:
+        """Attach an object only when both fingers are in contact with it (it is enclosed)."""
+        for name, handle in self._graspable.items():
+            if all(self._touches(link, handle) for link in self._finger_links):
+                client = self._client
+                gripper = pybullet.getLinkState(self.robot, self._gripper, physicsClientId=client)
+                obj_pos, obj_orn = pybullet.getBasePositionAndOrientation(handle, physicsClientId=client)
+                inverse_pos, inverse_orn = pybullet.invertTransform(gripper[0], gripper[1])  # COM frame
+                local_pos, local_orn = pybullet.multiplyTransforms(inverse_pos, inverse_orn, obj_pos, obj_orn)
+                constraint = pybullet.createConstraint(
+                    self.robot,
+                    self._gripper,
+                    handle,
+                    -1,
+                    pybullet.JOINT_FIXED,
+                    [0, 0, 0],
+                    local_pos,
+                    [0, 0, 0],
+                    local_orn,
+                    physicsClientId=client,
+                )
+                pybullet.changeConstraint(constraint, maxForce=50.0, physicsClientId=client)
+                self._grasp = (name, constraint)
+                return
+
+    @property
+    def grasped(self) -> str | None:
+        return self._grasp[0] if self._grasp is not None else None
+
+    def objects(self) -> list[ObjectState]:
+        states = []
+        for name, handle in self._objects.items():
+            if not self.world.body(name).movable:
+                continue
+            position, orientation = pybullet.getBasePositionAndOrientation(
+                handle, physicsClientId=self._client
+            )
+            states.append(ObjectState(name, np.array(position), np.array(orientation), name == self.grasped))
+        return states
 
     def step(self) -> None:
         pybullet.stepSimulation(physicsClientId=self._client)

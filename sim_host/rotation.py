@@ -34,3 +34,14 @@ def yaw_of(q_xyzw: Vec) -> float:
 def vee(skew: Vec) -> Vec:
     """The vector of a skew-symmetric matrix (inverse of the hat map)."""
     return np.array([skew[2, 1], skew[0, 2], skew[1, 0]])
+
+
+def cross(a: Vec, b: Vec) -> Vec:
+    """a x b for 3-vectors; numpy's general np.cross costs ~40 us a call, this ~1 us."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def norm(v: Vec) -> float:
+    return float(np.sqrt(v @ v))

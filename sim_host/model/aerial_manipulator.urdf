@@ -6,6 +6,7 @@
   <material name="body"><color rgba="0.15 0.15 0.18 1"/></material>
   <material name="arm"><color rgba="0.85 0.45 0.1 1"/></material>
   <material name="finger"><color rgba="0.2 0.5 0.9 1"/></material>
+  <material name="rotor"><color rgba="0.6 0.6 0.6 0.5"/></material>
 
   <link name="base_link">
     <inertial>
@@ -14,12 +15,53 @@
       <inertia ixx="0.011" ixy="0" ixz="0" iyy="0.015" iyz="0" izz="0.021"/>
     </inertial>
     <visual><geometry><box size="0.30 0.30 0.08"/></geometry><material name="body"/></visual>
-    <visual>
-      <origin xyz="0 0 0.0822"/>
-      <geometry><cylinder radius="0.243" length="0.01"/></geometry><material name="body"/>
-    </visual>
     <collision><geometry><box size="0.30 0.30 0.08"/></geometry></collision>
   </link>
+
+  <!-- Rotors: thrust along body z at these positions; spin (seen from above) in the link name's comment.
+       Visual only (the base mass includes them); sim_host/vehicle.py holds the same numbers. -->
+  <link name="rotor_0"><!-- spins cw -->
+    <inertial><mass value="0.0001"/><inertia ixx="1e-8" ixy="0" ixz="0" iyy="1e-8" iyz="0" izz="1e-8"/></inertial>
+    <visual><geometry><cylinder radius="0.128" length="0.005"/></geometry><material name="rotor"/></visual>
+  </link>
+  <joint name="rotor_0_mount" type="fixed">
+    <parent link="base_link"/><child link="rotor_0"/><origin xyz="-0.2094 0.1228 0.0822"/>
+  </joint>
+  <link name="rotor_1"><!-- spins ccw -->
+    <inertial><mass value="0.0001"/><inertia ixx="1e-8" ixy="0" ixz="0" iyy="1e-8" iyz="0" izz="1e-8"/></inertial>
+    <visual><geometry><cylinder radius="0.128" length="0.005"/></geometry><material name="rotor"/></visual>
+  </link>
+  <joint name="rotor_1_mount" type="fixed">
+    <parent link="base_link"/><child link="rotor_1"/><origin xyz="0.2114 -0.1198 0.0822"/>
+  </joint>
+  <link name="rotor_2"><!-- spins ccw -->
+    <inertial><mass value="0.0001"/><inertia ixx="1e-8" ixy="0" ixz="0" iyy="1e-8" iyz="0" izz="1e-8"/></inertial>
+    <visual><geometry><cylinder radius="0.128" length="0.005"/></geometry><material name="rotor"/></visual>
+  </link>
+  <joint name="rotor_2_mount" type="fixed">
+    <parent link="base_link"/><child link="rotor_2"/><origin xyz="-0.2094 -0.1228 0.0822"/>
+  </joint>
+  <link name="rotor_3"><!-- spins cw -->
+    <inertial><mass value="0.0001"/><inertia ixx="1e-8" ixy="0" ixz="0" iyy="1e-8" iyz="0" izz="1e-8"/></inertial>
+    <visual><geometry><cylinder radius="0.128" length="0.005"/></geometry><material name="rotor"/></visual>
+  </link>
+  <joint name="rotor_3_mount" type="fixed">
+    <parent link="base_link"/><child link="rotor_3"/><origin xyz="0.2114 0.1198 0.0822"/>
+  </joint>
+  <link name="rotor_4"><!-- spins ccw -->
+    <inertial><mass value="0.0001"/><inertia ixx="1e-8" ixy="0" ixz="0" iyy="1e-8" iyz="0" izz="1e-8"/></inertial>
+    <visual><geometry><cylinder radius="0.128" length="0.005"/></geometry><material name="rotor"/></visual>
+  </link>
+  <joint name="rotor_4_mount" type="fixed">
+    <parent link="base_link"/><child link="rotor_4"/><origin xyz="-0.0019 0.2427 0.0822"/>
+  </joint>
+  <link name="rotor_5"><!-- spins cw -->
+    <inertial><mass value="0.0001"/><inertia ixx="1e-8" ixy="0" ixz="0" iyy="1e-8" iyz="0" izz="1e-8"/></inertial>
+    <visual><geometry><cylinder radius="0.128" length="0.005"/></geometry><material name="rotor"/></visual>
+  </link>
+  <joint name="rotor_5_mount" type="fixed">
+    <parent link="base_link"/><child link="rotor_5"/><origin xyz="-0.0019 -0.2427 0.0822"/>
+  </joint>
 
   <link name="leg_left">
     <inertial><origin xyz="0 0 -0.1"/><mass value="0.1"/>

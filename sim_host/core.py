@@ -1,0 +1,178 @@
+"""The simulated vehicle without the network: physics, rotors, controller, arm and safety, tick by tick.
+
+Tests drive it directly and deterministically; the daemon feeds it commands from Zenoh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim_host import arm, rotors, safety
+from sim_host.allocation import Allocator
+from sim_host.control import Applied, BaseState, ControllerState, Gains, Target, control
+from sim_host.physics import ARM_JOINTS, JointReadings, ObjectState, PhysicsWorld, default_urdf
+from sim_host.rotation import Vec, matrix_from_quaternion, yaw_of
+from sim_host.vehicle import Airframe
+from sim_host.world import World, default_world_path, load_world
+
+ON_GROUND_HEIGHT_M = 0.03
+ON_GROUND_SPEED_MPS = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class CoreConfig:
+    physics_rate_hz: float = 1000.0
+    start_position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.25)
+    urdf_path: Path = field(default_factory=default_urdf)
+    world_path: Path = field(default_factory=default_world_path)
+    gains: Gains = field(default_factory=Gains)
+    arm_gains: arm.ArmGains = field(default_factory=arm.ArmGains)
+    safety: safety.SafetyConfig = field(default_factory=safety.SafetyConfig)
+    airframe: Airframe = field(default_factory=Airframe)
+
+
+class SimCore:
+    def __init__(self, config: CoreConfig, world: World | None = None) -> None:
+        self.config = config
+        self.world_description = world or load_world(config.world_path)
+        self.physics = PhysicsWorld(
+            config.urdf_path,
+            self.world_description,
+            config.physics_rate_hz,
+            np.array(config.start_position_enu_m),
+        )
+        self.dt_s = self.physics.dt_s
+        self.allocator = Allocator.for_airframe(config.airframe)
+        self.rotor_positions_flu_m = config.airframe.rotor_positions_flu_m()
+        self.rotor_speeds_rad_s = np.zeros(len(config.airframe.rotors))
+        self.desired_speeds_rad_s = np.zeros(len(config.airframe.rotors))
+        self.rotor_thrusts_n = np.zeros(len(config.airframe.rotors))
+        self.controller = ControllerState()
+        self.applied = Applied(np.zeros(3), np.zeros(3))
+        self.allocation_matrix = config.airframe.allocation_matrix()
+        self.arm_command_rad = np.zeros(3)
+        self.arm_target_rad = np.zeros(3)
+        self.arm_target_rate_rad_s = np.zeros(3)
+        self.gripper_closed = False
+        self._settle()
+        self.ground_height_m = float(self.state.position_enu_m[2])
+        self.flight = safety.initial_state(self.vehicle())
+
+    def _settle(self) -> None:
+        """Let the vehicle come to rest on its legs before anything is commanded."""
+        self.state = self.physics.base_state()
+        for _ in range(int(0.5 / self.dt_s)):
+            self._step_physics(motors_on=False)
+        self.physics.sim_time_s = 0.0
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.physics.sim_time_s
+
+    def vehicle(self) -> safety.Vehicle:
+        state = self.state
+        height_m = float(state.position_enu_m[2]) - getattr(
+            self, "ground_height_m", float(state.position_enu_m[2])
+        )
+        on_ground = (
+            height_m < ON_GROUND_HEIGHT_M and abs(float(state.velocity_enu_mps[2])) < ON_GROUND_SPEED_MPS
+        )
+        return safety.Vehicle(
+            state.position_enu_m,
+            yaw_of(state.orientation_xyzw),
+            on_ground,
+            getattr(self, "ground_height_m", 0.0),
+        )
+
+    def request_mode(self, request: str) -> str | None:
+        self.flight, reason = safety.on_request(self.flight, request, self.vehicle(), self.config.safety)
+        return reason
+
+    def setpoint(self, target: Target) -> str | None:
+        reason = safety.check_setpoint(target, self.config.safety)
+        if reason is not None:
+            return reason
+        self.flight, reason = safety.on_setpoint(self.flight, target, self.sim_time_s, self.config.safety)
+        return reason
+
+    def arm_command(self, joint_targets_rad: Vec, gripper_closed: bool) -> str | None:
+        reason = safety.check_joint_targets(joint_targets_rad, self.physics.arm_limits_rad, ARM_JOINTS)
+        if reason is not None:
+            return reason
+        self.arm_command_rad = np.array(joint_targets_rad, dtype=float)
+        self.gripper_closed = gripper_closed
+        return None
+
+    def step(self) -> None:
+        """One physics tick: safety, control, allocation, motors, arm, then the physics step."""
+        self.flight = safety.on_tick(
+            self.flight, self.vehicle(), self.sim_time_s, self.dt_s, self.config.safety
+        )
+        self._step_physics(motors_on=self.flight.motors_on)
+
+    def _step_physics(self, motors_on: bool) -> None:
+        config = self.config
+        rotor = config.airframe.rotor
+        state = self.state
+        if motors_on:
+            command, self.controller = control(
+                state,
+                self.flight.target,
+                self.controller,
+                self.applied,
+                self.physics.mass_kg,
+                self.physics.base_inertia_kgm2,
+                config.gains,
+                self.dt_s,
+            )
+            wanted = self.allocator.rotor_thrusts(command.thrust_n, command.torque_flu_nm)
+            desired = rotors.commanded_speeds_rad_s(wanted, rotor)
+            commanded = rotors.lag_compensated_rad_s(desired, self.desired_speeds_rad_s, rotor, self.dt_s)
+            self.desired_speeds_rad_s = desired
+        else:
+            self.controller = ControllerState()
+            commanded = np.zeros_like(self.rotor_speeds_rad_s)
+            self.desired_speeds_rad_s = commanded
+        self.rotor_speeds_rad_s = rotors.step_speeds_rad_s(
+            self.rotor_speeds_rad_s, commanded, rotor, self.dt_s
+        )
+        self.rotor_thrusts_n = rotors.thrusts_n(self.rotor_speeds_rad_s, rotor)
+        yaw_torque = rotors.yaw_reaction_nm(self.rotor_thrusts_n, config.airframe)
+        self.physics.apply_rotors(state, self.rotor_positions_flu_m, self.rotor_thrusts_n, yaw_torque)
+        produced = self.allocation_matrix @ self.rotor_thrusts_n  # [thrust, roll, pitch, yaw]
+        self.applied = Applied(
+            matrix_from_quaternion(state.orientation_xyzw)[:, 2] * produced[0], produced[1:]
+        )
+        joints = self.physics.joints()
+        previous = self.arm_target_rad
+        self.arm_target_rad = arm.rate_limited_target(
+            previous, self.arm_command_rad, config.arm_gains.max_rate_rad_s, self.dt_s
+        )
+        self.arm_target_rate_rad_s = (self.arm_target_rad - previous) / self.dt_s
+        self.physics.apply_arm_torques(
+            arm.pd_torque_nm(
+                joints.arm_positions_rad,
+                joints.arm_velocities_rps,
+                self.arm_target_rad,
+                self.arm_target_rate_rad_s,
+                config.arm_gains,
+            )
+        )
+        self.physics.command_gripper(self.gripper_closed)
+        self.physics.step()
+        self.state = self.physics.base_state()
+
+    def joints(self) -> JointReadings:
+        return self.physics.joints()
+
+    def objects(self) -> list[ObjectState]:
+        return self.physics.objects()
+
+    def base_state(self) -> BaseState:
+        return self.state
+
+    def close(self) -> None:
+        self.physics.close()

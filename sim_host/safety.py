@@ -1,0 +1,198 @@
+"""Flight modes and the autopilot's safety rules, as pure functions of (state, event, time).
+
+disarmed --arm--> armed --takeoff--> takeoff --(reached)--> flying --land--> landing --(down 2 s)--> disarmed
+Setpoints are accepted in armed, takeoff and flying; once they stream at more than 2 Hz they fly
+the vehicle ("offboard"). If they stop for 1 s: hold position; 5 s later: land; 2 s after
+touchdown: disarm (PX4's COM_OF_LOSS_T, COM_FAIL_ACT_T, COM_DISARM_LAND). Nothing resumes by
+itself: after a failsafe or a pilot's hold, setpoints are refused until a 'resume' request.
+Times are simulation seconds; every refusal comes back as a reason string.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from sim_host.control import Target
+from sim_host.rotation import Vec
+
+FAILSAFES = ("none", "hold", "land")
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    setpoint_timeout_s: float = 1.0
+    hold_before_land_s: float = 5.0
+    disarm_after_touchdown_s: float = 2.0
+    min_stream_rate_hz: float = 2.0
+    takeoff_altitude_m: float = 1.5
+    takeoff_reached_m: float = 0.1
+    landing_speed_mps: float = 0.5
+    geofence_min_enu_m: tuple[float, float, float] = (-50.0, -50.0, 0.0)
+    geofence_max_enu_m: tuple[float, float, float] = (50.0, 50.0, 30.0)
+    max_speed_mps: float = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class FlightState:
+    mode: str
+    target: Target
+    offboard: bool = False  # flying on the setpoint stream
+    failsafe: str = "none"
+    failsafe_since_s: float = 0.0
+    blocked: str = ""  # why setpoints are refused until 'resume' ('' = they are not)
+    last_setpoint_s: float = -np.inf
+    recent_setpoints_s: tuple[float, ...] = ()
+    touchdown_since_s: float | None = None
+
+    @property
+    def motors_on(self) -> bool:
+        return self.mode in ("takeoff", "flying", "landing")
+
+    @property
+    def armed(self) -> bool:
+        return self.mode != "disarmed"
+
+
+@dataclass(frozen=True, slots=True)
+class Vehicle:
+    """What the safety logic needs to know of the vehicle now."""
+
+    position_enu_m: Vec
+    yaw_rad: float
+    on_ground: bool
+    ground_height_m: float = 0.0
+
+
+def hold_at(vehicle: Vehicle) -> Target:
+    return Target(vehicle.position_enu_m.copy(), np.zeros(3), vehicle.yaw_rad)
+
+
+def initial_state(vehicle: Vehicle) -> FlightState:
+    return FlightState("disarmed", hold_at(vehicle))
+
+
+def check_setpoint(target: Target, config: SafetyConfig) -> str | None:
+    """Geofence and speed limit; the reason when the setpoint is outside them."""
+    low, high = np.array(config.geofence_min_enu_m), np.array(config.geofence_max_enu_m)
+    position = target.position_enu_m
+    if np.any(position < low) or np.any(position > high):
+        return (
+            f"setpoint {np.round(position, 2).tolist()} m is outside the geofence "
+            f"{list(config.geofence_min_enu_m)}..{list(config.geofence_max_enu_m)} m"
+        )
+    speed = float(np.linalg.norm(target.velocity_enu_mps))
+    if speed > config.max_speed_mps:
+        return f"setpoint speed {speed:.2f} m/s is above the limit {config.max_speed_mps} m/s"
+    return None
+
+
+def check_joint_targets(
+    targets_rad: Vec, limits_rad: list[tuple[float, float]], names: tuple[str, ...]
+) -> str | None:
+    for name, value, (low, high) in zip(names, targets_rad, limits_rad, strict=True):
+        if not low <= value <= high:
+            return f"{name} target {value:.3f} rad is outside its range [{low}, {high}] rad"
+    return None
+
+
+def on_request(
+    state: FlightState, request: str, vehicle: Vehicle, config: SafetyConfig
+) -> tuple[FlightState, str | None]:
+    """Apply a pilot's mode request; the second value is the reason when it is refused."""
+    mode = state.mode
+    if request == "arm":
+        if mode != "disarmed":
+            return state, f"arm refused: already {mode}"
+        if not vehicle.on_ground:
+            return state, "arm refused: vehicle is not on the ground"
+        return FlightState("armed", hold_at(vehicle)), None
+    if request == "disarm":
+        if mode == "disarmed":
+            return state, "disarm refused: already disarmed"
+        if not vehicle.on_ground:
+            return state, f"disarm refused: vehicle is {mode} and not on the ground, land first"
+        return FlightState("disarmed", hold_at(vehicle)), None
+    if request == "takeoff":
+        if mode != "armed":
+            return state, f"takeoff refused: vehicle is {mode}, it must be armed on the ground"
+        above = vehicle.position_enu_m + np.array([0.0, 0.0, config.takeoff_altitude_m])
+        return replace(state, mode="takeoff", target=Target(above, np.zeros(3), vehicle.yaw_rad)), None
+    if request == "land":
+        if mode not in ("takeoff", "flying"):
+            return state, f"land refused: vehicle is {mode}"
+        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
+        return replace(state, mode="landing", target=target, offboard=False, blocked="landing"), None
+    if request == "hold":
+        if mode not in ("takeoff", "flying"):
+            return state, f"hold refused: vehicle is {mode}"
+        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
+        return replace(state, mode="flying", target=target, offboard=False, blocked="pilot hold"), None
+    if request == "resume":
+        if mode not in ("flying", "landing") or not state.blocked:
+            return state, f"resume refused: nothing to resume ({mode}, setpoints not blocked)"
+        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
+        return replace(
+            state, mode="flying", target=target, failsafe="none", blocked="", touchdown_since_s=None
+        ), None
+    return state, f"unknown request '{request}'"
+
+
+def on_setpoint(
+    state: FlightState, target: Target, now_s: float, config: SafetyConfig
+) -> tuple[FlightState, str | None]:
+    """A valid, in-fence setpoint arrived at now_s; it flies the vehicle once the stream is healthy."""
+    if state.blocked:
+        return state, f"setpoint refused: {state.blocked} ({state.mode}); send 'resume' to re-engage"
+    if state.mode not in ("armed", "takeoff", "flying"):
+        return state, f"setpoint refused: vehicle is {state.mode}"
+    window_s = 1.0
+    recent = (*tuple(t for t in state.recent_setpoints_s if now_s - t < window_s), now_s)
+    state = replace(state, last_setpoint_s=now_s, recent_setpoints_s=recent[-10:])
+    streaming = state.offboard or len(recent) > config.min_stream_rate_hz * window_s
+    if not streaming:
+        return state, None  # not refused: the stream has to prove it is alive first
+    return replace(state, mode="flying", target=target, offboard=True), None
+
+
+def on_tick(
+    state: FlightState, vehicle: Vehicle, now_s: float, dt_s: float, config: SafetyConfig
+) -> FlightState:
+    """The automatic parts: takeoff completion, link-loss failsafe, landing descent, disarm."""
+    if state.mode == "takeoff":
+        if np.linalg.norm(state.target.position_enu_m - vehicle.position_enu_m) < config.takeoff_reached_m:
+            return replace(state, mode="flying")
+        return state
+    if (
+        state.mode == "flying"
+        and state.offboard
+        and now_s - state.last_setpoint_s > config.setpoint_timeout_s
+    ):
+        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
+        return replace(
+            state,
+            target=target,
+            offboard=False,
+            failsafe="hold",
+            failsafe_since_s=now_s,
+            blocked="failsafe: setpoints lost",
+        )
+    if (
+        state.failsafe == "hold"
+        and state.mode == "flying"
+        and now_s - state.failsafe_since_s >= config.hold_before_land_s
+    ):
+        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
+        return replace(state, mode="landing", target=target, failsafe="land", failsafe_since_s=now_s)
+    if state.mode != "landing":
+        return state
+    descending = state.target.position_enu_m.copy()
+    descending[2] = max(descending[2] - config.landing_speed_mps * dt_s, vehicle.ground_height_m - 0.2)
+    state = replace(state, target=replace(state.target, position_enu_m=descending))
+    if not vehicle.on_ground:
+        return replace(state, touchdown_since_s=None)
+    since = state.touchdown_since_s if state.touchdown_since_s is not None else now_s
+    if now_s - since >= config.disarm_after_touchdown_s:
+        return FlightState("disarmed", hold_at(vehicle), failsafe=state.failsafe)
+    return replace(state, touchdown_since_s=since)

@@ -1,0 +1,64 @@
+"""The seed's airframe: PX4 Typhoon H480 hexarotor numbers (see shared/reference/typhoon_h480.md).
+
+Body frame FLU (x forward, y left, z up), origin at the base link; lengths in m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_host.rotation import Vec
+
+
+@dataclass(frozen=True, slots=True)
+class Rotor:
+    position_flu_m: tuple[float, float, float]
+    spins_ccw: bool  # seen from above; a ccw rotor pushes the body clockwise (negative yaw torque)
+
+    @property
+    def yaw_torque_sign(self) -> float:
+        return -1.0 if self.spins_ccw else 1.0
+
+
+TYPHOON_H480_ROTORS = (
+    Rotor((-0.2094, 0.1228, 0.0822), spins_ccw=False),
+    Rotor((0.2114, -0.1198, 0.0822), spins_ccw=True),
+    Rotor((-0.2094, -0.1228, 0.0822), spins_ccw=True),
+    Rotor((0.2114, 0.1198, 0.0822), spins_ccw=False),
+    Rotor((-0.0019, 0.2427, 0.0822), spins_ccw=True),
+    Rotor((-0.0019, -0.2427, 0.0822), spins_ccw=False),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class RotorParams:
+    """Gazebo motor-model parameters, identical for all six rotors."""
+
+    thrust_coefficient_n_per_rad2s2: float = 8.54858e-06  # T = k * omega**2
+    moment_constant_m: float = 0.06  # reaction torque = 0.06 * T
+    max_speed_rad_s: float = 1500.0
+    time_constant_up_s: float = 0.0125
+    time_constant_down_s: float = 0.025
+
+    @property
+    def max_thrust_n(self) -> float:
+        return self.thrust_coefficient_n_per_rad2s2 * self.max_speed_rad_s**2
+
+
+@dataclass(frozen=True, slots=True)
+class Airframe:
+    rotors: tuple[Rotor, ...] = TYPHOON_H480_ROTORS
+    rotor: RotorParams = RotorParams()
+
+    def allocation_matrix(self) -> Vec:
+        """4x6 map from rotor thrusts (N) to [collective thrust N, roll, pitch, yaw torque N*m]."""
+        columns = []
+        for rotor in self.rotors:
+            x, y, _ = rotor.position_flu_m
+            columns.append([1.0, y, -x, rotor.yaw_torque_sign * self.rotor.moment_constant_m])
+        return np.array(columns).T
+
+    def rotor_positions_flu_m(self) -> Vec:
+        return np.array([rotor.position_flu_m for rotor in self.rotors])
