@@ -48,7 +48,9 @@ class FlightState:
 
     @property
     def motors_on(self) -> bool:
-        return self.mode in ("takeoff", "flying", "landing")
+        """Spinning under control; after touchdown in a landing they idle, as on a real autopilot."""
+        touched_down = self.mode == "landing" and self.touchdown_since_s is not None
+        return self.mode in ("takeoff", "flying", "landing") and not touched_down
 
     @property
     def armed(self) -> bool:

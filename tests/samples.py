@@ -20,7 +20,10 @@ from schemas import (
 )
 
 REF = CommandRef(
-    seq=41, stamp_ns=1_765_000_000_000_000_000, source="operator-host-a", received_ns=1_765_000_000_000_100_000
+    seq=41,
+    stamp_ns=1_765_000_000_000_000_000,
+    source="operator-host-a",
+    received_ns=1_765_000_000_000_100_000,
 )
 LEVEL = (0.0, 0.0, 0.0, 1.0)
 
@@ -29,24 +32,41 @@ SAMPLES: dict[type, Message] = {
     ArmCommand: ArmCommand((0.5, -0.3, 1.2), True),
     ModeCommand: ModeCommand("takeoff"),
     VehiclePose: VehiclePose(
-        (1.0, 2.0, 3.0), (0.0, 0.0, 0.38268343236508984, 0.9238795325112867),
-        (0.5, 0.0, -0.1), (0.01, -0.02, 0.3), 12.5, REF,
+        (1.0, 2.0, 3.0),
+        (0.0, 0.0, 0.38268343236508984, 0.9238795325112867),
+        (0.5, 0.0, -0.1),
+        (0.01, -0.02, 0.3),
+        12.5,
+        REF,
     ),
     ArmJoints: ArmJoints((0.5, -0.3, 1.2), (0.0, 0.1, -0.1), 0.08, False, 12.5, None),
     VehicleStatus: VehicleStatus(
-        mode="flying", armed=True, offboard=True, failsafe="none", setpoints_blocked="",
-        grasped_object="payload", rotor_speeds_rad_s=(700.0, 710.0, 705.0, 702.0, 708.0, 709.0),
-        last_setpoint_seq=41, accepted={"cmd/setpoint": 40}, rejected={"cmd/setpoint": 2},
-        last_rejection="cmd/setpoint: field 'yaw_rad': must be finite", loop_overruns=3,
-        physics_rate_hz=1000.0, sim_time_s=12.5,
+        mode="flying",
+        armed=True,
+        offboard=True,
+        failsafe="none",
+        setpoints_blocked="",
+        grasped_object="payload",
+        rotor_speeds_rad_s=(700.0, 710.0, 705.0, 702.0, 708.0, 709.0),
+        last_setpoint_seq=41,
+        accepted={"cmd/setpoint": 40},
+        rejected={"cmd/setpoint": 2},
+        last_rejection="cmd/setpoint: field 'yaw_rad': must be finite",
+        loop_overruns=3,
+        physics_rate_hz=1000.0,
+        sim_time_s=12.5,
     ),
     WorldObjects: WorldObjects((ObjectPose("payload", (2.0, 0.0, 0.77), LEVEL, False),), 12.5),
     RobotModel: RobotModel("aerial_manipulator", "<robot name='aerial_manipulator'/>"),
     WorldDescription: WorldDescription(
         "yard",
         (
-            WorldBody("table", "box", (0.8, 0.6, 0.75), (2.0, 0.0, 0.375), 0.0, 0.0, (120.0, 80.0, 40.0), False),
-            WorldBody("payload", "box", (0.04, 0.04, 0.04), (2.0, 0.0, 0.77), 0.0, 0.16, (220.0, 40.0, 40.0), True),
+            WorldBody(
+                "table", "box", (0.8, 0.6, 0.75), (2.0, 0.0, 0.375), 0.0, 0.0, (120.0, 80.0, 40.0), False
+            ),
+            WorldBody(
+                "payload", "box", (0.04, 0.04, 0.04), (2.0, 0.0, 0.77), 0.0, 0.16, (220.0, 40.0, 40.0), True
+            ),
         ),
         (WorldZone("drop_zone", (0.0, 2.0, 0.0), (0.8, 0.8, 0.01), (40.0, 200.0, 80.0)),),
     ),

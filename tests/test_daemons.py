@@ -224,3 +224,58 @@ def test_sim_in_a_namespace_publishes_under_it(tmp_path: Path, port: int) -> Non
         session.close()
         assert sim.stop() == 0
     assert sys.executable  # the hosts ran from this interpreter's environment
+
+
+def test_sim_serves_its_model_and_world_and_publishes_object_poses(tmp_path: Path, port: int) -> None:
+    from schemas import RobotModel, WorldDescription, WorldObjects
+
+    sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
+    session = zenoh.open(zenoh_config(loopback_options(port, listen=False)))
+    try:
+        bus = Bus(session, KeySpace(), "test-observer", "o")
+        objects = bus.inbox(WorldObjects)
+        assert wait_until(lambda: objects.newest() is not None or objects.stats.accepted > 0, 20.0), (
+            sim.log_text()
+        )
+        model = bus.query(RobotModel, timeout_s=5.0)
+        assert model is not None and "<robot" in model.body.urdf_xml and "rotor_5" in model.body.urdf_xml
+        world = bus.query(WorldDescription, timeout_s=5.0)
+        assert world is not None
+        names = {body.name for body in world.body.bodies}
+        assert {"table", "payload"} <= names
+        assert [zone.name for zone in world.body.zones] == ["drop_zone"]
+        payload = next(b for b in world.body.bodies if b.name == "payload")
+        assert payload.mass_kg == 0.16
+    finally:
+        session.close()
+        assert sim.stop() == 0, sim.log_text()
+
+
+def test_fast_sim_with_a_duration_exits_by_itself(tmp_path: Path, port: int) -> None:
+    result = subprocess.run(
+        [str(BIN_DIR / "sim-host"), *loopback_flags(port, listen=True), "--fast", "--duration", "2"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "stopped after 2.0 s simulated" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [
+        (["--physics-rate-hz", "0"], "--physics-rate-hz must be positive"),
+        (["--geofence", "0", "0", "0", "-1", "1", "1"], "--geofence"),
+        (["--world", "/nonexistent/world.toml"], "cannot read world file"),
+    ],
+)
+def test_sim_refuses_bad_flags_with_a_clear_error(tmp_path: Path, flags: list[str], expected: str) -> None:
+    result = subprocess.run(
+        [str(BIN_DIR / "sim-host"), "--no-multicast-scouting", *flags],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert expected in result.stderr

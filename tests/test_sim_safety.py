@@ -1,0 +1,154 @@
+"""The autopilot's safety rules: modes, link-loss failsafe, the command gate, geofence and limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas import Header
+from sim_host import safety
+from sim_host.control import Target
+from sim_host.gate import CommandGate
+from sim_host.scenarios import airborne, hover_target, run
+
+CONFIG = safety.SafetyConfig()
+GROUND = safety.Vehicle(np.array([0.0, 0.0, 0.2]), 0.0, on_ground=True, ground_height_m=0.2)
+AIR = safety.Vehicle(np.array([0.0, 0.0, 1.7]), 0.0, on_ground=False, ground_height_m=0.2)
+
+
+def test_normal_sequence_arm_takeoff_fly_land_disarm() -> None:
+    flight = safety.initial_state(GROUND)
+    flight, reason = safety.on_request(flight, "arm", GROUND, CONFIG)
+    assert reason is None and flight.mode == "armed" and not flight.motors_on
+    flight, reason = safety.on_request(flight, "takeoff", GROUND, CONFIG)
+    assert reason is None and flight.mode == "takeoff" and flight.motors_on
+    flight = safety.on_tick(
+        flight, safety.Vehicle(flight.target.position_enu_m, 0.0, False, 0.2), 3.0, 0.001, CONFIG
+    )
+    assert flight.mode == "flying" and not flight.offboard
+    for t in (3.0, 3.1, 3.2):
+        flight, reason = safety.on_setpoint(
+            flight, Target(np.array([1.0, 0, 1.5]), np.zeros(3), 0.0), t, CONFIG
+        )
+        assert reason is None
+    assert flight.offboard and flight.target.position_enu_m[0] == 1.0
+    flight, reason = safety.on_request(flight, "land", AIR, CONFIG)
+    assert reason is None and flight.mode == "landing"
+    landed = safety.Vehicle(np.array([0.0, 0.0, 0.21]), 0.0, on_ground=True, ground_height_m=0.2)
+    flight = safety.on_tick(flight, landed, 10.0, 0.001, CONFIG)
+    assert flight.mode == "landing"
+    flight = safety.on_tick(flight, landed, 10.0 + CONFIG.disarm_after_touchdown_s, 0.001, CONFIG)
+    assert flight.mode == "disarmed"
+
+
+def test_a_single_setpoint_does_not_engage_offboard() -> None:
+    flight = safety.FlightState("flying", Target(AIR.position_enu_m.copy(), np.zeros(3), 0.0))
+    flight, reason = safety.on_setpoint(flight, Target(np.array([5.0, 0, 2]), np.zeros(3), 0.0), 1.0, CONFIG)
+    assert reason is None and not flight.offboard and flight.target.position_enu_m[0] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("mode", "mode_request", "vehicle"),
+    [
+        ("disarmed", "takeoff", GROUND),
+        ("disarmed", "land", GROUND),
+        ("flying", "disarm", AIR),
+        ("flying", "arm", AIR),
+        ("armed", "hold", GROUND),
+        ("landing", "takeoff", AIR),
+        ("flying", "resume", AIR),
+    ],
+)
+def test_requests_that_make_no_sense_are_refused_with_a_reason(
+    mode: str, mode_request: str, vehicle: safety.Vehicle
+) -> None:
+    flight = safety.FlightState(mode, Target(vehicle.position_enu_m.copy(), np.zeros(3), 0.0))
+    after, reason = safety.on_request(flight, mode_request, vehicle, CONFIG)
+    assert after == flight
+    assert reason is not None and mode_request in reason
+
+
+@pytest.mark.parametrize(
+    ("target", "expected"),
+    [
+        (Target(np.array([0.0, 0.0, 40.0]), np.zeros(3), 0.0), "geofence"),
+        (Target(np.array([0.0, -60.0, 2.0]), np.zeros(3), 0.0), "geofence"),
+        (Target(np.array([0.0, 0.0, 2.0]), np.array([9.0, 0.0, 0.0]), 0.0), "speed"),
+    ],
+)
+def test_setpoints_outside_the_fence_or_limits_are_refused(target: Target, expected: str) -> None:
+    reason = safety.check_setpoint(target, CONFIG)
+    assert reason is not None and expected in reason
+
+
+def gate_header(seq: int, stamp_ns: int) -> Header:
+    return Header(seq, stamp_ns, "operator-host-a", 1)
+
+
+def test_gate_refuses_stale_future_and_out_of_order_commands() -> None:
+    gate = CommandGate(max_age_s=0.5)
+    now = 10_000_000_000
+    assert gate.check("cmd/setpoint", gate_header(5, now - 1_000_000), now) is None
+    stale = gate.check("cmd/setpoint", gate_header(6, now - 600_000_000), now)
+    assert stale is not None and "stale" in stale and "0.600 s" in stale
+    future = gate.check("cmd/setpoint", gate_header(7, now + 700_000_000), now)
+    assert future is not None and "future" in future
+    older = gate.check("cmd/setpoint", gate_header(4, now - 2_000_000), now)
+    assert older is not None and "out of order" in older
+    assert gate.check("cmd/arm", gate_header(1, now - 2_000_000), now) is None  # per key
+
+
+def test_link_loss_holds_then_lands_then_disarms_and_never_resumes_by_itself() -> None:
+    core, hover = airborne()
+    target = hover + np.array([0.5, 0.0, 0.0])
+    run(core, 3.0, hover_target(target))
+    lost_at_s = core.sim_time_s
+    where = core.state.position_enu_m.copy()
+    positions: list[np.ndarray] = []
+    hold_at: list[float] = []
+
+    def watch(c: object) -> None:
+        positions.append(core.state.position_enu_m.copy())
+        if core.flight.failsafe == "hold" and not hold_at:
+            hold_at.append(core.sim_time_s)
+
+    run(core, 1.5, None, watch)  # the setpoints stop
+    assert hold_at and hold_at[0] - lost_at_s <= 1.1
+    assert core.flight.mode == "flying" and not core.flight.offboard
+    drift_m = max(float(np.linalg.norm(p - where)) for p in positions)
+    assert drift_m <= 0.10
+    # The stream comes back: refused, the vehicle stays where it holds.
+    held = core.state.position_enu_m.copy()
+    for _ in range(10):
+        reason = core.setpoint(hover_target(hover + np.array([3.0, 0.0, 0.0])))
+        assert reason is not None and "resume" in reason
+        run(core, 0.02)
+    assert np.linalg.norm(core.state.position_enu_m - held) < 0.02
+    run(core, CONFIG.hold_before_land_s)
+    assert core.flight.mode == "landing" and core.flight.failsafe == "land"
+    run(core, 8.0)
+    assert core.flight.mode == "disarmed"
+    assert core.state.position_enu_m[2] - core.ground_height_m < 0.03
+    run(core, 1.0)
+    assert core.flight.mode == "disarmed" and not core.flight.motors_on
+
+
+def test_resume_re_engages_the_setpoint_stream_after_a_failsafe() -> None:
+    core, hover = airborne()
+    run(core, 1.5)  # no setpoints: hold
+    assert core.flight.failsafe == "hold"
+    assert core.request_mode("resume") is None
+    goal = hover + np.array([0.0, 0.5, 0.0])
+    run(core, 4.0, hover_target(goal))
+    assert core.flight.offboard and core.flight.failsafe == "none"
+    assert np.linalg.norm(core.state.position_enu_m - goal) < 0.02
+
+
+def test_invalid_arm_commands_are_refused_and_change_nothing() -> None:
+    core, hover = airborne(settle_s=3.0)
+    before = core.arm_command_rad.copy()
+    reason = core.arm_command(np.array([0.0, 1.2, 0.0]), False)
+    assert reason is not None and "arm_pitch" in reason
+    reason = core.arm_command(np.array([0.0, 0.0, -1.5]), True)
+    assert reason is not None and "wrist" in reason
+    assert np.array_equal(core.arm_command_rad, before) and not core.gripper_closed
