@@ -246,18 +246,20 @@ def check_struct(struct: type, value: object, path: str) -> object:
     return struct(**arguments)
 
 
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
 def to_wire(struct: object) -> dict[str, object]:
-    """The msgpack-ready map of a dataclass instance (tuples become arrays)."""
-    out: dict[str, object] = {}
-    for field in dataclasses.fields(struct):  # type: ignore[arg-type]
-        value = getattr(struct, field.name)
-        out[field.name] = _wire_value(value)
-    return out
+    """The msgpack-ready map of a dataclass instance (msgpack writes tuples as arrays)."""
+    names = _FIELD_NAMES.get(type(struct))
+    if names is None:
+        names = _FIELD_NAMES[type(struct)] = tuple(f.name for f in dataclasses.fields(struct))  # type: ignore[arg-type]
+    return {name: _wire_value(getattr(struct, name)) for name in names}
 
 
 def _wire_value(value: object) -> object:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+    if hasattr(value, "__dataclass_fields__"):
         return to_wire(value)
-    if isinstance(value, tuple | list):
+    if isinstance(value, tuple) and value and not isinstance(value[0], float | int | str):
         return [_wire_value(item) for item in value]
     return value

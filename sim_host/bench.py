@@ -45,6 +45,8 @@ def run_loop(seconds: float, fast: bool) -> dict[str, float]:
             Bus(sim_session, KeySpace(), "sim-host", "sim-bench"),
             replace(SimConfig(), fast=fast, duration_s=seconds),
         )
+        for request in ("arm", "takeoff"):  # measure the vehicle flying, with every controller on
+            host.core.request_mode(request)
         deadline = time.monotonic() + 5.0
         while not host.pose_out.wait_matched(0.1) and time.monotonic() < deadline:
             pass

@@ -37,6 +37,10 @@ class BaseState:
     velocity_enu_mps: Vec
     orientation_xyzw: Vec
     angular_velocity_flu_rps: Vec
+    rotation: Vec | None = None  # the 3x3 matrix of orientation_xyzw, if the caller has it
+
+    def rotation_matrix(self) -> Vec:
+        return self.rotation if self.rotation is not None else matrix_from_quaternion(self.orientation_xyzw)
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,7 +177,7 @@ def control(
         - disturbance,
         gains.max_tilt_rad,
     )
-    rotation = matrix_from_quaternion(state.orientation_xyzw)
+    rotation = state.rotation_matrix()
     rotation_d = desired_rotation(force, target.yaw_rad)
     # Altitude first: the thrust whose vertical part is the desired one at the *actual* tilt.
     thrust_n = max(float(force[2]) / max(float(rotation[2, 2]), _MIN_UPRIGHT), 0.0)

@@ -14,7 +14,7 @@ from sim_host import arm, rotors, safety
 from sim_host.allocation import Allocator
 from sim_host.control import Applied, BaseState, ControllerState, Gains, Target, control
 from sim_host.physics import ARM_JOINTS, JointReadings, ObjectState, PhysicsWorld, default_urdf
-from sim_host.rotation import Vec, matrix_from_quaternion, yaw_of
+from sim_host.rotation import Vec, yaw_of
 from sim_host.vehicle import Airframe
 from sim_host.world import World, default_world_path, load_world
 
@@ -143,9 +143,7 @@ class SimCore:
         yaw_torque = rotors.yaw_reaction_nm(self.rotor_thrusts_n, config.airframe)
         self.physics.apply_rotors(state, self.rotor_positions_flu_m, self.rotor_thrusts_n, yaw_torque)
         produced = self.allocation_matrix @ self.rotor_thrusts_n  # [thrust, roll, pitch, yaw]
-        self.applied = Applied(
-            matrix_from_quaternion(state.orientation_xyzw)[:, 2] * produced[0], produced[1:]
-        )
+        self.applied = Applied(state.rotation_matrix()[:, 2] * produced[0], produced[1:])
         joints = self.physics.joints()
         previous = self.arm_target_rad
         self.arm_target_rad = arm.rate_limited_target(

@@ -37,6 +37,7 @@ from schemas.cli import (
     run_host,
     setup_logging,
 )
+from schemas.codec import M
 from sim_host.control import Target
 from sim_host.core import CoreConfig, SimCore
 from sim_host.gate import CommandGate
@@ -101,16 +102,14 @@ class SimHost:
         if count <= 10 or count % 100 == 0:
             log.warning("refused %s (#%d): %s", key, count, reason)
 
-    def _gate(
-        self, key: str, message: Received[Setpoint] | Received[ArmCommand] | Received[ModeCommand]
-    ) -> bool:
+    def _gate(self, key: str, message: Received[M]) -> bool:
         reason = self.gate.check(key, message.header, message.received_ns)
         if reason is not None:
             self._refuse(key, reason)
         return reason is None
 
     def take_commands(self) -> None:
-        """Drain every inbox; mode requests in order, then the newest setpoint and arm command."""
+        """Drain every inbox: mode requests in order, then the newest valid setpoint and arm command."""
         core = self.core
         for request in self.mode_commands.drain():
             if self._gate(ModeCommand.KEY, request):
@@ -120,8 +119,8 @@ class SimHost:
                     self._refuse(ModeCommand.KEY, reason)
                 else:
                     log.info("%s: %s → %s", request.body.request, before, core.flight.mode)
-        setpoint = self.setpoints.newest()
-        if setpoint is not None and self._gate(Setpoint.KEY, setpoint):
+        setpoint = self._newest_passing(Setpoint.KEY, self.setpoints.drain())
+        if setpoint is not None:
             body = setpoint.body
             target = Target(np.array(body.position_enu_m), np.array(body.velocity_enu_mps), body.yaw_rad)
             reason = core.setpoint(target)
@@ -130,13 +129,18 @@ class SimHost:
             else:
                 self.setpoint_ref = command_ref(setpoint)
                 self.last_setpoint_seq = setpoint.header.seq
-        arm = self.arm_commands.newest()
-        if arm is not None and self._gate(ArmCommand.KEY, arm):
+        arm = self._newest_passing(ArmCommand.KEY, self.arm_commands.drain())
+        if arm is not None:
             reason = core.arm_command(np.array(arm.body.joint_positions_rad), arm.body.gripper_closed)
             if reason is not None:
                 self._refuse(ArmCommand.KEY, reason)
             else:
                 self.arm_ref = command_ref(arm)
+
+    def _newest_passing(self, key: str, messages: list[Received[M]]) -> Received[M] | None:
+        """Gate every message (so each refusal is counted); only the newest that passes is acted on."""
+        passing = [message for message in messages if self._gate(key, message)]
+        return passing[-1] if passing else None
 
     def publish_state(self) -> None:
         core = self.core

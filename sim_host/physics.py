@@ -89,6 +89,7 @@ class PhysicsWorld:
             self._objects[body.name] = self._create_body(body)
         self._graspable = {n: i for n, i in self._objects.items() if world.body(n).graspable}
         self._grasp: tuple[str, int] | None = None
+        self._gripper_closed: bool | None = None
 
     def _index_links(self) -> dict[str, int]:
         """Joint names and child-link names → the link index PyBullet uses for both."""
@@ -164,6 +165,7 @@ class PhysicsWorld:
             np.array(velocity) - cross(omega_world, lever),
             q_xyzw,
             rotation.T @ omega_world,
+            rotation,
         )
 
     def joints(self) -> JointReadings:
@@ -179,7 +181,7 @@ class PhysicsWorld:
         self, state: BaseState, rotor_positions_flu_m: Vec, thrusts_n: Vec, yaw_torque_nm: float
     ) -> None:
         """Each rotor's thrust along body z at its position, and their reaction torque; cleared each step."""
-        rotation = matrix_from_quaternion(state.orientation_xyzw)
+        rotation = state.rotation_matrix()
         axis = rotation[:, 2]
         positions = state.position_enu_m + rotor_positions_flu_m @ rotation.T
         for position, thrust in zip(positions, thrusts_n, strict=True):

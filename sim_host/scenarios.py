@@ -157,12 +157,8 @@ def pick_and_place(object_name: str = "payload", zone_name: str = "drop_zone") -
     for tick in range(round(lift_m / lift_speed_mps / SETPOINT_PERIOD_S)):
         z = at_grasp[2] + lift_speed_mps * SETPOINT_PERIOD_S * (tick + 1)
         lifting = Target(np.array([at_grasp[0], at_grasp[1], z]), np.array([0.0, 0.0, lift_speed_mps]), 0.0)
-        run(
-            core,
-            SETPOINT_PERIOD_S,
-            lifting,
-            lambda c, z=z: errors.append(z - float(c.state.position_enu_m[2])),
-        )
+        run(core, SETPOINT_PERIOD_S, lifting)
+        errors.append(z - float(core.state.position_enu_m[2]))
     lifted = at_grasp + np.array([0.0, 0.0, lift_m])
     settle: list[float] = []
     run(

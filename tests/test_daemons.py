@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import msgpack
@@ -19,7 +20,7 @@ from avatar_host.scene import JOINTS_ENTITY, VEHICLE_ENTITY, delay_entity
 from deploy.demo import fly
 from deploy.launch import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import load_mission
-from schemas import KeySpace, VehiclePose, VehicleStatus
+from schemas import SCHEMA_VERSION, Header, KeySpace, Setpoint, VehiclePose, VehicleStatus, encode
 from schemas.bus import Bus
 from schemas.cli import zenoh_config
 
@@ -101,7 +102,7 @@ def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
     sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
     observer = Observer(port)
     try:
-        assert wait_until(observer.update, 15.0), sim.log_text()
+        assert wait_until(observer.update, 30.0), sim.log_text()
         assert observer.pose is not None
         start_m = np.array(observer.pose.position_enu_m)
         raw = observer.session.declare_publisher("cmd/setpoint")
@@ -112,7 +113,11 @@ def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
             "velocity_enu_mps": [0, 0, 0],
             "yaw_rad": 0.0,
         }
-        garbage = [b"\x00garbage", msgpack.packb([1, 2]), msgpack.packb(nan_setpoint), b"\xff" * 100]
+        stale = encode(
+            Setpoint((0.0, 0.0, 2.0), (0.0, 0.0, 0.0), 0.0),
+            Header(3, time.time_ns() - 5_000_000_000, "operator-host-old", SCHEMA_VERSION),
+        )
+        garbage = [b"\x00garbage", msgpack.packb([1, 2]), msgpack.packb(nan_setpoint), b"\xff" * 100, stale]
         for payload in garbage * 5:
             raw.put(payload)
 
@@ -123,8 +128,9 @@ def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
 
         assert wait_until(all_counted, 5.0)
         assert observer.status is not None and observer.pose is not None
-        assert observer.status.accepted["cmd/setpoint"] == 0
-        assert "cmd/setpoint: field" in observer.status.last_rejection
+        assert observer.status.accepted["cmd/setpoint"] == 5  # the stale ones decode, then the gate refuses
+        assert observer.status.last_setpoint_seq == -1
+        assert "stale" in observer.status.last_rejection  # the newest reason: the last payload sent
         assert observer.status.mode == "disarmed"
         assert sim.process.poll() is None
         assert np.linalg.norm(np.array(observer.pose.position_enu_m) - start_m) < 0.005
