@@ -108,8 +108,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     pick = flight["pick_and_place"]
     print(f"  hover RMS error {flight['hover_rms_m'] * 1e3:.3f} mm (goal <= 10 mm)")
     print(
-        f"  1 m step: 95 % rise {step['rise_95_s']:.3f} s (<= 1.2), overshoot {step['overshoot'] * 100:.2f} % "
-        f"(<= 2), steady-state error {step['steady_state_error_m'] * 1e3:.2f} mm (<= 10), "
+        f"  1 m step: 95 % rise {step['rise_95_s']:.3f} s (<= 1.2), "
+        f"overshoot {step['overshoot'] * 100:.2f} % (<= 2), "
+        f"steady-state error {step['steady_state_error_m'] * 1e3:.2f} mm (<= 10), "
         f"altitude deviation {step['altitude_deviation_m'] * 1e3:.2f} mm (<= 10)"
     )
     print(

@@ -145,7 +145,7 @@ def test_resume_re_engages_the_setpoint_stream_after_a_failsafe() -> None:
 
 
 def test_invalid_arm_commands_are_refused_and_change_nothing() -> None:
-    core, hover = airborne(settle_s=3.0)
+    core, _ = airborne(settle_s=3.0)
     before = core.arm_command_rad.copy()
     reason = core.arm_command(np.array([0.0, 1.2, 0.0]), False)
     assert reason is not None and "arm_pitch" in reason
