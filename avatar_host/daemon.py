@@ -1,19 +1,34 @@
-"""avatar-host: rebuilds the robot's scene from the state stream and logs it to Rerun."""
+"""avatar-host: rebuilds the robot and its world from the state stream and logs them to Rerun."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import time
+from collections import deque
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import rerun as rr
 
 from avatar_host import scene
+from avatar_host.blueprint import blueprint
 from avatar_host.latency import DelayStats, format_summary
-from schemas import ArmJoints, VehiclePose, VehicleStatus
-from schemas.bus import Bus
+from avatar_host.robot import RobotView, log_base
+from avatar_host.world import log_objects, log_world
+from schemas import (
+    ArmCommand,
+    ArmJoints,
+    RobotModel,
+    Setpoint,
+    VehiclePose,
+    VehicleStatus,
+    WorldDescription,
+    WorldObjects,
+)
+from schemas.bus import Bus, Inbox
 from schemas.cli import (
     StopSignal,
     add_common_arguments,
@@ -25,89 +40,268 @@ from schemas.cli import (
 )
 
 ROLE = "avatar-host"
+VEHICLE_ROLE = "sim-host"
 APPLICATION_ID = "aerial-avatar"
 POLL_PERIOD_S = 0.0005  # mean wait 0.25 ms for the next message, ~2 % of a core
+FRESHNESS_PERIOD_S = 0.1
+RATE_PERIOD_S = 1.0
+TRAIL_PERIOD_S = 0.2
+STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY, WorldObjects.KEY)
 log = logging.getLogger("avatar_host")
 
 
-def open_recording(save: Path | None, spawn: bool, viewer_urls: Sequence[str]) -> rr.RecordingStream:
-    """A recording stream with every sink asked for (live viewer and file at once)."""
+@dataclass(frozen=True, slots=True)
+class AvatarConfig:
+    stale_after_s: float = 0.5
+    trail_points: int = 300
+    query_timeout_s: float = 3.0
+    stats_json: Path | None = None
+
+
+def open_recording(
+    save: Path | None, spawn: bool, viewer_urls: Sequence[str], serve_web_port: int | None
+) -> rr.RecordingStream:
+    """A recording stream with every sink asked for (live viewers and a file at once)."""
     rec = rr.RecordingStream(APPLICATION_ID)
-    sinks: list[rr.FileSink | rr.GrpcSink] = []
+    sinks: list[rr.FileSink | rr.GrpcSink | rr.GrpcServerSink] = []
     if spawn:
         rr.spawn(connect=False)
         sinks.append(rr.GrpcSink())
     sinks.extend(rr.GrpcSink(url) for url in viewer_urls)
+    if serve_web_port is not None:
+        server = rr.GrpcServerSink(port=serve_web_port + 1)
+        sinks.append(server)
     if save is not None:
         save.parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(save)))
-    rec.set_sinks(*sinks)
+    rec.set_sinks(*sinks, default_blueprint=blueprint())
+    if serve_web_port is not None:
+        url = f"rerun+http://127.0.0.1:{serve_web_port + 1}/proxy"
+        rr.serve_web_viewer(web_port=serve_web_port, open_browser=False, connect_to=url)
+        log.info(
+            "web viewer: http://<this host>:%d (data on gRPC port %d)", serve_web_port, serve_web_port + 1
+        )
     return rec
 
 
 class AvatarHost:
-    def __init__(self, bus: Bus, rec: rr.RecordingStream) -> None:
+    def __init__(self, bus: Bus, rec: rr.RecordingStream, config: AvatarConfig) -> None:
         self.bus = bus
         self.rec = rec
+        self.config = config
         self.poses = bus.inbox(VehiclePose)
         self.joints = bus.inbox(ArmJoints)
         self.status = bus.inbox(VehicleStatus, capacity=1024)
+        self.objects = bus.inbox(WorldObjects, capacity=4096)
+        self.setpoints = bus.inbox(Setpoint, capacity=4096)
+        self.arm_commands = bus.inbox(ArmCommand, capacity=4096)
         self.presence = bus.presence()
-        self.delays = {key: DelayStats() for key in (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY)}
+        self.robot: RobotView | None = None
+        self.root_frame = "base_link"
+        self.delays = {key: DelayStats() for key in STATE_KEYS}
+        self.processing = DelayStats()
+        self.counted = dict.fromkeys(STATE_KEYS, 0)
         self.vehicle_mode = ""
+        self.failsafe = "none"
+        self.last_setpoint: tuple[float, ...] | None = None
+        self.last_arm_command: tuple[float, ...] | None = None
+        self.trail: deque[tuple[float, ...]] = deque(maxlen=config.trail_points)
+        self.last_pose: VehiclePose | None = None
+        self.last_pose_ns = 0
+        self.stale = True
+        self.next_freshness = self.next_rate = self.next_trail = 0.0
+
+    def state_inboxes(
+        self,
+    ) -> dict[str, Inbox[VehiclePose] | Inbox[ArmJoints] | Inbox[VehicleStatus] | Inbox[WorldObjects]]:
+        return {
+            VehiclePose.KEY: self.poses,
+            ArmJoints.KEY: self.joints,
+            VehicleStatus.KEY: self.status,
+            WorldObjects.KEY: self.objects,
+        }
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        log.log(logging.WARNING if level == "WARN" else logging.INFO, "%s", text)
+        scene.log_event(self.rec, time.time_ns(), text, level)
+
+    def load_model_and_world(self) -> None:
+        """Ask the sim for its model and world and draw them (again, after a restart)."""
+        model = self.bus.query(RobotModel, self.config.query_timeout_s)
+        if model is None:
+            self.event("no answer to the vehicle/model query: the robot is drawn as soon as it comes", "WARN")
+        else:
+            if self.robot is not None:
+                self.robot.close()
+            self.robot = RobotView(self.rec, model.body.urdf_xml, model.body.name)
+            self.root_frame = self.robot.root_frame
+            scene.log_onboard_camera(self.rec, self.root_frame)
+            self.event(f"robot model '{model.body.name}' received ({len(self.robot.link_names)} links)")
+        world = self.bus.query(WorldDescription, self.config.query_timeout_s)
+        if world is None:
+            self.event("no answer to the world/description query", "WARN")
+        else:
+            log_world(self.rec, world.body)
+            self.event(
+                f"world '{world.body.name}' received ({len(world.body.bodies)} bodies, "
+                f"{len(world.body.zones)} zones)"
+            )
 
     def poll(self) -> int:
         """Log everything waiting now; returns how many messages were handled."""
-        rec = self.rec
-        for event in self.presence.drain():
-            text = f"{event.role} {event.host_id} {'online' if event.online else 'offline'}"
-            log.info("%s", text)
-            scene.log_event(rec, time.time_ns(), text, "INFO" if event.online else "WARN")
-        handled = 0
-        for pose in self.poses.drain():
-            scene.log_pose(rec, pose)
-            self.delays[VehiclePose.KEY].add(pose.delay_ns)
-            handled += 1
-        for joints in self.joints.drain():
-            scene.log_joints(rec, joints)
-            self.delays[ArmJoints.KEY].add(joints.delay_ns)
-            handled += 1
-        for status in self.status.drain():
-            scene.log_status(rec, status, self.vehicle_mode)
-            if status.body.mode != self.vehicle_mode:
-                log.info("vehicle mode: %s", status.body.mode)
-                self.vehicle_mode = status.body.mode
-            self.delays[VehicleStatus.KEY].add(status.delay_ns)
-            handled += 1
+        for change in self.presence.drain():
+            self.event(
+                f"{change.role} {change.host_id} {'online' if change.online else 'offline'}",
+                "INFO" if change.online else "WARN",
+            )
+            if change.role == VEHICLE_ROLE and change.online:
+                self.load_model_and_world()
+        handled = self._log_poses() + self._log_joints() + self._log_status() + self._log_objects()
+        self._log_commands()
+        self._periodic(time.monotonic())
         return handled
 
+    def _done(self, key: str, received_ns: int, delay_ns: int) -> None:
+        self.delays[key].add(delay_ns)
+        self.processing.add(time.time_ns() - received_ns)
+        self.counted[key] += 1
+
+    def _log_poses(self) -> int:
+        messages = self.poses.drain()
+        for message in messages:
+            scene.at_stamp(self.rec, message.header.stamp_ns)
+            log_base(self.rec, message.body, self.root_frame)
+            scene.log_pose_plots(self.rec, message.body)
+            self.rec.log(scene.delay_entity(VehiclePose.KEY), rr.Scalars([message.delay_ns * 1e-6]))
+            self._done(VehiclePose.KEY, message.received_ns, message.delay_ns)
+        if messages:
+            self.last_pose = messages[-1].body
+            self.last_pose_ns = messages[-1].received_ns
+        return len(messages)
+
+    def _log_joints(self) -> int:
+        messages = self.joints.drain()
+        for message in messages:
+            scene.at_stamp(self.rec, message.header.stamp_ns)
+            if self.robot is not None:
+                self.robot.log_joints(message.body)
+            scene.log_joint_plots(self.rec, message.body)
+            self.rec.log(scene.delay_entity(ArmJoints.KEY), rr.Scalars([message.delay_ns * 1e-6]))
+            self._done(ArmJoints.KEY, message.received_ns, message.delay_ns)
+        return len(messages)
+
+    def _log_status(self) -> int:
+        messages = self.status.drain()
+        for message in messages:
+            status = message.body
+            scene.at_stamp(self.rec, message.header.stamp_ns)
+            if status.mode != self.vehicle_mode:
+                self.event(f"vehicle mode: {self.vehicle_mode or '?'} → {status.mode}")
+                self.vehicle_mode = status.mode
+            if status.failsafe != self.failsafe:
+                self.event(f"failsafe: {self.failsafe} → {status.failsafe}", "WARN")
+                self.failsafe = status.failsafe
+            self.rec.log(scene.delay_entity(VehicleStatus.KEY), rr.Scalars([message.delay_ns * 1e-6]))
+            self._done(VehicleStatus.KEY, message.received_ns, message.delay_ns)
+        return len(messages)
+
+    def _log_objects(self) -> int:
+        messages = self.objects.drain()
+        for message in messages:
+            scene.at_stamp(self.rec, message.header.stamp_ns)
+            log_objects(self.rec, message.body)
+            self.rec.log(scene.delay_entity(WorldObjects.KEY), rr.Scalars([message.delay_ns * 1e-6]))
+            self._done(WorldObjects.KEY, message.received_ns, message.delay_ns)
+        return len(messages)
+
+    def _log_commands(self) -> None:
+        for setpoint in self.setpoints.drain():
+            if setpoint.body.position_enu_m != self.last_setpoint:
+                scene.at_stamp(self.rec, setpoint.header.stamp_ns)
+                scene.log_setpoint(self.rec, setpoint.body)
+                self.last_setpoint = setpoint.body.position_enu_m
+        for command in self.arm_commands.drain():
+            if command.body.joint_positions_rad != self.last_arm_command:
+                scene.at_stamp(self.rec, command.header.stamp_ns)
+                scene.log_arm_command(self.rec, command.body)
+                self.last_arm_command = command.body.joint_positions_rad
+
+    def _periodic(self, now: float) -> None:
+        now_ns = time.time_ns()
+        if now >= self.next_freshness and self.last_pose is not None:
+            self.next_freshness = now + FRESHNESS_PERIOD_S
+            age_s = (now_ns - self.last_pose_ns) * 1e-9
+            stale = age_s > self.config.stale_after_s
+            if stale != self.stale:
+                self.event(
+                    f"avatar {'STALE: no vehicle state for ' + f'{age_s:.1f} s' if stale else 'live again'}",
+                    "WARN" if stale else "INFO",
+                )
+                self.stale = stale
+            scene.at_stamp(self.rec, now_ns)
+            scene.log_freshness(self.rec, self.last_pose.position_enu_m, stale, age_s)
+        if now >= self.next_trail and self.last_pose is not None:
+            self.next_trail = now + TRAIL_PERIOD_S
+            self.trail.append(self.last_pose.position_enu_m)
+            scene.at_stamp(self.rec, now_ns)
+            scene.log_trail(self.rec, list(self.trail))
+        if now >= self.next_rate:
+            self.next_rate = now + RATE_PERIOD_S
+            scene.at_stamp(self.rec, now_ns)
+            for key, inbox in self.state_inboxes().items():
+                self.rec.log(scene.rate_entity(key), rr.Scalars([self.counted[key] / RATE_PERIOD_S]))
+                self.rec.log(scene.gaps_entity(key), rr.Scalars([inbox.stats.gaps]))
+                self.counted[key] = 0
+
     def run(self, stop: StopSignal) -> None:
-        scene.log_static_scene(self.rec)
+        scene.log_series_styles(self.rec)
         self.bus.announce()
         log.info("running")
+        started_wall, started_cpu = time.monotonic(), time.process_time()
         while not stop.is_set():
             if self.poll() == 0:
                 time.sleep(POLL_PERIOD_S)
         self.poll()
-        for key, stats in self.delays.items():
-            log.info("%s", format_summary(key, stats.summary_ms()))
-        for inbox in (self.poses, self.joints, self.status):
-            counts = inbox.stats
+        self.summarise(time.process_time() - started_cpu, time.monotonic() - started_wall)
+
+    def summarise(self, cpu_s: float, wall_s: float) -> None:
+        summary: dict[str, object] = {
+            "cpu_share": cpu_s / max(wall_s, 1e-9),
+            "wall_s": wall_s,
+            "processing": self.processing.summary_ms(),
+            "keys": {},
+        }
+        keys: dict[str, object] = {}
+        for key, inbox in self.state_inboxes().items():
+            stats = inbox.stats
+            keys[key] = {
+                **self.delays[key].summary_ms(),
+                "accepted": stats.accepted,
+                "rejected": stats.rejected,
+                "gaps": stats.gaps,
+            }
             log.info(
-                "%s: accepted %d, rejected %d, sequence gaps %d",
-                inbox.key,
-                counts.accepted,
-                counts.rejected,
-                counts.gaps,
+                "%s; accepted %d, rejected %d, sequence gaps %d",
+                format_summary(key, self.delays[key].summary_ms()),
+                stats.accepted,
+                stats.rejected,
+                stats.gaps,
             )
+        summary["keys"] = keys
+        log.info("%s", format_summary("avatar processing (receive → logged)", self.processing.summary_ms()))
+        log.info("CPU share %.1f %% of one core over %.1f s", 100 * cpu_s / max(wall_s, 1e-9), wall_s)
+        if self.config.stats_json is not None:
+            self.config.stats_json.write_text(json.dumps(summary, indent=2))
+        if self.robot is not None:
+            self.robot.close()
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="avatar-host",
-        description="The robot's avatar: subscribes vehicle/pose, arm/joints, vehicle/status and "
-        "logs the scene and per-key delays to Rerun. Give at least one of --save, --spawn, or "
-        "--connect with a viewer URL.",
+        description="The robot's avatar: asks the sim for its model and world, subscribes to the state "
+        "and command streams and logs the live scene, plots and per-key delays to Rerun. Give at least "
+        "one of --save, --spawn, --serve-web, or --connect with a viewer URL.",
     )
     parser.add_argument(
         "--save",
@@ -117,9 +311,35 @@ def build_parser() -> argparse.ArgumentParser:
         help="write the recording to this file (every state message is kept)",
     )
     parser.add_argument(
-        "--spawn",
-        action="store_true",
-        help="start the native Rerun viewer on this machine and stream to it",
+        "--spawn", action="store_true", help="start the native Rerun viewer here and stream to it"
+    )
+    parser.add_argument(
+        "--serve-web",
+        type=int,
+        nargs="?",
+        const=9090,
+        default=None,
+        metavar="PORT",
+        help="serve the web viewer on PORT (default 9090) and its data on PORT+1",
+    )
+    parser.add_argument(
+        "--stale-after-s",
+        type=float,
+        default=0.5,
+        help="mark the avatar stale when no state arrives for this long, s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--trail-points",
+        type=int,
+        default=300,
+        help="points in the fading trail of the vehicle's path (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--stats-json",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="on exit, write delay, processing and CPU figures to this JSON file",
     )
     add_common_arguments(
         parser,
@@ -140,15 +360,18 @@ def main(args: argparse.Namespace) -> int:
     args.connect, viewer_urls = split_connect(args.connect)
     options = options_from(args)
     setup_logging(options.log_level)
-    if args.save is None and not args.spawn and not viewer_urls:
-        log.error("no Rerun sink: give --save FILE.rrd, --spawn or --connect rerun+http://HOST:PORT/proxy")
+    if args.save is None and not args.spawn and not viewer_urls and args.serve_web is None:
+        log.error(
+            "no Rerun sink: give --save FILE.rrd, --spawn, --serve-web or --connect rerun+http://HOST:PORT/proxy"
+        )
         return 2
+    config = AvatarConfig(args.stale_after_s, args.trail_points, stats_json=args.stats_json)
     stop = StopSignal()
-    rec = open_recording(args.save, args.spawn, viewer_urls)
+    rec = open_recording(args.save, args.spawn, viewer_urls, args.serve_web)
     try:
         with open_session(options) as session:
             bus = Bus(session, keyspace(options), ROLE, options.host_id)
-            AvatarHost(bus, rec).run(stop)
+            AvatarHost(bus, rec, config).run(stop)
             bus.close()
     finally:
         rec.flush(timeout_sec=5.0)

@@ -1,17 +1,30 @@
-"""What the avatar logs to Rerun for each message: entity paths, archetypes, and the message's time."""
+"""What the avatar logs besides the robot and world: plots, setpoint, trail, freshness, events.
+
+Every state message is logged at its publisher's stamp on the `stamp` timeline.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import rerun as rr
 
 from avatar_host.recording import STAMP_TIMELINE
-from schemas import ArmJoints, VehiclePose, VehicleStatus
-from schemas.bus import Received
+from schemas import ArmCommand, ArmJoints, Setpoint, VehiclePose
 
-VEHICLE_ENTITY = "world/vehicle"
-JOINTS_ENTITY = "arm/joints_rad"
-EVENTS_ENTITY = "events"
+POSITION_PLOT = "plots/position_m"
+SETPOINT_PLOT = "plots/setpoint_m"
+ATTITUDE_PLOT = "plots/attitude_deg"
+JOINTS_PLOT = "plots/joints_rad"
+JOINT_COMMANDS_PLOT = "plots/joint_commands_rad"
+SETPOINT_MARKER = "world/setpoint"
+TRAIL = "world/trail"
+FRESHNESS = "world/freshness"
+EVENTS = "events"
+CAMERA = "camera"
+CAMERA_MOUNT_FRAME = "onboard_camera_mount"
+CAMERA_IMAGE_FRAME = "onboard_camera"
 JOINT_NAMES = ("arm_yaw", "arm_pitch", "wrist")
 
 
@@ -19,62 +32,105 @@ def delay_entity(key: str) -> str:
     return f"delay_ms/{key}"
 
 
-def log_static_scene(rec: rr.RecordingStream) -> None:
-    """World frame, ground and the vehicle's body, logged once."""
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+def rate_entity(key: str) -> str:
+    return f"rate_hz/{key}"
+
+
+def gaps_entity(key: str) -> str:
+    return f"gaps/{key}"
+
+
+def at_stamp(rec: rr.RecordingStream, stamp_ns: int) -> None:
+    rec.set_time(STAMP_TIMELINE, timestamp=np.datetime64(stamp_ns, "ns"))
+
+
+def log_series_styles(rec: rr.RecordingStream) -> None:
+    """Names of the lines in each multi-series plot, logged once."""
+    axes = ["x", "y", "z"]
+    rec.log(POSITION_PLOT, rr.SeriesLines(names=axes), static=True)
+    rec.log(SETPOINT_PLOT, rr.SeriesLines(names=[f"{a} setpoint" for a in axes]), static=True)
+    rec.log(ATTITUDE_PLOT, rr.SeriesLines(names=["roll", "pitch", "yaw"]), static=True)
+    rec.log(JOINTS_PLOT, rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
+    rec.log(JOINT_COMMANDS_PLOT, rr.SeriesLines(names=[f"{n} command" for n in JOINT_NAMES]), static=True)
+
+
+def log_onboard_camera(rec: rr.RecordingStream, base_frame: str) -> None:
+    """A camera on the body's nose looking forward and 30° down: the robot's own view of the scene."""
+    pitch_down_rad = math.radians(30.0)
     rec.log(
-        "world/ground",
-        rr.Boxes3D(
-            centers=[[0.0, 0.0, -0.005]],
-            half_sizes=[[10.0, 10.0, 0.005]],
-            colors=[[90, 110, 90]],
-            fill_mode="solid",
+        f"{CAMERA}/mount",
+        rr.Transform3D(
+            translation=[0.17, 0.0, -0.05],
+            quaternion=rr.Quaternion(
+                xyzw=[0.0, math.sin(pitch_down_rad / 2), 0.0, math.cos(pitch_down_rad / 2)]
+            ),
+            parent_frame=base_frame,
+            child_frame=CAMERA_MOUNT_FRAME,
         ),
         static=True,
     )
     rec.log(
-        f"{VEHICLE_ENTITY}/body",
-        rr.Boxes3D(half_sizes=[[0.15, 0.15, 0.04]], colors=[[40, 40, 50]], fill_mode="solid"),
+        CAMERA,
+        rr.Pinhole(
+            fov_y=1.0,
+            aspect_ratio=4 / 3,
+            width=640,
+            height=480,
+            camera_xyz=rr.ViewCoordinates.FLU,
+            parent_frame=CAMERA_MOUNT_FRAME,
+            child_frame=CAMERA_IMAGE_FRAME,
+            image_plane_distance=0.3,
+        ),
+        rr.CoordinateFrame(CAMERA_IMAGE_FRAME),
         static=True,
     )
-    rec.log(JOINTS_ENTITY, rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
 
 
-def _at_stamp(rec: rr.RecordingStream, stamp_ns: int) -> None:
-    rec.set_time(STAMP_TIMELINE, timestamp=np.datetime64(stamp_ns, "ns"))
+def attitude_deg(q_xyzw: tuple[float, ...]) -> list[float]:
+    """Roll, pitch, yaw (ZYX Euler angles) of a body → world quaternion, degrees."""
+    x, y, z, w = q_xyzw
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return [math.degrees(roll), math.degrees(pitch), math.degrees(yaw)]
 
 
-def log_delay(
-    rec: rr.RecordingStream,
-    key: str,
-    message: Received[VehiclePose] | Received[ArmJoints] | Received[VehicleStatus],
-) -> None:
-    rec.log(delay_entity(key), rr.Scalars([message.delay_ns * 1e-6]))
+def log_pose_plots(rec: rr.RecordingStream, pose: VehiclePose) -> None:
+    rec.log(POSITION_PLOT, rr.Scalars(list(pose.position_enu_m)))
+    rec.log(ATTITUDE_PLOT, rr.Scalars(attitude_deg(pose.orientation_xyzw)))
 
 
-def log_pose(rec: rr.RecordingStream, message: Received[VehiclePose]) -> None:
-    pose = message.body
-    _at_stamp(rec, message.header.stamp_ns)
+def log_joint_plots(rec: rr.RecordingStream, joints: ArmJoints) -> None:
+    rec.log(JOINTS_PLOT, rr.Scalars(list(joints.positions_rad)))
+
+
+def log_setpoint(rec: rr.RecordingStream, setpoint: Setpoint) -> None:
+    rec.log(SETPOINT_PLOT, rr.Scalars(list(setpoint.position_enu_m)))
     rec.log(
-        VEHICLE_ENTITY,
-        rr.Transform3D(translation=pose.position_enu_m, quaternion=rr.Quaternion(xyzw=pose.orientation_xyzw)),
+        SETPOINT_MARKER,
+        rr.Points3D([setpoint.position_enu_m], radii=[0.04], colors=[[255, 200, 0]], labels=["setpoint"]),
     )
-    log_delay(rec, VehiclePose.KEY, message)
 
 
-def log_joints(rec: rr.RecordingStream, message: Received[ArmJoints]) -> None:
-    _at_stamp(rec, message.header.stamp_ns)
-    rec.log(JOINTS_ENTITY, rr.Scalars(list(message.body.positions_rad)))
-    log_delay(rec, ArmJoints.KEY, message)
+def log_arm_command(rec: rr.RecordingStream, command: ArmCommand) -> None:
+    rec.log(JOINT_COMMANDS_PLOT, rr.Scalars(list(command.joint_positions_rad)))
 
 
-def log_status(rec: rr.RecordingStream, message: Received[VehicleStatus], previous_mode: str) -> None:
-    _at_stamp(rec, message.header.stamp_ns)
-    if message.body.mode != previous_mode:
-        rec.log(EVENTS_ENTITY, rr.TextLog(f"vehicle mode: {message.body.mode}", level="INFO"))
-    log_delay(rec, VehicleStatus.KEY, message)
+def log_trail(rec: rr.RecordingStream, positions_m: list[tuple[float, ...]]) -> None:
+    """The recent path, fading from transparent (oldest) to opaque (newest)."""
+    count = len(positions_m)
+    alphas = np.linspace(20, 255, count).astype(int) if count else np.zeros(0, dtype=int)
+    colors = [[60, 160, 255, int(a)] for a in alphas]
+    rec.log(TRAIL, rr.Points3D(positions_m, radii=[0.01], colors=colors))
+
+
+def log_freshness(rec: rr.RecordingStream, position_m: tuple[float, ...], stale: bool, age_s: float) -> None:
+    label = f"STALE: no state for {age_s:.1f} s" if stale else f"live ({age_s * 1e3:.0f} ms)"
+    color = [230, 40, 40] if stale else [40, 200, 80]
+    above = (position_m[0], position_m[1], position_m[2] + 0.35)
+    rec.log(FRESHNESS, rr.Points3D([above], radii=[0.03], colors=[color], labels=[label], show_labels=True))
 
 
 def log_event(rec: rr.RecordingStream, stamp_ns: int, text: str, level: str = "INFO") -> None:
-    _at_stamp(rec, stamp_ns)
-    rec.log(EVENTS_ENTITY, rr.TextLog(text, level=level))
+    at_stamp(rec, stamp_ns)
+    rec.log(EVENTS, rr.TextLog(text, level=level))

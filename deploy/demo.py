@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from avatar_host.recording import read_scalars, read_transforms
-from avatar_host.scene import VEHICLE_ENTITY, delay_entity
+from avatar_host.robot import BASE_ENTITY
+from avatar_host.scene import delay_entity
 from deploy.launch import free_tcp_port, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import Mission, load_mission
 from schemas import ArmJoints, VehiclePose, VehicleStatus
@@ -53,7 +54,7 @@ def fly(mission_path: Path, out_dir: Path, recording: Path) -> int:
 
 
 def summarise(mission: Mission, recording: Path) -> bool:
-    stamps_ns, positions_m, _ = read_transforms(recording, f"/{VEHICLE_ENTITY}")
+    stamps_ns, positions_m, _ = read_transforms(recording, f"/{BASE_ENTITY}")
     print(
         f"recording {recording}: {len(stamps_ns)} vehicle poses "
         f"over {(stamps_ns[-1] - stamps_ns[0]) * 1e-9 if len(stamps_ns) else 0:.1f} s"

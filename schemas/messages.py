@@ -141,6 +141,9 @@ class ArmJoints:
         Vector(3, -ANGULAR_RATE_LIMIT_RPS, ANGULAR_RATE_LIMIT_RPS), "joint rates, rad/s"
     )
     gripper_opening_m: float = wire(Float(0.0, 1.0), "distance between the finger pads, m")
+    finger_positions_m: tuple[float, ...] = wire(
+        Vector(2, -1.0, 1.0), "[finger_left, finger_right] prismatic joint positions of the URDF, m"
+    )
     gripper_closed: bool = wire(Bool(), "the gripper's commanded state")
     sim_time_s: float = wire(Float(0.0, 1e9), "simulation time of this state, s")
     reflects: CommandRef | None = wire(

@@ -162,6 +162,7 @@ class SimHost:
                 tuple(joints.arm_positions_rad.tolist()),
                 tuple(joints.arm_velocities_rps.tolist()),
                 joints.gripper_opening_m,
+                joints.finger_positions_m,
                 core.gripper_closed,
                 sim_time_s,
                 self.arm_ref,

@@ -35,6 +35,7 @@ class JointReadings:
     arm_positions_rad: Vec
     arm_velocities_rps: Vec
     gripper_opening_m: float
+    finger_positions_m: tuple[float, float]
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,6 +176,7 @@ class PhysicsWorld:
             np.array([s[0] for s in arm]),
             np.array([s[1] for s in arm]),
             float(sum(s[0] for s in fingers)) + FINGER_PAD_OFFSET_M,
+            (float(fingers[0][0]), float(fingers[1][0])),
         )
 
     def apply_rotors(

@@ -39,7 +39,7 @@ SAMPLES: dict[type, Message] = {
         12.5,
         REF,
     ),
-    ArmJoints: ArmJoints((0.5, -0.3, 1.2), (0.0, 0.1, -0.1), 0.08, False, 12.5, None),
+    ArmJoints: ArmJoints((0.5, -0.3, 1.2), (0.0, 0.1, -0.1), 0.08, (0.035, 0.035), False, 12.5, None),
     VehicleStatus: VehicleStatus(
         mode="flying",
         armed=True,

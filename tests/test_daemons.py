@@ -16,7 +16,8 @@ import zenoh
 from conftest import loopback_options, wait_until
 
 from avatar_host.recording import read_scalars, read_transforms
-from avatar_host.scene import JOINTS_ENTITY, VEHICLE_ENTITY, delay_entity
+from avatar_host.robot import BASE_ENTITY
+from avatar_host.scene import JOINTS_PLOT, delay_entity
 from deploy.demo import fly
 from deploy.launch import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import load_mission
@@ -59,7 +60,7 @@ def test_mission_flown_end_to_end_moves_the_vehicle_to_the_setpoint(
 ) -> None:
     mission_path, recording = flown
     target = np.array(load_mission(mission_path).setpoints()[0].position_enu_m)
-    stamps_ns, positions_m, quaternions = read_transforms(recording, f"/{VEHICLE_ENTITY}")
+    stamps_ns, positions_m, quaternions = read_transforms(recording, f"/{BASE_ENTITY}")
     assert len(stamps_ns) > 500  # 200 Hz for several seconds
     assert np.all(np.diff(stamps_ns) > 0)
     assert positions_m[0, 2] < 0.3  # starts on its legs
@@ -69,7 +70,7 @@ def test_mission_flown_end_to_end_moves_the_vehicle_to_the_setpoint(
 
 def test_recording_holds_arm_joints_and_positive_delays(flown: tuple[Path, Path]) -> None:
     _, recording = flown
-    _, joints_rad = read_scalars(recording, f"/{JOINTS_ENTITY}")
+    _, joints_rad = read_scalars(recording, f"/{JOINTS_PLOT}")
     assert joints_rad.shape[1] == 3
     assert np.allclose(joints_rad[-1], [0.4, 0.3, 0.6], atol=0.02)
     for key in ("vehicle/pose", "arm/joints", "vehicle/status"):

@@ -1,0 +1,74 @@
+"""The static world (scenery, zones) from world/description, and the live poses of movable objects."""
+
+from __future__ import annotations
+
+import rerun as rr
+
+from schemas import WorldBody, WorldDescription, WorldObjects
+
+SCENERY = "world/scenery"
+ZONES = "world/zones"
+OBJECTS = "world/objects"
+
+
+def object_entity(name: str) -> str:
+    return f"{OBJECTS}/{name}"
+
+
+def _shape(body: WorldBody, center: tuple[float, ...]) -> rr.Boxes3D | rr.Cylinders3D:
+    color = [int(c) for c in body.color_rgb]
+    if body.shape == "cylinder":
+        return rr.Cylinders3D(
+            lengths=[body.size_m[2]],
+            radii=[body.size_m[0] / 2],
+            centers=[center],
+            colors=[color],
+            fill_mode="solid",
+        )
+    return rr.Boxes3D(
+        centers=[center], half_sizes=[[s / 2 for s in body.size_m]], colors=[color], fill_mode="solid"
+    )
+
+
+def log_world(rec: rr.RecordingStream, world: WorldDescription) -> None:
+    """Static scenery at its place, movable objects as shapes under their own (moving) entity."""
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(
+        f"{SCENERY}/ground",
+        rr.Boxes3D(
+            centers=[[0.0, 0.0, -0.005]],
+            half_sizes=[[15.0, 15.0, 0.005]],
+            colors=[[90, 110, 90]],
+            fill_mode="solid",
+        ),
+        static=True,
+    )
+    for body in world.bodies:
+        if body.mass_kg > 0:
+            rec.log(object_entity(body.name), _shape(body, (0.0, 0.0, 0.0)), static=True)
+            rec.log(object_entity(body.name), rr.Transform3D(translation=body.position_enu_m))
+        else:
+            rec.log(f"{SCENERY}/{body.name}", _shape(body, body.position_enu_m), static=True)
+    for zone in world.zones:
+        color = [int(c) for c in zone.color_rgb] + [140]
+        rec.log(
+            f"{ZONES}/{zone.name}",
+            rr.Boxes3D(
+                centers=[zone.center_enu_m],
+                half_sizes=[[s / 2 for s in zone.size_m]],
+                colors=[color],
+                fill_mode="solid",
+                labels=[zone.name],
+            ),
+            static=True,
+        )
+
+
+def log_objects(rec: rr.RecordingStream, objects: WorldObjects) -> None:
+    for pose in objects.objects:
+        rec.log(
+            object_entity(pose.name),
+            rr.Transform3D(
+                translation=pose.position_enu_m, quaternion=rr.Quaternion(xyzw=pose.orientation_xyzw)
+            ),
+        )
