@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,7 +27,7 @@ from schemas.cli import (
 
 ROLE = "avatar-host"
 APPLICATION_ID = "aerial-avatar"
-POLL_PERIOD_S = 0.0005  # mean wait 0.25 ms for the next message, ~2 % of a core
+IDLE_WAKE_S = 0.05  # with no message, wake this often to log presence and notice a stop
 log = logging.getLogger("avatar_host")
 
 
@@ -49,9 +50,11 @@ class AvatarHost:
     def __init__(self, bus: Bus, rec: rr.RecordingStream) -> None:
         self.bus = bus
         self.rec = rec
-        self.poses = bus.inbox(VehiclePose)
-        self.joints = bus.inbox(ArmJoints)
-        self.status = bus.inbox(VehicleStatus, capacity=1024)
+        # Arrival-stamped inboxes: the delay logged is publish → arrival here, and the loop sleeps
+        # on the bus's doorbell instead of polling, so a message waits for nothing but the GIL.
+        self.poses = bus.inbox(VehiclePose, stamp_arrival=True)
+        self.joints = bus.inbox(ArmJoints, stamp_arrival=True)
+        self.status = bus.inbox(VehicleStatus, capacity=1024, stamp_arrival=True)
         self.presence = bus.presence()
         self.delays = {key: DelayStats() for key in (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY)}
         self.vehicle_mode = ""
@@ -86,8 +89,8 @@ class AvatarHost:
         self.bus.announce()
         log.info("running")
         while not stop.is_set():
-            if self.poll() == 0:
-                time.sleep(POLL_PERIOD_S)
+            self.bus.wait_for_messages(IDLE_WAKE_S)
+            self.poll()
         self.poll()
         for key, stats in self.delays.items():
             log.info("%s", format_summary(key, stats.summary_ms()))
@@ -140,6 +143,7 @@ def main(args: argparse.Namespace) -> int:
     args.connect, viewer_urls = split_connect(args.connect)
     options = options_from(args)
     setup_logging(options.log_level)
+    sys.setswitchinterval(0.0005)  # the arrival callback waits less for the GIL behind Rerun logging
     if args.save is None and not args.spawn and not viewer_urls:
         log.error("no Rerun sink: give --save FILE.rrd, --spawn or --connect rerun+http://HOST:PORT/proxy")
         return 2

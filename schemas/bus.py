@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import logging
 import re
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Generic
 
+import msgpack
 import zenoh
 
-from schemas.codec import M, decode, encode
+from schemas.codec import MAX_PAYLOAD_BYTES, M, decode, encode
 from schemas.fields import MessageError
 from schemas.keys import KeySpace
 from schemas.messages import SCHEMA_VERSION, Header
@@ -85,11 +88,16 @@ class InboxStats:
 
 
 class Inbox(Generic[M]):
-    """Receives one message type into a Zenoh-side FIFO; drain() validates and returns them.
+    """Receives one message type into a queue; drain() validates and returns them.
 
     Every payload is looked at, so every bad one is counted and a flood of garbage cannot push
     a valid command out. A consumer that wants only the newest command calls newest(). Drain
     every inbox regularly: a full FIFO stalls the session's receive thread.
+
+    By default samples wait in a Zenoh-side FIFO and `received_ns` is the time drain() takes them,
+    so it includes the wait for the next drain. Given a `doorbell`, a tiny callback stamps each
+    sample's arrival time, queues it and rings the doorbell, so the consumer can block on the
+    doorbell instead of polling and `received_ns` is the true arrival time in this process.
     """
 
     def __init__(
@@ -99,20 +107,40 @@ class Inbox(Generic[M]):
         message_type: type[M],
         relative_key: str,
         capacity: int,
+        doorbell: threading.Event | None = None,
     ) -> None:
         self._message_type = message_type
         self.key = relative_key
         self.stats = InboxStats()
-        self._subscriber = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+        self._fifo: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
+        self._callback: zenoh.Subscriber[None] | None = None
+        self._arrivals: deque[tuple[int, bytes]] = deque(maxlen=capacity)
+        if doorbell is None:
+            self._fifo = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+        else:
+            arrivals = self._arrivals
+
+            def on_sample(sample: zenoh.Sample) -> None:
+                # Runs on Zenoh's callback thread and needs the GIL: stamp, queue, ring; nothing else.
+                arrivals.append((time.time_ns(), sample.payload.to_bytes()))
+                doorbell.set()
+
+            self._callback = session.declare_subscriber(key, on_sample)
 
     def drain(self, limit: int = 100_000) -> list[Received[M]]:
         """Every valid message waiting now, oldest first; invalid ones are counted and logged."""
         out: list[Received[M]] = []
         for _ in range(limit):
-            sample = self._subscriber.try_recv()
-            if sample is None:
+            if self._fifo is not None:
+                sample = self._fifo.try_recv()
+                if sample is None:
+                    break
+                arrival = (time.time_ns(), sample.payload.to_bytes())
+            elif self._arrivals:
+                arrival = self._arrivals.popleft()
+            else:
                 break
-            received = self._accept(sample.payload.to_bytes(), time.time_ns())
+            received = self._accept(arrival[1], arrival[0])
             if received is not None:
                 out.append(received)
         return out
@@ -144,7 +172,10 @@ class Inbox(Generic[M]):
             log.warning("rejected message #%d on %s: %s", count, self.key, reason)
 
     def close(self) -> None:
-        self._subscriber.undeclare()
+        if self._fifo is not None:
+            self._fifo.undeclare()
+        if self._callback is not None:
+            self._callback.undeclare()
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,15 +238,26 @@ class Bus:
         self.keys = keys
         self.role = role
         self.host_id = check_host_id(host_id)
+        self.doorbell = threading.Event()
         self._token: zenoh.LivelinessToken | None = None
+        self._clock: zenoh.Queryable[None] | None = None
 
     def announce(self) -> None:
-        """Declare this host's liveliness token: call after declaring every inbox and publisher,
-        so a host that sees the token can rely on this host's subscriptions being in place."""
+        """Declare this host's liveliness token and its clock queryable: call after declaring every
+        inbox and publisher, so a host that sees the token can rely on them being in place."""
         if self._token is None:
+            self._clock = self.session.declare_queryable(
+                self.keys.clock(self.role, self.host_id), answer_clock_query
+            )
             self._token = self.session.liveliness().declare_token(
                 self.keys.host_token(self.role, self.host_id)
             )
+
+    def wait_for_messages(self, timeout_s: float) -> bool:
+        """Block until an inbox made with stamp_arrival=True has something (True) or the timeout."""
+        rang = self.doorbell.wait(timeout_s)
+        self.doorbell.clear()  # before draining, so a message arriving during the drain rings again
+        return rang
 
     def publisher(self, message_type: type[M]) -> Publisher[M]:
         zenoh_publisher = self.session.declare_publisher(
@@ -225,9 +267,19 @@ class Bus:
         )
         return Publisher(zenoh_publisher, message_type, self.host_id)
 
-    def inbox(self, message_type: type[M], capacity: int = 16_384) -> Inbox[M]:
-        """Subscribe to `message_type`; `capacity` messages may wait between two drains."""
-        return Inbox(self.session, self.keys.full(message_type.KEY), message_type, message_type.KEY, capacity)
+    def inbox(self, message_type: type[M], capacity: int = 16_384, stamp_arrival: bool = False) -> Inbox[M]:
+        """Subscribe to `message_type`; `capacity` messages may wait between two drains.
+
+        stamp_arrival=True: received_ns is the arrival time and the inbox rings `doorbell`
+        (see wait_for_messages); use it in a loop that waits for messages rather than ticks."""
+        return Inbox(
+            self.session,
+            self.keys.full(message_type.KEY),
+            message_type,
+            message_type.KEY,
+            capacity,
+            self.doorbell if stamp_arrival else None,
+        )
 
     def presence(self) -> Presence:
         return Presence(self.session, self.keys)
@@ -236,3 +288,15 @@ class Bus:
         if self._token is not None:
             self._token.undeclare()
             self._token = None
+        if self._clock is not None:
+            self._clock.undeclare()
+            self._clock = None
+
+
+def answer_clock_query(query: zenoh.Query) -> None:
+    """Reply to a clock query with this host's wall clock, and echo the query's payload (if any,
+    up to MAX_PAYLOAD_BYTES) so the same query serves as a round-trip probe of that size."""
+    now_ns = time.time_ns()
+    echo = query.payload.to_bytes() if query.payload is not None else b""
+    reply = {"time_ns": now_ns, "echo": echo if len(echo) <= MAX_PAYLOAD_BYTES else b""}
+    query.reply(query.key_expr, msgpack.packb(reply, use_bin_type=True))

@@ -9,6 +9,7 @@ from schemas.messages import Message
 
 _NAMESPACE_PATTERN = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
 HOSTS_PREFIX = "hosts"
+CLOCK_PREFIX = "clock"
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,3 +42,7 @@ class KeySpace:
 
     def all_hosts(self) -> str:
         return self.full(f"{HOSTS_PREFIX}/**")
+
+    def clock(self, role: str, host_id: str) -> str:
+        """The key of a host's clock queryable (replies with the host's wall clock)."""
+        return self.full(f"{CLOCK_PREFIX}/{role}/{host_id}")

@@ -1,0 +1,1 @@
+"""teleop-bench: the latency benchmark, hop by hop, on one machine, across two hosts, or attached."""

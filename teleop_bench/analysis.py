@@ -1,0 +1,218 @@
+"""From recorded stamps to the benchmark's figures: hops, end to end split in parts, floor (pure).
+
+Times are brought onto the sim's clock with the offsets given (zero on one kernel clock):
+    operator → sim  = reflects.received_ns - reflects.stamp_ns          (sim - operator clocks)
+    waiting in sim  = state.stamp_ns - reflects.received_ns             (sim clock only)
+    sim → avatar    = avatar receive time - state.stamp_ns              (receiver - sim clocks)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from schemas import ArmCommand, ArmJoints, Setpoint, VehiclePose, VehicleStatus
+from teleop_bench.stats import Row, delay_stats
+
+Ints = NDArray[np.int64]
+# The commands and the state message that reflects each (the end-to-end chains).
+CHAINS = ((Setpoint.KEY, VehiclePose.KEY), (ArmCommand.KEY, ArmJoints.KEY))
+STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY)
+SEQ, STAMP, ARRIVAL, REF_SEQ, REF_STAMP, REF_RECEIVED = range(6)
+
+
+@dataclass(frozen=True, slots=True)
+class Receipts:
+    """When the avatar (or the probe standing in for it) received each state message of one key."""
+
+    stamp_ns: Ints
+    received_ns: Ints
+
+    def lookup(self, stamps_ns: Ints) -> tuple[NDArray[np.bool_], Ints]:
+        """For each stamp: was it received, and when (0 where not)."""
+        order = np.argsort(self.stamp_ns)
+        sorted_stamps = self.stamp_ns[order]
+        index = np.clip(np.searchsorted(sorted_stamps, stamps_ns), 0, max(0, len(sorted_stamps) - 1))
+        found: NDArray[np.bool_] = (
+            sorted_stamps[index] == stamps_ns if len(sorted_stamps) else np.zeros(len(stamps_ns), dtype=bool)
+        )
+        received = np.where(found, self.received_ns[order][index] if len(sorted_stamps) else 0, 0)
+        return found, received.astype(np.int64)
+
+
+@dataclass(frozen=True, slots=True)
+class Clocks:
+    """Offsets to add to bring a time onto the sim's clock, ns."""
+
+    sim_minus_receiver_ns: int = 0
+    sim_minus_operator_ns: int = 0
+
+
+def probe_rows(probe: dict[str, Any], key: str) -> Ints:
+    rows = np.array(probe["rows"].get(key, []), dtype=np.int64).reshape(-1, 6)
+    return rows[np.argsort(rows[:, STAMP], kind="stable")]
+
+
+@dataclass(frozen=True, slots=True)
+class Window:
+    """The stretch of publish stamps measured (sim clock, ns): the operator's command stream less
+    its first warm-up seconds, so the hosts' own start-up and shutdown are left out."""
+
+    start_ns: int
+    end_ns: int
+
+    def holds(self, stamps_ns: Ints) -> NDArray[np.bool_]:
+        inside: NDArray[np.bool_] = (stamps_ns >= self.start_ns) & (stamps_ns <= self.end_ns)
+        return inside
+
+    def as_json(self) -> dict[str, float]:
+        return {"start_unix_s": self.start_ns * 1e-9, "length_s": (self.end_ns - self.start_ns) * 1e-9}
+
+
+@dataclass
+class Figures:
+    hops: dict[str, dict[str, Any]] = field(default_factory=dict)
+    end_to_end: dict[str, Any] = field(default_factory=dict)
+    floor: dict[str, Any] = field(default_factory=dict)
+    rows: list[Row] = field(default_factory=list)
+    series_ns: dict[str, Ints] = field(default_factory=dict)  # the delays behind each entry, for plots
+    window: Window = field(default_factory=lambda: Window(0, 0))
+
+
+def measured_window(probe: dict[str, Any], clocks: Clocks, warmup_s: float) -> Window:
+    """The command stream's stretch (sim clock) if there is one, else the state stream's."""
+    commands = [probe_rows(probe, state_key) for _, state_key in CHAINS]
+    sent = np.concatenate([rows[rows[:, REF_SEQ] >= 0, REF_STAMP] for rows in commands])
+    stamps = (
+        sent + clocks.sim_minus_operator_ns if len(sent) else probe_rows(probe, VehiclePose.KEY)[:, STAMP]
+    )
+    if len(stamps) == 0:
+        return Window(0, 0)
+    return Window(int(stamps.min()) + int(warmup_s * 1e9), int(stamps.max()))
+
+
+def _rate_hz(stamps_ns: Ints) -> float:
+    span_s = (stamps_ns.max() - stamps_ns.min()) * 1e-9 if len(stamps_ns) > 1 else 0.0
+    return (len(stamps_ns) - 1) / span_s if span_s > 0 else 0.0
+
+
+def _gaps(seqs: Ints) -> int:
+    steps = np.diff(np.sort(seqs))
+    return int((steps[steps > 1] - 1).sum()) if len(steps) else 0
+
+
+def first_reflecting(rows: Ints) -> Ints:
+    """The first state row (by stamp) that reflects each command."""
+    rows = rows[rows[:, REF_SEQ] >= 0]
+    _, first = np.unique(rows[:, REF_SEQ], return_index=True)
+    return rows[np.sort(first)]
+
+
+def _entry(
+    delays_ns: Ints, lost: int, rate_hz: float | None, path: str, floor_p50_ms: float
+) -> dict[str, Any]:
+    """One JSON entry: the delay stats, p50 as a ratio to the floor's, the rate, and the path."""
+    entry: dict[str, Any] = dict(delay_stats((delays_ns * 1e-6).tolist(), lost))
+    entry["ratio_to_floor"] = entry["p50_ms"] / floor_p50_ms if floor_p50_ms > 0 else float("nan")
+    if rate_hz is not None:
+        entry["rate_hz"] = rate_hz
+    entry["path"] = path
+    return entry
+
+
+def command_hop(rows: Ints, clocks: Clocks, window: Window) -> tuple[Ints, int, float]:
+    """operator → sim delays of the commands a state key reflects, their sequence gaps, their rate."""
+    commands = first_reflecting(rows)
+    commands = commands[window.holds(commands[:, REF_STAMP] + clocks.sim_minus_operator_ns)]
+    delays = commands[:, REF_RECEIVED] - commands[:, REF_STAMP] - clocks.sim_minus_operator_ns
+    return delays, _gaps(commands[:, REF_SEQ]), _rate_hz(commands[:, REF_STAMP])
+
+
+def state_hop(rows: Ints, receipts: Receipts, clocks: Clocks, window: Window) -> tuple[Ints, int, float]:
+    """sim → receiver delays of one state key, messages the receiver missed, and their rate."""
+    keep = window.holds(receipts.stamp_ns)
+    stamps, received = receipts.stamp_ns[keep], receipts.received_ns[keep]
+    delays = received + clocks.sim_minus_receiver_ns - stamps
+    lost = 0
+    if len(stamps):
+        # The probe saw the sim's sequence numbers: how many were published in the window received.
+        seen = rows[(rows[:, STAMP] >= stamps.min()) & (rows[:, STAMP] <= stamps.max())]
+        if len(seen):
+            published = int(seen[:, SEQ].max() - seen[:, SEQ].min() + 1)
+            lost = max(0, published - len(stamps))
+    return delays, lost, _rate_hz(stamps)
+
+
+def end_to_end(
+    probe: dict[str, Any], receipts: dict[str, Receipts], clocks: Clocks, window: Window
+) -> tuple[dict[str, Ints], int]:
+    """Per command: publish → the first state reflecting it at the avatar, and its three parts."""
+    parts: dict[str, list[Ints]] = {"total": [], "operator_to_sim": [], "in_sim": [], "sim_to_avatar": []}
+    lost = 0
+    for _, state_key in CHAINS:
+        firsts = first_reflecting(probe_rows(probe, state_key))
+        firsts = firsts[window.holds(firsts[:, REF_STAMP] + clocks.sim_minus_operator_ns)]
+        found, received = receipts[state_key].lookup(firsts[:, STAMP])
+        lost += int((~found).sum())
+        firsts, received = firsts[found], received[found] + clocks.sim_minus_receiver_ns
+        sent = firsts[:, REF_STAMP] + clocks.sim_minus_operator_ns
+        parts["total"].append(received - sent)
+        parts["operator_to_sim"].append(firsts[:, REF_RECEIVED] - sent)
+        parts["in_sim"].append(firsts[:, STAMP] - firsts[:, REF_RECEIVED])
+        parts["sim_to_avatar"].append(received - firsts[:, STAMP])
+    return {name: np.concatenate(chunks) for name, chunks in parts.items()}, lost
+
+
+PART_NAMES = {
+    "operator_to_sim": "└ operator → sim transport (incl. wait for the sim's tick)",
+    "in_sim": "└ waiting in the sim (until the next state publish)",
+    "sim_to_avatar": "└ sim → avatar transport",
+}
+
+
+def figures(
+    probe: dict[str, Any],
+    receipts: dict[str, Receipts],
+    floor: dict[str, Any],
+    clocks: Clocks,
+    warmup_s: float,
+    receiver: str = "avatar",
+) -> Figures:
+    out = Figures()
+    window = out.window = measured_window(probe, clocks, warmup_s)
+    floor_stats = delay_stats(floor.get("one_way_ms", []), int(floor.get("lost", 0)))
+    floor_p50 = float(floor_stats["p50_ms"]) if floor_stats["count"] else float("nan")
+    out.floor = floor_stats | {
+        "rate_hz": float(floor.get("rate_hz", 0.0)),
+        "payload_bytes": int(floor.get("payload_bytes", 0)),
+        "method": str(floor.get("method", "")),
+    }
+    for command_key, state_key in CHAINS:
+        delays, lost, rate = command_hop(probe_rows(probe, state_key), clocks, window)
+        path = f"operator → sim (from {state_key}.reflects)"
+        out.hops[command_key] = _entry(delays, lost, rate, path, floor_p50)
+        out.series_ns[command_key] = delays
+        out.rows.append(Row(command_key, path, out.hops[command_key], rate))
+    for state_key in STATE_KEYS:
+        delays, lost, rate = state_hop(probe_rows(probe, state_key), receipts[state_key], clocks, window)
+        path = f"sim → {receiver}"
+        out.hops[state_key] = _entry(delays, lost, rate, path, floor_p50)
+        out.series_ns[state_key] = delays
+        out.rows.append(Row(state_key, path, out.hops[state_key], rate))
+    parts, lost = end_to_end(probe, receipts, clocks, window)
+    chain = f"operator → sim → {receiver} (cmd/setpoint → vehicle/pose, cmd/arm → arm/joints)"
+    out.end_to_end = _entry(parts["total"], lost, None, chain, floor_p50)
+    out.end_to_end["parts"] = {
+        name: _entry(parts[name], 0, None, PART_NAMES[name][2:], floor_p50) for name in PART_NAMES
+    }
+    out.series_ns["end to end"] = parts["total"]
+    out.series_ns["floor"] = np.round(np.asarray(floor.get("one_way_ms", []), dtype=np.float64) * 1e6).astype(
+        np.int64
+    )
+    out.rows.append(Row("end to end", chain, out.end_to_end))
+    out.rows.extend(Row("", PART_NAMES[name], out.end_to_end["parts"][name]) for name in PART_NAMES)
+    out.rows.append(Row("floor", f"bare Zenoh {out.floor['method']}", floor_stats, out.floor["rate_hz"]))
+    return out

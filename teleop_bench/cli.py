@@ -1,0 +1,287 @@
+"""teleop-bench: every delay from the pilot's command to the avatar, hop by hop, against the floor."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import signal
+import sys
+from collections.abc import Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from schemas.cli import add_common_arguments
+from teleop_bench import netns
+from teleop_bench.analysis import Clocks, Figures, figures
+from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
+from teleop_bench.stats import format_table, progress_bar
+
+GOAL_HOP_FLOOR_RATIO = 2.0
+GOAL_HOP_P99_MS = 2.0
+GOAL_END_TO_END_P99_MS = 5.0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="teleop-bench", description=__doc__)
+    modes = parser.add_subparsers(dest="bench_mode", required=True, metavar="MODE")
+    local = modes.add_parser("local", help="start the three hosts as processes on loopback")
+    two = modes.add_parser(
+        "two-hosts", help="sim in one network namespace, operator + avatar in another (root)"
+    )
+    attach = modes.add_parser("attach", help="measure hosts already running elsewhere (starts nothing)")
+    for mode in (local, two, attach):
+        mode.add_argument(
+            "--duration",
+            type=float,
+            default=10.0,
+            metavar="S",
+            help="measure S seconds (default: %(default)s)",
+        )
+        mode.add_argument(
+            "--warmup",
+            type=float,
+            default=0.5,
+            metavar="S",
+            help="leave out each stream's first S seconds (connection set-up; default: %(default)s)",
+        )
+        mode.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+        mode.add_argument(
+            "--plot", type=Path, metavar="FILE.png", help="draw delay histograms and vehicle vs avatar"
+        )
+        mode.add_argument(
+            "--load", action="store_true", help="run a CPU hog beside each host (a busy machine)"
+        )
+        mode.add_argument(
+            "--floor-rate-hz", type=float, default=200.0, help="floor ping rate, Hz (default: %(default)s)"
+        )
+        mode.add_argument(
+            "--out",
+            type=Path,
+            default=Path("bench-output"),
+            metavar="DIR",
+            help="folder for host logs, the avatar's recording and raw samples (default: %(default)s)",
+        )
+    for mode in (local, two):
+        mode.add_argument(
+            "--physics-rate-hz", type=float, default=1000.0, help="sim physics rate (default: %(default)s)"
+        )
+        mode.add_argument(
+            "--state-rate-hz",
+            type=float,
+            default=200.0,
+            help="sim vehicle/pose and arm/joints rate (default: %(default)s)",
+        )
+        mode.add_argument(
+            "--command-rate-hz", type=float, default=50.0, help="operator stream rate (default: %(default)s)"
+        )
+    local.add_argument(
+        "--link-delay-ms",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="route every ground → vehicle connection through a TCP relay that delays each "
+        "direction by MS (a stand-in for netem; default: none)",
+    )
+    add_common_arguments(attach, "teleop-bench")
+    return parser
+
+
+def _clock_offsets(probe: dict[str, Any]) -> dict[str, Any]:
+    return {
+        host_id: {"role": info["role"], **(info["clock"] or {})} for host_id, info in probe["hosts"].items()
+    }
+
+
+def _offset_ns(probe: dict[str, Any], host_id: str | None) -> int:
+    info = probe["hosts"].get(host_id or "", {}).get("clock")
+    return round(info["offset_ms"] * 1e6) if info else 0
+
+
+def attach_clocks(probe: dict[str, Any]) -> Clocks:
+    """Offsets are remote - this machine; bring receiver and operator times onto the sim's clock."""
+    sim = _offset_ns(probe, probe["sources"].get("vehicle/pose"))
+    operator = _offset_ns(probe, probe["reflected_sources"].get("vehicle/pose"))
+    return Clocks(sim_minus_receiver_ns=sim, sim_minus_operator_ns=sim - operator)
+
+
+def network_flags(args: argparse.Namespace) -> list[str]:
+    flags = [*(f"--connect={e}" for e in args.connect), *(f"--listen={e}" for e in args.listen)]
+    if args.mode:
+        flags.append(f"--mode={args.mode}")
+    if args.zenoh_config:
+        flags.append(f"--zenoh-config={args.zenoh_config}")
+    if args.no_multicast_scouting:
+        flags.append("--no-multicast-scouting")
+    if args.namespace:
+        flags.append(f"--namespace={args.namespace}")
+    return flags
+
+
+def setup_of(args: argparse.Namespace, raw: RawRun, result: Figures) -> dict[str, Any]:
+    status = raw.probe.get("status", {})
+    rates: dict[str, Any] = {"physics_hz": status.get("physics_rate_hz"), "floor_ping_hz": args.floor_rate_hz}
+    if args.bench_mode != "attach":
+        rates |= {"state_hz": args.state_rate_hz, "command_hz": args.command_rate_hz}
+    return {
+        "mode": args.bench_mode,
+        "duration_s": args.duration,
+        "warmup_s": args.warmup,
+        "window": result.window.as_json(),
+        "rates": rates,
+        "load": args.load,
+        "link_delay_ms": getattr(args, "link_delay_ms", 0.0),
+        "payload_bytes": raw.payload_bytes,
+        "clock_offsets": _clock_offsets(raw.probe),
+        "clock_correction": "applied (attach)"
+        if args.bench_mode == "attach"
+        else "none: one kernel clock, offsets exactly 0",
+        "receiver": "teleop-bench probe (stands in for the avatar)"
+        if args.bench_mode == "attach"
+        else "avatar-host (its recording)",
+        "sim_loop_overruns": status.get("loop_overruns"),
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "zenoh": metadata.version("eclipse-zenoh"),
+            "platform": platform.platform(),
+        },
+    }
+
+
+def goal_lines(result: Figures) -> list[str]:
+    floor_p50 = float(result.floor["p50_ms"])
+    lines = []
+    for key, hop in result.hops.items():
+        ratio = hop["p50_ms"] / floor_p50 if floor_p50 > 0 else math.nan
+        ok = ratio <= GOAL_HOP_FLOOR_RATIO and hop["p99_ms"] <= GOAL_HOP_P99_MS
+        lines.append(
+            f"  {key}: p50 {ratio:.1f}x floor (goal ≤ {GOAL_HOP_FLOOR_RATIO:.0f}x), "
+            f"p99 {hop['p99_ms']:.2f} ms (goal ≤ {GOAL_HOP_P99_MS:.0f} ms): {'met' if ok else 'NOT met'}"
+        )
+    p99 = result.end_to_end["p99_ms"]
+    lines.append(
+        f"  end to end: p99 {p99:.2f} ms (goal ≤ {GOAL_END_TO_END_P99_MS:.0f} ms; the seed: ~500 ms): "
+        f"{'met' if p99 <= GOAL_END_TO_END_P99_MS else 'NOT met'}"
+    )
+    return lines
+
+
+class Reporter:
+    """The progress line on stderr: rewritten in place on a terminal, one line per phase otherwise."""
+
+    def __init__(self, total_s: float) -> None:
+        self.total_s = total_s
+        self.tty = sys.stderr.isatty()
+        self.phase = ""
+
+    def __call__(self, phase: str, done_s: float) -> None:
+        if self.tty:
+            sys.stderr.write(f"\r{progress_bar(done_s, self.total_s)} {phase:<55}")
+            sys.stderr.flush()
+        elif phase != self.phase:
+            print(f"teleop-bench: {phase}", file=sys.stderr, flush=True)
+        self.phase = phase
+
+    def done(self) -> None:
+        if self.tty:
+            sys.stderr.write("\n")
+
+
+def _terminate(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")  # unwinds through the cleanup like Ctrl-C
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.bench_mode == "two-hosts":
+        try:
+            netns.check_can_create()
+        except netns.NamespaceError as error:
+            print(f"teleop-bench: {error}", file=sys.stderr)
+            return 2
+    if args.plot is not None:
+        from teleop_bench import plot  # matplotlib is optional: fail now, not after the run
+
+        plot.check_available()
+    signal.signal(signal.SIGTERM, _terminate)
+    reporter = Reporter(args.duration)
+    try:
+        if args.bench_mode == "attach":
+            raw = run_attached(
+                network_flags(args),
+                args.namespace,
+                args.duration,
+                args.floor_rate_hz,
+                args.load,
+                args.out,
+                reporter,
+            )
+            clocks = attach_clocks(raw.probe)
+        else:
+            setup = StartedSetup(
+                args.duration,
+                args.physics_rate_hz,
+                args.state_rate_hz,
+                args.command_rate_hz,
+                args.floor_rate_hz,
+                args.load,
+                getattr(args, "link_delay_ms", 0.0),
+                args.out,
+            )
+            raw = run_started(setup, two_hosts=args.bench_mode == "two-hosts", progress=reporter)
+            clocks = Clocks()
+    except (BenchError, netns.NamespaceError) as error:
+        reporter.done()
+        print(f"teleop-bench: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        reporter.done()
+        print("teleop-bench: interrupted; every process stopped and namespace removed", file=sys.stderr)
+        return 130
+    reporter.done()
+    receiver = "teleop-bench" if args.bench_mode == "attach" else "avatar"
+    result = figures(raw.probe, raw.receipts, raw.floor, clocks, args.warmup, receiver)
+    report = {
+        "hops": result.hops,
+        "end_to_end": result.end_to_end,
+        "floor": result.floor,
+        "setup": setup_of(args, raw, result),
+    }
+    print(
+        f"teleop-bench {args.bench_mode}: {args.duration:.0f} s, payload {raw.payload_bytes} B, "
+        f"floor = {result.floor['method']}"
+    )
+    print(format_table(result.rows, float(result.floor["p50_ms"])))
+    print("goals (loopback, sim at 1 kHz):")
+    print("\n".join(goal_lines(result)))
+    for host_id, offset in report["setup"]["clock_offsets"].items():
+        if "offset_ms" in offset:
+            print(f"clock {host_id}: {offset['offset_ms']:+.3f} ± {offset['uncertainty_ms']:.3f} ms")
+    if args.json is not None:
+        args.json.write_text(json.dumps(_without_nan(report), indent=2, allow_nan=False))
+        print(f"figures written to {args.json}")
+    if args.plot is not None:
+        from teleop_bench import plot
+
+        plot.draw(args.plot, raw, result, receiver)
+        print(f"plot written to {args.plot}")
+    return 0
+
+
+def _without_nan(value: Any) -> Any:
+    """JSON has no NaN: a figure with no samples is written as null."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {key: _without_nan(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_without_nan(item) for item in value]
+    return value
+
+
+def cli() -> None:
+    sys.exit(main())

@@ -1,0 +1,148 @@
+"""The probe: a receiver at the avatar's place that records every state message and each host's clock.
+
+Run by teleop-bench as `python -m teleop_bench.probe` (in the ground namespace in two-hosts mode).
+It waits for the roles it is told to, writes READY_FILE, records until SIGINT/SIGTERM, then writes
+one JSON file: per key the rows (seq, stamp_ns, arrival_ns, reflects...), pose positions, and the
+clock offset of every host seen (estimated when the host appears).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from schemas import ArmJoints, CommandRef, VehiclePose, VehicleStatus
+from schemas.bus import Bus, Received
+from schemas.cli import StopSignal, add_common_arguments, keyspace, open_session, options_from, setup_logging
+from teleop_bench.clock import measure_offset
+
+ROLE = "teleop-bench"
+log = logging.getLogger("teleop_bench.probe")
+
+# Columns of one recorded row; reflects columns are -1 when the state reflects no command yet.
+ROW_COLUMNS = ("seq", "stamp_ns", "arrival_ns", "reflects_seq", "reflects_stamp_ns", "reflects_received_ns")
+
+
+def reflects_of(
+    message: Received[VehiclePose] | Received[ArmJoints] | Received[VehicleStatus],
+) -> CommandRef | None:
+    ref: CommandRef | None = getattr(message.body, "reflects", None)
+    return ref
+
+
+def row_of(message: Received[VehiclePose] | Received[ArmJoints] | Received[VehicleStatus]) -> list[int]:
+    header = message.header
+    ref = reflects_of(message)
+    refs = (ref.seq, ref.stamp_ns, ref.received_ns) if ref is not None else (-1, -1, -1)
+    return [header.seq, header.stamp_ns, message.received_ns, *refs]
+
+
+class Probe:
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self.poses = bus.inbox(VehiclePose, stamp_arrival=True)
+        self.joints = bus.inbox(ArmJoints, stamp_arrival=True)
+        self.status = bus.inbox(VehicleStatus, capacity=1024, stamp_arrival=True)
+        self.presence = bus.presence()
+        self.rows: dict[str, list[list[int]]] = {
+            VehiclePose.KEY: [],
+            ArmJoints.KEY: [],
+            VehicleStatus.KEY: [],
+        }
+        self.positions_m: list[list[float]] = []
+        self.sources: dict[str, str] = {}
+        self.reflected_sources: dict[str, str] = {}
+        self.hosts: dict[str, dict[str, Any]] = {}
+        self.status_body: dict[str, Any] = {}
+
+    def take(self) -> None:
+        for pose in self.poses.drain():
+            self.rows[VehiclePose.KEY].append(row_of(pose))
+            self.positions_m.append(list(pose.body.position_enu_m))
+            self.sources[VehiclePose.KEY] = pose.header.source
+            if pose.body.reflects is not None:
+                self.reflected_sources[VehiclePose.KEY] = pose.body.reflects.source
+        for joints in self.joints.drain():
+            self.rows[ArmJoints.KEY].append(row_of(joints))
+            self.sources[ArmJoints.KEY] = joints.header.source
+            if joints.body.reflects is not None:
+                self.reflected_sources[ArmJoints.KEY] = joints.body.reflects.source
+        for status in self.status.drain():
+            self.rows[VehicleStatus.KEY].append(row_of(status))
+            self.sources[VehicleStatus.KEY] = status.header.source
+            body = status.body
+            self.status_body = {
+                "physics_rate_hz": body.physics_rate_hz,
+                "loop_overruns": body.loop_overruns,
+                "accepted": dict(body.accepted),
+                "rejected": dict(body.rejected),
+            }
+
+    def watch_hosts(self) -> None:
+        """Estimate the clock of every host online that has not been measured yet."""
+        self.presence.drain()
+        for role, host_ids in self.presence.online.items():
+            for host_id in host_ids - self.hosts.keys():
+                offset = measure_offset(self.bus.session, self.bus.keys.clock(role, host_id))
+                self.hosts[host_id] = {"role": role, "clock": offset.as_json() if offset else None}
+                log.info("%s %s online, clock offset %s", role, host_id, offset)
+
+    def result(self) -> dict[str, Any]:
+        gaps = {inbox.key: inbox.stats.gaps for inbox in (self.poses, self.joints, self.status)}
+        return {
+            "columns": ROW_COLUMNS,
+            "rows": self.rows,
+            "positions_m": self.positions_m,
+            "sources": self.sources,
+            "reflected_sources": self.reflected_sources,
+            "gaps": gaps,
+            "hosts": self.hosts,
+            "status": self.status_body,
+        }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="teleop-bench-probe", description=__doc__)
+    parser.add_argument("--out", type=Path, required=True, help="JSON file written on stop")
+    parser.add_argument("--ready-file", type=Path, required=True, help="created once the roles are online")
+    parser.add_argument("--wait-for", nargs="*", default=["sim-host"], metavar="ROLE")
+    parser.add_argument("--wait-timeout-s", type=float, default=60.0)
+    add_common_arguments(parser, ROLE)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    args.host_id = f"{ROLE}-{os.getpid()}"
+    options = options_from(args)
+    setup_logging(options.log_level)
+    sys.setswitchinterval(0.0005)
+    stop = StopSignal()
+    with open_session(options) as session:
+        bus = Bus(session, keyspace(options), ROLE, options.host_id)
+        probe = Probe(bus)
+        for role in args.wait_for:
+            if not probe.presence.wait_for(role, args.wait_timeout_s):
+                log.error("no %s came online within %.0f s", role, args.wait_timeout_s)
+                return 1
+        probe.watch_hosts()
+        probe.take()
+        args.ready_file.write_text("ready\n")
+        while not stop.is_set():
+            bus.wait_for_messages(0.05)
+            probe.take()
+            probe.watch_hosts()
+        probe.take()
+        args.out.write_text(json.dumps(probe.result()))
+        probe.presence.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,355 @@
+"""Runs one measurement: starts (or attaches to) the hosts, the probe and the floor, collects the raw data."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avatar_host.recording import read_scalars
+from avatar_host.scene import delay_entity
+from deploy.launch import HostProcess, free_tcp_port
+from schemas import encode
+from teleop_bench import hosts, netns
+from teleop_bench.analysis import STATE_KEYS, Receipts, probe_rows
+from teleop_bench.relay import DelayingRelay
+from teleop_bench.sample import representative_pose
+
+NETNS_PORTS = (7447, 7448)  # fresh namespaces: the usual Zenoh port is free
+START_TIMEOUT_S = 60.0
+
+
+@dataclass(frozen=True, slots=True)
+class StartedSetup:
+    """What local and two-hosts modes start, and how."""
+
+    duration_s: float
+    physics_rate_hz: float
+    state_rate_hz: float
+    command_rate_hz: float
+    floor_rate_hz: float
+    load: bool
+    link_delay_ms: float
+    out_dir: Path
+
+
+@dataclass
+class RawRun:
+    probe: dict[str, Any]
+    floor: dict[str, Any]
+    receipts: dict[str, Receipts]
+    payload_bytes: int
+    notes: dict[str, Any] = field(default_factory=dict)
+
+
+class BenchError(RuntimeError):
+    """The run failed; the message says where to look."""
+
+
+Progress = Callable[[str, float], None]  # (phase, seconds measured so far)
+
+
+def payload_bytes() -> int:
+    """Size of a vehicle/pose on the wire: the floor's pings are this size."""
+    body, header = representative_pose()
+    return len(encode(body, header))
+
+
+def mission_toml(duration_s: float) -> str:
+    """Arm, then stream setpoints round a 0.6 m square at 1 m with the arm swinging, until the end."""
+    lines = ['name = "teleop-bench"', "[[step]]", "at_s = 0.0", 'mode = "arm"']
+    corners = ((0.0, 0.0), (0.6, 0.0), (0.6, 0.6), (0.0, 0.6))
+    step_s, t_s, index = 1.5, 0.1, 0
+    while t_s < duration_s:
+        x_m, y_m = corners[index % 4]
+        yaw_rad = 0.3 * (index % 2)
+        lines += [
+            "[[step]]",
+            f"at_s = {t_s:.3f}",
+            f"setpoint = {{ position_enu_m = [{x_m}, {y_m}, 1.0], yaw_rad = {yaw_rad} }}",
+            f"arm = {{ joint_positions_rad = [{0.4 * (index % 2)}, 0.3, 0.5], "
+            f"gripper_closed = {'true' if index % 2 else 'false'} }}",
+        ]
+        t_s += step_s
+        index += 1
+    lines += ["[[step]]", f"at_s = {duration_s:.3f}", "end = true"]
+    return "\n".join(lines) + "\n"
+
+
+def read_receipts(recording: Path) -> dict[str, Receipts]:
+    """The avatar's own receive times, from the delays it logged on the publish-stamp timeline."""
+    receipts = {}
+    for key in STATE_KEYS:
+        stamps, delays_ms = read_scalars(recording, f"/{delay_entity(key)}")
+        received = stamps + np.round(delays_ms.reshape(-1) * 1e6).astype(np.int64)
+        receipts[key] = Receipts(stamps.astype(np.int64), received)
+    return receipts
+
+
+def probe_receipts(probe: dict[str, Any]) -> dict[str, Receipts]:
+    """In attach mode the probe is the receiver: its own arrival times."""
+    out = {}
+    for key in STATE_KEYS:
+        rows = probe_rows(probe, key)
+        out[key] = Receipts(rows[:, 1].copy(), rows[:, 2].copy())
+    return out
+
+
+def _stop(processes: hosts.Processes, process: HostProcess, what: str) -> None:
+    if processes.stop(process) not in (0, -2):
+        raise BenchError(f"{what} did not stop cleanly; see {process.log_path}")
+
+
+def _read_json(path: Path, process: HostProcess) -> dict[str, Any]:
+    if not path.exists():
+        raise BenchError(f"{process.name} wrote no results; see {process.log_path}")
+    result: dict[str, Any] = json.loads(path.read_text())
+    return result
+
+
+def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> RawRun:
+    """local / two-hosts: start everything, fly the bench mission for the duration, stop everything."""
+    out, logs = setup.out_dir, setup.out_dir / "logs"
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("probe.json", "floor.json", "probe.ready", "avatar.rrd"):
+        (out / stale).unlink(missing_ok=True)
+    (out / "mission.toml").write_text(mission_toml(setup.duration_s))
+    size = payload_bytes()
+    processes = hosts.Processes()
+    with ExitStack() as cleanup:
+        cleanup.callback(processes.stop_all)
+        if two_hosts:
+            progress("creating network namespaces", 0.0)
+            pair = netns.create_pair()
+            cleanup.callback(pair.delete)
+            vehicle_prefix, ground_prefix = pair.prefix(pair.vehicle), pair.prefix(pair.ground)
+            address, (sim_port, pong_port) = pair.vehicle_address, NETNS_PORTS
+        else:
+            vehicle_prefix, ground_prefix = [], []
+            address, sim_port, pong_port = "127.0.0.1", free_tcp_port(), free_tcp_port()
+        sim_endpoint, pong_endpoint = f"tcp/{address}:{sim_port}", f"tcp/{address}:{pong_port}"
+        if setup.link_delay_ms > 0:
+            if two_hosts:
+                raise BenchError("--link-delay-ms works in local mode only")
+            relays = [
+                DelayingRelay((address, port), setup.link_delay_ms * 1e-3) for port in (sim_port, pong_port)
+            ]
+            for relay in relays:
+                cleanup.callback(relay.close)
+            ground_sim, ground_pong = (f"tcp/127.0.0.1:{relay.port}" for relay in relays)
+        else:
+            ground_sim, ground_pong = sim_endpoint, pong_endpoint
+        net = ["--no-multicast-scouting"]
+        progress("starting sim-host, avatar-host and the floor's pong", 0.0)
+        sim_args = [
+            "--listen",
+            sim_endpoint,
+            *net,
+            "--physics-rate-hz",
+            str(setup.physics_rate_hz),
+            "--state-rate-hz",
+            str(setup.state_rate_hz),
+        ]
+        processes.add(
+            hosts.launch("sim-host", hosts.host_command("sim-host", *sim_args), logs, vehicle_prefix)
+        )
+        processes.add(
+            hosts.launch(
+                "floor-pong",
+                hosts.module_command("teleop_bench.floor", "pong", "--listen", pong_endpoint, *net),
+                logs,
+                vehicle_prefix,
+            )
+        )
+        avatar = processes.add(
+            hosts.launch(
+                "avatar-host",
+                hosts.host_command(
+                    "avatar-host", "--connect", ground_sim, *net, "--save", str(out / "avatar.rrd")
+                ),
+                logs,
+                ground_prefix,
+            )
+        )
+        if setup.load:
+            for place, prefix in (
+                ("sim", vehicle_prefix),
+                ("operator", ground_prefix),
+                ("avatar", ground_prefix),
+            ):
+                processes.add(
+                    hosts.launch(f"load-{place}", [sys.executable, "-c", hosts.HOG_CODE], logs, prefix)
+                )
+        probe = processes.add(
+            hosts.launch(
+                "probe",
+                hosts.module_command(
+                    "teleop_bench.probe",
+                    "--connect",
+                    ground_sim,
+                    *net,
+                    "--out",
+                    str(out / "probe.json"),
+                    "--ready-file",
+                    str(out / "probe.ready"),
+                    "--wait-for",
+                    "sim-host",
+                    "avatar-host",
+                ),
+                logs,
+                ground_prefix,
+            )
+        )
+        if not hosts.wait_for_file(out / "probe.ready", probe, START_TIMEOUT_S):
+            raise BenchError(
+                f"sim-host and avatar-host did not come online in {START_TIMEOUT_S:.0f} s; see {logs}"
+            )
+        progress("starting operator-host and the floor's ping", 0.0)
+        operator = processes.add(
+            hosts.launch(
+                "operator-host",
+                hosts.host_command(
+                    "operator-host",
+                    "--connect",
+                    ground_sim,
+                    *net,
+                    "--mission",
+                    str(out / "mission.toml"),
+                    "--rate-hz",
+                    str(setup.command_rate_hz),
+                ),
+                logs,
+                ground_prefix,
+            )
+        )
+        ping = processes.add(
+            hosts.launch(
+                "floor-ping",
+                hosts.module_command(
+                    "teleop_bench.floor",
+                    "ping",
+                    "--connect",
+                    ground_pong,
+                    *net,
+                    "--out",
+                    str(out / "floor.json"),
+                    "--rate-hz",
+                    str(setup.floor_rate_hz),
+                    "--duration-s",
+                    str(setup.duration_s),
+                    "--payload-bytes",
+                    str(size),
+                ),
+                logs,
+                ground_prefix,
+            )
+        )
+        start = time.monotonic()
+        deadline = start + setup.duration_s + START_TIMEOUT_S
+        while operator.process.poll() is None or ping.process.poll() is None:
+            if time.monotonic() > deadline:
+                raise BenchError(f"the run did not end in time; see {logs}")
+            progress("measuring", min(time.monotonic() - start, setup.duration_s))
+            time.sleep(0.2)
+        progress("stopping hosts", setup.duration_s)
+        if operator.process.returncode != 0:
+            raise BenchError(
+                f"operator-host failed (exit {operator.process.returncode}); see {operator.log_path}"
+            )
+        if ping.process.returncode != 0:
+            raise BenchError(f"the floor's ping failed; see {ping.log_path}")
+        _stop(processes, probe, "the probe")
+        _stop(processes, avatar, "avatar-host")
+        raw = RawRun(
+            _read_json(out / "probe.json", probe),
+            _read_json(out / "floor.json", ping),
+            read_receipts(out / "avatar.rrd"),
+            size,
+        )
+        unclean = processes.stop_all()
+        if unclean:
+            raise BenchError(f"{', '.join(unclean)} did not stop cleanly; see {logs}")
+    return raw
+
+
+def run_attached(
+    network: list[str],
+    namespace: str,
+    duration_s: float,
+    floor_rate_hz: float,
+    load: bool,
+    out: Path,
+    progress: Progress,
+) -> RawRun:
+    """attach: start only the probe and the floor's ping (and any hog) here, beside the running hosts."""
+    logs = out / "logs"
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("probe.json", "floor.json", "probe.ready"):
+        (out / stale).unlink(missing_ok=True)
+    size = payload_bytes()
+    processes = hosts.Processes()
+    with ExitStack() as cleanup:
+        cleanup.callback(processes.stop_all)
+        if load:
+            processes.add(hosts.launch("load-here", [sys.executable, "-c", hosts.HOG_CODE], logs))
+        progress("waiting for a sim-host", 0.0)
+        probe = processes.add(
+            hosts.launch(
+                "probe",
+                hosts.module_command(
+                    "teleop_bench.probe",
+                    *network,
+                    "--out",
+                    str(out / "probe.json"),
+                    "--ready-file",
+                    str(out / "probe.ready"),
+                    "--wait-for",
+                    "sim-host",
+                ),
+                logs,
+            )
+        )
+        if not hosts.wait_for_file(out / "probe.ready", probe, START_TIMEOUT_S):
+            raise BenchError(f"no sim-host came online in {START_TIMEOUT_S:.0f} s; see {probe.log_path}")
+        clock_key = f"{namespace}/clock/sim-host/*" if namespace else "clock/sim-host/*"
+        ping = processes.add(
+            hosts.launch(
+                "floor-ping",
+                hosts.module_command(
+                    "teleop_bench.floor",
+                    "ping",
+                    *network,
+                    "--query",
+                    clock_key,
+                    "--out",
+                    str(out / "floor.json"),
+                    "--rate-hz",
+                    str(floor_rate_hz),
+                    "--duration-s",
+                    str(duration_s),
+                    "--payload-bytes",
+                    str(size),
+                ),
+                logs,
+            )
+        )
+        start = time.monotonic()
+        while time.monotonic() - start < duration_s or ping.process.poll() is None:
+            if time.monotonic() - start > duration_s + START_TIMEOUT_S:
+                raise BenchError(f"the floor's ping did not end in time; see {ping.log_path}")
+            progress("measuring", min(time.monotonic() - start, duration_s))
+            time.sleep(0.2)
+        progress("stopping", duration_s)
+        if ping.process.returncode != 0:
+            raise BenchError(f"the floor's ping failed; see {ping.log_path}")
+        _stop(processes, probe, "the probe")
+        probe_data = _read_json(out / "probe.json", probe)
+        raw = RawRun(probe_data, _read_json(out / "floor.json", ping), probe_receipts(probe_data), size)
+    return raw
