@@ -124,11 +124,28 @@ def _entry(
 
 
 def command_hop(rows: Ints, clocks: Clocks, window: Window) -> tuple[Ints, int, float]:
-    """operator → sim delays of the commands a state key reflects, their sequence gaps, their rate."""
+    """operator → sim delays of the commands a state key reflects, how many in the window were
+    never applied (sequence gaps: lost, or superseded when two waited for one sim tick), the rate."""
     commands = first_reflecting(rows)
     commands = commands[window.holds(commands[:, REF_STAMP] + clocks.sim_minus_operator_ns)]
     delays = commands[:, REF_RECEIVED] - commands[:, REF_STAMP] - clocks.sim_minus_operator_ns
     return delays, _gaps(commands[:, REF_SEQ]), _rate_hz(commands[:, REF_STAMP])
+
+
+SETTLE_NS = 20_000_000  # a command this much older than a status has reached the sim, or is lost
+
+
+def commands_lost(probe: dict[str, Any], command_key: str, clocks: Clocks) -> int:
+    """Commands the sim never took in: the operator's count up to a status (from its sequence
+    numbers, as the probe saw them) minus the sim's accepted count in that status."""
+    index = 1 + list(dict(CHAINS)).index(command_key)
+    published = np.array(probe.get("commands", {}).get(command_key, []), dtype=np.int64).reshape(-1, 2)
+    statuses = np.array(probe.get("accepted", []), dtype=np.int64).reshape(-1, 3)
+    if len(published) == 0 or len(statuses) == 0:
+        return 0
+    stamp_ns, accepted = statuses[-1, 0], statuses[-1, index]
+    settled = published[published[:, 1] + clocks.sim_minus_operator_ns <= stamp_ns - SETTLE_NS]
+    return max(0, int(settled[:, 0].max()) + 1 - int(accepted)) if len(settled) else 0
 
 
 def state_hop(rows: Ints, receipts: Receipts, clocks: Clocks, window: Window) -> tuple[Ints, int, float]:
@@ -191,9 +208,11 @@ def figures(
         "method": str(floor.get("method", "")),
     }
     for command_key, state_key in CHAINS:
-        delays, lost, rate = command_hop(probe_rows(probe, state_key), clocks, window)
+        delays, not_applied, rate = command_hop(probe_rows(probe, state_key), clocks, window)
         path = f"operator → sim (from {state_key}.reflects)"
+        lost = commands_lost(probe, command_key, clocks)
         out.hops[command_key] = _entry(delays, lost, rate, path, floor_p50)
+        out.hops[command_key]["not_applied"] = not_applied
         out.series_ns[command_key] = delays
         out.rows.append(Row(command_key, path, out.hops[command_key], rate))
     for state_key in STATE_KEYS:

@@ -256,6 +256,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"floor = {result.floor['method']}"
     )
     print(format_table(result.rows, float(result.floor["p50_ms"])))
+    for key, hop in result.hops.items():
+        if hop.get("not_applied"):
+            print(
+                f"{key}: {hop['not_applied']} commands never applied (lost {hop['lost']}; the rest were "
+                "superseded: two waited for one sim tick, i.e. the sim ran late)"
+            )
     print("goals (loopback, sim at 1 kHz):")
     print("\n".join(goal_lines(result)))
     for host_id, offset in report["setup"]["clock_offsets"].items():

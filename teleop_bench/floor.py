@@ -98,7 +98,9 @@ def ping(pinger: PubSubPinger | QueryPinger, args: argparse.Namespace, stop: Sto
         seq += 1
         next_s += period_s
         time.sleep(max(0.0, next_s - time.monotonic()))
-    return {"one_way_ms": one_way_ms, "lost": lost, "payload_bytes": len(payload), "rate_hz": args.rate_hz}
+    elapsed_s = time.monotonic() - start
+    achieved_hz = (len(one_way_ms) + lost) / elapsed_s if elapsed_s > 0 else 0.0  # below the asked rate
+    return {"one_way_ms": one_way_ms, "lost": lost, "payload_bytes": len(payload), "rate_hz": achieved_hz}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,19 +13,26 @@ import json
 import logging
 import os
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from schemas import ArmJoints, CommandRef, VehiclePose, VehicleStatus
+from schemas import ArmCommand, ArmJoints, CommandRef, Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
 from schemas.cli import StopSignal, add_common_arguments, keyspace, open_session, options_from, setup_logging
 from teleop_bench.clock import measure_offset
 
 ROLE = "teleop-bench"
+COMMAND_TYPES: dict[str, type[Setpoint] | type[ArmCommand]] = {
+    Setpoint.KEY: Setpoint,
+    ArmCommand.KEY: ArmCommand,
+}
+FINAL_STATUS_WAIT_S = 1.0
 log = logging.getLogger("teleop_bench.probe")
 
 # Columns of one recorded row; reflects columns are -1 when the state reflects no command yet.
+SETTLE_NS = 20_000_000  # a command older than this when a status is published has reached the sim
 ROW_COLUMNS = ("seq", "stamp_ns", "arrival_ns", "reflects_seq", "reflects_stamp_ns", "reflects_received_ns")
 
 
@@ -49,6 +56,9 @@ class Probe:
         self.poses = bus.inbox(VehiclePose, stamp_arrival=True)
         self.joints = bus.inbox(ArmJoints, stamp_arrival=True)
         self.status = bus.inbox(VehicleStatus, capacity=1024, stamp_arrival=True)
+        self.commands = {key: bus.inbox(t, stamp_arrival=True) for key, t in COMMAND_TYPES.items()}
+        self.command_rows: dict[str, list[list[int]]] = {key: [] for key in COMMAND_TYPES}
+        self.accepted_rows: list[list[int]] = []  # [status stamp_ns, accepted cmd/setpoint, cmd/arm]
         self.presence = bus.presence()
         self.rows: dict[str, list[list[int]]] = {
             VehiclePose.KEY: [],
@@ -62,6 +72,7 @@ class Probe:
         self.status_body: dict[str, Any] = {}
 
     def take(self) -> None:
+        self.take_commands()
         for pose in self.poses.drain():
             self.rows[VehiclePose.KEY].append(row_of(pose))
             self.positions_m.append(list(pose.body.position_enu_m))
@@ -77,12 +88,31 @@ class Probe:
             self.rows[VehicleStatus.KEY].append(row_of(status))
             self.sources[VehicleStatus.KEY] = status.header.source
             body = status.body
+            accepted = [body.accepted.get(key, 0) for key in COMMAND_TYPES]
+            self.accepted_rows.append([status.header.stamp_ns, *accepted])
             self.status_body = {
                 "physics_rate_hz": body.physics_rate_hz,
                 "loop_overruns": body.loop_overruns,
                 "accepted": dict(body.accepted),
                 "rejected": dict(body.rejected),
             }
+
+    def take_commands(self) -> None:
+        for key, inbox in self.commands.items():
+            self.command_rows[key].extend([c.header.seq, c.header.stamp_ns] for c in inbox.drain())
+
+    def wait_final_status(self) -> None:
+        """Wait (briefly) for a status published after the newest command, so the sim's accepted
+        counts can be compared with what the operator published."""
+        newest_ns = max((rows[-1][1] for rows in self.command_rows.values() if rows), default=None)
+        if newest_ns is None:
+            return
+        deadline_ns = time.time_ns() + int(FINAL_STATUS_WAIT_S * 1e9)
+        while time.time_ns() < deadline_ns:
+            if self.accepted_rows and self.accepted_rows[-1][0] > newest_ns + SETTLE_NS:
+                return
+            self.bus.wait_for_messages(0.05)
+            self.take()
 
     def watch_hosts(self) -> None:
         """Estimate the clock of every host online that has not been measured yet."""
@@ -139,6 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             probe.take()
             probe.watch_hosts()
         probe.take()
+        probe.wait_final_status()
         args.out.write_text(json.dumps(probe.result()))
         probe.presence.close()
     return 0

@@ -28,9 +28,13 @@ class DelayingRelay:
         while not self._closed.is_set():
             try:
                 client, _ = self._server.accept()
+            except OSError:
+                return  # closed
+            try:
                 upstream = socket.create_connection(self.target)
             except OSError:
-                return
+                client.close()  # target not listening yet: the client retries, as with no relay
+                continue
             for sock in (client, upstream):
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 self._sockets.append(sock)

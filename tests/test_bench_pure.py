@@ -1,0 +1,96 @@
+"""teleop-bench pure parts and the Bus pieces it relies on: clock estimate, analysis, clock queryable."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import zenoh
+from conftest import wait_until
+
+from operator_host.mission import load_mission
+from schemas import KeySpace, VehiclePose
+from schemas.bus import Bus
+from teleop_bench.analysis import Clocks, Receipts, Window, end_to_end
+from teleop_bench.clock import Exchange, estimate_offset, measure_offset
+from teleop_bench.run import mission_toml
+from teleop_bench.stats import delay_stats
+
+
+def test_clock_estimate_keeps_the_minimum_rtt_exchange() -> None:
+    # Remote is 5 ms ahead; the slow exchange's reply was queued, which skews its midpoint.
+    exchanges = [Exchange(0, 5_000_500, 1_000), Exchange(10_000, 5_019_000, 30_000)]
+    offset = estimate_offset(exchanges)
+    assert offset.offset_ms == 5.0 and offset.uncertainty_ms == 0.0005 and offset.exchanges == 2
+
+
+def test_end_to_end_is_the_sum_of_its_three_parts() -> None:
+    # columns: seq, stamp, arrival, reflects seq, reflects stamp, reflects received (ns)
+    pose_rows = [
+        [0, 2_000, 0, 7, 1_000, 1_300],
+        [1, 7_000, 0, 7, 1_000, 1_300],
+        [2, 12_000, 0, 8, 6_000, 6_200],
+    ]
+    probe = {"rows": {"vehicle/pose": pose_rows, "arm/joints": []}}
+    receipts = {
+        "vehicle/pose": Receipts(np.array([2_000, 7_000, 12_000]), np.array([2_400, 7_400, 12_500])),
+        "arm/joints": Receipts(np.zeros(0, np.int64), np.zeros(0, np.int64)),
+    }
+    parts, lost = end_to_end(probe, receipts, Clocks(), Window(0, 10**9))
+    assert lost == 0
+    assert parts["total"].tolist() == [1_400, 6_500]  # first state reflecting seq 7, then seq 8
+    assert (parts["operator_to_sim"] + parts["in_sim"] + parts["sim_to_avatar"]).tolist() == [1_400, 6_500]
+
+
+def test_delay_stats_are_ordered_and_empty_sets_have_no_figures() -> None:
+    stats = delay_stats([3.0, 1.0, 2.0, 10.0])
+    assert stats["p50_ms"] <= stats["p90_ms"] <= stats["p99_ms"] <= stats["max_ms"] == 10.0
+    assert delay_stats([])["count"] == 0
+
+
+def test_bench_mission_streams_setpoints_until_the_end(tmp_path: Path) -> None:
+    path = tmp_path / "bench.toml"
+    path.write_text(mission_toml(5.0))
+    mission = load_mission(path)
+    assert mission.duration_s == 5.0
+    assert mission.setpoint_at(0.2) is not None and mission.setpoint_at(4.9) is not None
+    assert mission.arm_at(4.9) is not None
+
+
+def test_a_hosts_clock_queryable_answers_with_its_time_and_echoes_the_payload(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    host, client = session_pair
+    bus = Bus(host, KeySpace("fleet"), "sim-host", "sim-1")
+    bus.announce()
+    key = KeySpace("fleet").clock("sim-host", "sim-1")
+    assert key == "fleet/clock/sim-host/sim-1"
+    assert wait_until(lambda: measure_offset(client, key, samples=3) is not None, 10.0)
+    offset = measure_offset(client, key)
+    assert offset is not None and abs(offset.offset_ms) <= offset.uncertainty_ms + 0.05
+    replies = list(client.get(key, payload=b"x" * 300, timeout=2.0))
+    answer = msgpack.unpackb(replies[0].ok.payload.to_bytes(), raw=False)
+    assert answer["echo"] == b"x" * 300 and abs(answer["time_ns"] - time.time_ns()) < 1e9
+    bus.close()
+
+
+def test_an_arrival_stamped_inbox_rings_the_doorbell_and_stamps_on_arrival(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    from samples import SAMPLES
+
+    receiver = Bus(session_pair[0], KeySpace(), "avatar-host", "a")
+    sender = Bus(session_pair[1], KeySpace(), "sim-host", "s")
+    inbox = receiver.inbox(VehiclePose, stamp_arrival=True)
+    publisher = sender.publisher(VehiclePose)
+    assert publisher.wait_matched(10.0)
+    header = publisher.publish(SAMPLES[VehiclePose])
+    assert receiver.wait_for_messages(10.0)
+    assert wait_until(lambda: bool(inbox._arrivals), 5.0)
+    time.sleep(0.05)  # drain well after arrival: the stamp must still be the arrival's
+    drained_ns = time.time_ns()
+    (message,) = inbox.drain()
+    assert message.header == header and header.stamp_ns <= message.received_ns < drained_ns - 40_000_000
+    inbox.close()

@@ -1,0 +1,82 @@
+"""teleop-bench two-hosts: network namespaces and a veth pair (root only), cleaned up even on Ctrl-C."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+from pathlib import Path
+
+import psutil
+import pytest
+from conftest import wait_until
+from test_bench import HOPS, assert_ordered, run_bench
+
+from deploy.launch import BIN_DIR
+from teleop_bench import cli, netns
+
+needs_root = pytest.mark.skipif(
+    os.geteuid() != 0 or shutil.which("ip") is None,
+    reason="two-hosts creates network namespaces and a veth pair: needs root and iproute2",
+)
+
+
+def bench_namespaces(pid: int) -> list[str]:
+    return [name for name in (f"tbench{pid}v", f"tbench{pid}g") if netns.exists(name)]
+
+
+@needs_root
+def test_two_hosts_measures_every_hop_across_the_veth_and_removes_its_namespaces(tmp_path: Path) -> None:
+    figures, _ = run_bench(tmp_path, "two-hosts", "--duration", "5")
+    assert figures["setup"]["mode"] == "two-hosts"
+    for key in HOPS:
+        assert_ordered(figures["hops"][key], key)
+        assert figures["hops"][key]["lost"] == 0, key
+    assert_ordered(figures["end_to_end"], "end_to_end")
+    assert_ordered(figures["floor"], "floor")
+    assert not [line for line in netns_list() if line.startswith("tbench") and _is_dead_owner(line)]
+
+
+def netns_list() -> list[str]:
+    result = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=False)
+    return [line.split()[0] for line in result.stdout.splitlines() if line.split()]
+
+
+def _is_dead_owner(name: str) -> bool:
+    digits = "".join(c for c in name if c.isdigit())
+    try:
+        os.kill(int(digits), 0)
+    except (ProcessLookupError, ValueError):
+        return True
+    return False
+
+
+@needs_root
+def test_two_hosts_interrupted_stops_everything_and_removes_its_namespaces(tmp_path: Path) -> None:
+    bench = subprocess.Popen(
+        [str(BIN_DIR / "teleop-bench"), "two-hosts", "--duration", "30", "--out", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        assert wait_until(lambda: (tmp_path / "probe.ready").exists(), 60.0), "the hosts did not start"
+        assert len(bench_namespaces(bench.pid)) == 2
+        children = psutil.Process(bench.pid).children(recursive=True)
+        assert len(children) >= 5  # sim, pong, avatar, probe, operator, ping
+        bench.send_signal(signal.SIGINT)
+        assert bench.wait(60) == 130
+    finally:
+        if bench.poll() is None:
+            bench.kill()
+            bench.wait()
+    assert bench_namespaces(bench.pid) == []
+    assert [child.pid for child in children if child.is_running() and child.status() != "zombie"] == []
+
+
+def test_two_hosts_without_root_says_it_needs_root(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(os, "geteuid", lambda: 1000)
+    assert cli.main(["two-hosts", "--duration", "1"]) == 2
+    assert "needs root" in capsys.readouterr().err
