@@ -205,6 +205,24 @@ class Nested:
         return f"map, see {self.struct.__name__}"
 
 
+@dataclass(frozen=True, slots=True)
+class Items:
+    """A variable-length array of values of one spec, at most max_items long."""
+
+    inner: Spec
+    max_items: int
+
+    def check(self, value: object, path: str) -> tuple[object, ...]:
+        if not isinstance(value, list | tuple):
+            raise FieldError(path, f"expected an array, got {_type_name(value)}")
+        if len(value) > self.max_items:
+            raise FieldError(path, f"{len(value)} items, at most {self.max_items}")
+        return tuple(self.inner.check(item, f"{path}[{index}]") for index, item in enumerate(value))
+
+    def describe(self) -> str:
+        return f"array of at most {self.max_items} items, each {self.inner.describe()}"
+
+
 def wire(spec: Spec, doc: str) -> Any:
     """Declare a dataclass field: its validator and its one-line protocol description."""
     return dataclasses.field(metadata={"spec": spec, "doc": doc})
@@ -228,15 +246,20 @@ def check_struct(struct: type, value: object, path: str) -> object:
     return struct(**arguments)
 
 
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
 def to_wire(struct: object) -> dict[str, object]:
-    """The msgpack-ready map of a dataclass instance (tuples become arrays)."""
-    out: dict[str, object] = {}
-    for field in dataclasses.fields(struct):  # type: ignore[arg-type]
-        value = getattr(struct, field.name)
-        if dataclasses.is_dataclass(value) and not isinstance(value, type):
-            out[field.name] = to_wire(value)
-        elif isinstance(value, tuple):
-            out[field.name] = list(value)
-        else:
-            out[field.name] = value
-    return out
+    """The msgpack-ready map of a dataclass instance (msgpack writes tuples as arrays)."""
+    names = _FIELD_NAMES.get(type(struct))
+    if names is None:
+        names = _FIELD_NAMES[type(struct)] = tuple(f.name for f in dataclasses.fields(struct))  # type: ignore[arg-type]
+    return {name: _wire_value(getattr(struct, name)) for name in names}
+
+
+def _wire_value(value: object) -> object:
+    if hasattr(value, "__dataclass_fields__"):
+        return to_wire(value)
+    if isinstance(value, tuple) and value and not isinstance(value[0], float | int | str):
+        return [_wire_value(item) for item in value]
+    return value
