@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import time
 from collections import deque
 from collections.abc import Sequence
@@ -42,7 +43,7 @@ from schemas.cli import (
 ROLE = "avatar-host"
 VEHICLE_ROLE = "sim-host"
 APPLICATION_ID = "aerial-avatar"
-POLL_PERIOD_S = 0.0005  # mean wait 0.25 ms for the next message, ~2 % of a core
+IDLE_WAKE_S = 0.05  # with no message, wake this often for the freshness check and rates
 FRESHNESS_PERIOD_S = 0.1
 RATE_PERIOD_S = 1.0
 TRAIL_PERIOD_S = 0.2
@@ -89,10 +90,10 @@ class AvatarHost:
         self.bus = bus
         self.rec = rec
         self.config = config
-        self.poses = bus.inbox(VehiclePose)
-        self.joints = bus.inbox(ArmJoints)
-        self.status = bus.inbox(VehicleStatus, capacity=1024)
-        self.objects = bus.inbox(WorldObjects, capacity=4096)
+        self.poses = bus.inbox(VehiclePose, stamp_arrival=True)
+        self.joints = bus.inbox(ArmJoints, stamp_arrival=True)
+        self.status = bus.inbox(VehicleStatus, capacity=1024, stamp_arrival=True)
+        self.objects = bus.inbox(WorldObjects, capacity=4096, stamp_arrival=True)
         self.setpoints = bus.inbox(Setpoint, capacity=4096)
         self.arm_commands = bus.inbox(ArmCommand, capacity=4096)
         self.presence = bus.presence()
@@ -259,8 +260,8 @@ class AvatarHost:
         log.info("running")
         started_wall, started_cpu = time.monotonic(), time.process_time()
         while not stop.is_set():
-            if self.poll() == 0:
-                time.sleep(POLL_PERIOD_S)
+            self.bus.wait_for_messages(IDLE_WAKE_S)
+            self.poll()
         self.poll()
         self.summarise(time.process_time() - started_cpu, time.monotonic() - started_wall)
 
@@ -360,6 +361,7 @@ def main(args: argparse.Namespace) -> int:
     args.connect, viewer_urls = split_connect(args.connect)
     options = options_from(args)
     setup_logging(options.log_level)
+    sys.setswitchinterval(0.0005)  # the arrival callbacks wait less for the GIL behind Rerun logging
     if args.save is None and not args.spawn and not viewer_urls and args.serve_web is None:
         log.error(
             "no Rerun sink: give --save FILE.rrd, --spawn, --serve-web or --connect rerun+http://HOST:PORT/proxy"
