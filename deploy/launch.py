@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,18 +51,38 @@ class HostProcess:
             self.process.wait()
             return -signal.SIGKILL
 
+    def wait_for_log(self, text: str, timeout_s: float) -> bool:
+        """Wait until `text` appears in the log; False at the deadline or if the process exited."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.log_text():
+                return True
+            if self.process.poll() is not None:
+                return text in self.log_text()
+            time.sleep(0.05)
+        return False
+
     def log_text(self) -> str:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
 
 
-def start_host(executable: str, arguments: list[str], log_dir: Path, name: str | None = None) -> HostProcess:
-    """Start `executable` (a console script of this project) with its output in log_dir/NAME.log."""
+def start_host(
+    executable: str,
+    arguments: list[str],
+    log_dir: Path,
+    name: str | None = None,
+    prefix: Sequence[str] = (),
+) -> HostProcess:
+    """Start `executable` (a console script of this project) with its output in log_dir/NAME.log.
+
+    `prefix` runs it through another command that then execs it, e.g. `ip netns exec NS`.
+    """
     name = name or executable
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{name}.log"
     with log_path.open("wb") as log_file:
         process = subprocess.Popen(
-            [str(BIN_DIR / executable), *arguments],
+            [*prefix, str(BIN_DIR / executable), *arguments],
             stdout=log_file,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
