@@ -194,10 +194,16 @@ def where_to_copy(directory: Path, names: Sequence[str]) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="aerial-avatar-certs", description=__doc__)
-    parser.add_argument("--dir", type=Path, default=Path("certs"), help="where the files are (default: certs)")
+    parser.add_argument(
+        "--dir", type=Path, default=Path("certs"), help="where the files are (default: certs)"
+    )
     commands = parser.add_subparsers(dest="command", required=True)
-    init = commands.add_parser("init", help="create the CA and the router, vehicle, operator, avatar certificates")
-    issue_one = commands.add_parser("issue", help="issue (or re-issue, to rotate) one certificate with the CA")
+    init = commands.add_parser(
+        "init", help="create the CA and the router, vehicle, operator, avatar certificates"
+    )
+    issue_one = commands.add_parser(
+        "issue", help="issue (or re-issue, to rotate) one certificate with the CA"
+    )
     issue_one.add_argument("name", help="common name: router, vehicle, operator, avatar (or another)")
     for sub in (init, issue_one):
         sub.add_argument(
@@ -228,7 +234,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, ValueError) as error:
         print(f"aerial-avatar-certs: {error}", file=sys.stderr)
         return 1
-    print(f"wrote {', '.join(certificate_path(args.dir, n).name for n in names)} and their keys in {args.dir}")
+    print(
+        f"wrote {', '.join(certificate_path(args.dir, n).name for n in names)} and their keys in {args.dir}"
+    )
     print(where_to_copy(args.dir, names))
     return 0
 

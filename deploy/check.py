@@ -18,7 +18,14 @@ from dataclasses import dataclass, field
 
 from schemas import VehiclePose, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import StartupError, add_common_arguments, keyspace, open_session, options_from, setup_logging
+from schemas.cli import (
+    StartupError,
+    add_common_arguments,
+    keyspace,
+    open_session,
+    options_from,
+    setup_logging,
+)
 
 ROLES = ("sim-host", "operator-host", "avatar-host")
 log = logging.getLogger("aerial-avatar-check")

@@ -112,20 +112,31 @@ class Deployment:
         """The router (if any, and once it listens) and sim-host on the vehicle site."""
         if "router" in self.configs:
             router = self._start(
-                "zenoh-router", ["--zenoh-config", str(self.configs["router"])], self.vehicle_site, "zenoh-router"
+                "zenoh-router",
+                ["--zenoh-config", str(self.configs["router"])],
+                self.vehicle_site,
+                "zenoh-router",
             )
             if not router.wait_for_log(READY_MESSAGE, START_TIMEOUT_S):
                 raise RuntimeError(f"the router did not start:\n{router.log_text()}")
-        self._start("sim-host", ["--zenoh-config", str(self.configs["vehicle"])], self.vehicle_site, "sim-host")
+        self._start(
+            "sim-host", ["--zenoh-config", str(self.configs["vehicle"])], self.vehicle_site, "sim-host"
+        )
 
     def start_avatar(self, recording: Path) -> HostProcess:
         return self._start(
-            "avatar-host", [*self.ground_flags("avatar"), "--save", str(recording)], self.ground_site, "avatar-host"
+            "avatar-host",
+            [*self.ground_flags("avatar"), "--save", str(recording)],
+            self.ground_site,
+            "avatar-host",
         )
 
     def start_operator(self, mission: Path) -> HostProcess:
         return self._start(
-            "operator-host", [*self.ground_flags("operator"), "--mission", str(mission)], self.ground_site, "operator-host"
+            "operator-host",
+            [*self.ground_flags("operator"), "--mission", str(mission)],
+            self.ground_site,
+            "operator-host",
         )
 
     def check(self, roles: Sequence[str], timeout_s: float = START_TIMEOUT_S) -> tuple[bool, LinkReport]:
@@ -144,10 +155,14 @@ class Deployment:
         result = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s + 30.0)
         lines = result.stdout.strip().splitlines()
         if not lines:
-            raise RuntimeError(f"aerial-avatar-check printed nothing (exit {result.returncode}): {result.stderr}")
+            raise RuntimeError(
+                f"aerial-avatar-check printed nothing (exit {result.returncode}): {result.stderr}"
+            )
         return result.returncode == 0, LinkReport(**json.loads(lines[-1]))
 
-    def wait_online(self, roles: Sequence[str], timeout_s: float = START_TIMEOUT_S) -> tuple[bool, LinkReport]:
+    def wait_online(
+        self, roles: Sequence[str], timeout_s: float = START_TIMEOUT_S
+    ) -> tuple[bool, LinkReport]:
         """Check again until every role is online. In peer-to-peer a newcomer connects to the peers
         already there, but a peer that was there first may never hear of a later one; a fresh
         check session is always the newcomer."""

@@ -23,7 +23,6 @@ from pathlib import Path
 
 from deploy import certs
 from deploy.demo import default_mission, summarise
-from deploy.launch import BIN_DIR
 from deploy.layouts import LAYOUTS, Deployment, Site, config_files
 from operator_host.mission import load_mission
 
@@ -70,7 +69,20 @@ def create_pair(prefix: str) -> NamespacePair:
         _ip("netns", "add", pair.vehicle)
         _ip("netns", "add", pair.ground)
         # Made inside the namespaces, so the interface names cannot clash with another run's.
-        _ip("-n", pair.vehicle, "link", "add", "eth0", "type", "veth", "peer", "name", "eth0", "netns", pair.ground)
+        _ip(
+            "-n",
+            pair.vehicle,
+            "link",
+            "add",
+            "eth0",
+            "type",
+            "veth",
+            "peer",
+            "name",
+            "eth0",
+            "netns",
+            pair.ground,
+        )
         for namespace, address in ((pair.vehicle, pair.vehicle_address), (pair.ground, pair.ground_address)):
             _ip("-n", namespace, "addr", "add", f"{address}/24", "dev", "eth0")
             _ip("-n", namespace, "link", "set", "eth0", "up")
@@ -130,20 +142,20 @@ def fly(layout_name: str, mission: Path, out_dir: Path) -> int:
 
 
 def up(prefix: str) -> int:
+    """Make the namespaces and print the commands of the plain layout, to run from the repository."""
     pair = create_pair(prefix)
-    bin_dir = BIN_DIR
-    vehicle, ground = (f"ip netns exec {pair.vehicle}", f"ip netns exec {pair.ground}")
-    print(f"vehicle namespace {pair.vehicle} at {pair.vehicle_address}, ground {pair.ground} at {pair.ground_address}")
-    print("plain layout, in three shells:")
-    print(f"  {vehicle} {bin_dir}/sim-host --zenoh-config deploy/zenoh/vehicle.json5")
-    connect = f"--connect tcp/{pair.vehicle_address}:7447"
-    print(f"  {ground} {bin_dir}/avatar-host --zenoh-config deploy/zenoh/ground.json5 {connect} --save flight.rrd")
-    print(
-        f"  {ground} {bin_dir}/operator-host --zenoh-config deploy/zenoh/ground.json5 {connect} "
-        "--mission operator_host/missions/demo.toml"
-    )
-    print(f"check the link: {ground} {bin_dir}/aerial-avatar-check --zenoh-config deploy/zenoh/ground.json5 {connect}")
-    print(f"tear down: {bin_dir}/aerial-avatar-netns down --prefix {prefix}")
+    vehicle, ground = f"ip netns exec {pair.vehicle} .venv/bin", f"ip netns exec {pair.ground} .venv/bin"
+    flags = f"--zenoh-config deploy/zenoh/ground.json5 --connect tcp/{pair.vehicle_address}:7447"
+    lines = [
+        f"namespaces {pair.vehicle} ({pair.vehicle_address}) and {pair.ground} ({pair.ground_address})",
+        "the plain layout, one command per shell:",
+        f"  {vehicle}/sim-host --zenoh-config deploy/zenoh/vehicle.json5",
+        f"  {ground}/avatar-host {flags} --save flight.rrd",
+        f"  {ground}/operator-host {flags} --mission operator_host/missions/demo.toml",
+        f"check the link: {ground}/aerial-avatar-check {flags} --wait-for avatar-host",
+        f"tear down: .venv/bin/aerial-avatar-netns down --prefix {prefix}",
+    ]
+    print("\n".join(lines))
     return 0
 
 
@@ -158,16 +170,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     fly_parser.add_argument("--out", type=Path, default=Path("netns-output"), help="logs, configs, recording")
     for name in ("up", "down"):
         sub = commands.add_parser(name, help=f"{name}: the namespaces PREFIX-vehicle and PREFIX-ground")
-        sub.add_argument("--prefix", default=DEFAULT_PREFIX, help="namespace name prefix (default: %(default)s)")
+        sub.add_argument(
+            "--prefix", default=DEFAULT_PREFIX, help="namespace name prefix (default: %(default)s)"
+        )
     args = parser.parse_args(argv)
     missing = requirements_missing()
     if missing is not None:
         print(f"aerial-avatar-netns: {missing}", file=sys.stderr)
         return 2
-    if args.command == "fly":
-        return fly(args.layout, args.mission, args.out)
-    if args.command == "up":
-        return up(args.prefix)
+    try:
+        if args.command == "fly":
+            return fly(args.layout, args.mission, args.out)
+        if args.command == "up":
+            return up(args.prefix)
+    except RuntimeError as error:
+        print(f"aerial-avatar-netns: {error}", file=sys.stderr)
+        return 1
     delete_pair(NamespacePair(f"{args.prefix}-vehicle", f"{args.prefix}-ground"))
     print(f"removed {args.prefix}-vehicle and {args.prefix}-ground")
     return 0

@@ -26,7 +26,10 @@ FAKE_HOST_ID = "intruder"
 def attack(session: zenoh.Session, duration_s: float) -> int:
     bus = Bus(session, KeySpace(), "operator-host", FAKE_HOST_ID)
     modes, setpoints, poses = bus.publisher(ModeCommand), bus.publisher(Setpoint), bus.publisher(VehiclePose)
-    tokens = [session.liveliness().declare_token(f"hosts/{role}/{FAKE_HOST_ID}") for role in ("sim-host", "operator-host")]
+    tokens = [
+        session.liveliness().declare_token(f"hosts/{role}/{FAKE_HOST_ID}")
+        for role in ("sim-host", "operator-host")
+    ]
     sent = 0
     deadline = time.monotonic() + duration_s
     while time.monotonic() < deadline:

@@ -1,4 +1,4 @@
-"""The two-machine layouts across two network namespaces: plain and routed fly; secure admits only the pilot."""
+"""The layouts across two network namespaces: plain and routed fly; secure lets only the pilot command."""
 
 from __future__ import annotations
 
@@ -89,7 +89,9 @@ def probe(pair: NamespacePair, config: Path, endpoint: str, attack_s: float = 0.
     return report
 
 
-def intruder_configs(out: Path, certs_dir: Path, operator_config: Path, router_address: str) -> dict[str, Path]:
+def intruder_configs(
+    out: Path, certs_dir: Path, operator_config: Path, router_address: str
+) -> dict[str, Path]:
     """Client configs of the attackers: no certificate, another CA, a valid one with another name, TCP."""
     (out / "no-cert.json5").write_text(
         json.dumps(
@@ -102,11 +104,15 @@ def intruder_configs(out: Path, certs_dir: Path, operator_config: Path, router_a
     )
     other_ca = certs.create_all(out / "other-ca", [router_address])[0].certificate.parent
     operator_text = operator_config.read_text()
-    (out / "other-ca.json5").write_text(operator_text.replace(str(certs_dir.resolve()), str(other_ca.resolve())))
+    (out / "other-ca.json5").write_text(
+        operator_text.replace(str(certs_dir.resolve()), str(other_ca.resolve()))
+    )
     certs.issue(certs_dir, FAKE_HOST_ID)
-    (out / "intruder.json5").write_text(operator_text.replace("operator.pem", f"{FAKE_HOST_ID}.pem").replace(
-        "operator-key.pem", f"{FAKE_HOST_ID}-key.pem"
-    ))
+    (out / "intruder.json5").write_text(
+        operator_text.replace("operator.pem", f"{FAKE_HOST_ID}.pem").replace(
+            "operator-key.pem", f"{FAKE_HOST_ID}-key.pem"
+        )
+    )
     (out / "tcp.json5").write_text('{ mode: "client", scouting: { multicast: { enabled: false } } }')
     return {name: out / f"{name}.json5" for name in ("no-cert", "other-ca", "intruder", "tcp")}
 

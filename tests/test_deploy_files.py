@@ -1,0 +1,196 @@
+"""deploy/: configs, access-control policy, certificates, service units, the router and ping-pong."""
+
+from __future__ import annotations
+
+import json
+import re
+import stat
+import tomllib
+from pathlib import Path
+
+import pytest
+import zenoh
+from conftest import wait_until
+from cryptography import x509
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from deploy import certs, pingpong
+from deploy.launch import free_tcp_port, start_host
+from deploy.layouts import CONFIG_DIR, INSTALLED_TLS_DIR, LAYOUTS
+from deploy.router import READY_MESSAGE
+
+ROOT = Path(__file__).resolve().parent.parent
+SYSTEMD_DIR = ROOT / "deploy" / "systemd"
+CONFIGS = sorted(CONFIG_DIR.glob("*.json5"))
+
+
+def config_json(path: Path, key: str) -> object:
+    return json.loads(zenoh.Config.from_file(str(path)).get_json(key))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=[p.name for p in CONFIGS])
+def test_every_config_is_valid_zenoh_json5_with_scouting_off(path: Path) -> None:
+    assert config_json(path, "scouting/multicast/enabled") is False
+    assert config_json(path, "transport/link/tx/lease") == 1000
+
+
+def test_every_layout_names_existing_configs() -> None:
+    for layout in LAYOUTS.values():
+        for name in (layout.router, layout.vehicle, layout.operator, layout.avatar):
+            assert name is None or (CONFIG_DIR / name).is_file(), name
+
+
+@pytest.mark.parametrize("name", ["router-secure", "vehicle-secure", "operator-secure", "avatar-secure"])
+def test_secure_configs_speak_only_mutual_tls_with_the_tool_s_files(name: str) -> None:
+    path = CONFIG_DIR / f"{name}.json5"
+    assert config_json(path, "transport/link/protocols") == ["tls"]
+    tls = config_json(path, "transport/link/tls")
+    assert isinstance(tls, dict) and tls["enable_mtls"] is True
+    role = name.removesuffix("-secure")
+    expected = {"ca.pem", f"{role}.pem", f"{role}-key.pem"}
+    paths = {value for value in tls.values() if isinstance(value, str) and value.endswith(".pem")}
+    assert {Path(p).name for p in paths} == expected
+    assert all(p.startswith(INSTALLED_TLS_DIR + "/") for p in paths)
+
+
+def _allowed(subject: str, message: str, flow: str, key: str) -> bool:
+    """Does the router's policy let `subject` send (ingress) or receive (egress) `message` on `key`?"""
+    acl = config_json(CONFIG_DIR / "router-secure.json5", "access_control")
+    assert isinstance(acl, dict) and acl["enabled"] is True and acl["default_permission"] == "deny"
+    rules = {rule["id"]: rule for rule in acl["rules"]}
+    subjects = {s["id"] for s in acl["subjects"] if subject in s.get("cert_common_names", [])}
+    for policy in acl["policies"]:
+        if subjects.intersection(policy["subjects"]):
+            for rule in (rules[r] for r in policy["rules"]):
+                assert rule["permission"] == "allow"  # so any matching rule decides
+                matches = any(zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(key)) for k in rule["key_exprs"])
+                if message in rule["messages"] and flow in rule["flows"] and matches:
+                    return True
+    return False
+
+
+@pytest.mark.parametrize("key", ["cmd/setpoint", "cmd/arm", "cmd/mode"])
+def test_policy_only_the_operator_may_put_commands(key: str) -> None:
+    assert _allowed("operator", "put", "ingress", key)
+    for subject in ("vehicle", "avatar", "router", "intruder"):
+        assert not _allowed(subject, "put", "ingress", key), subject
+    assert _allowed("vehicle", "put", "egress", key)  # and the vehicle receives them
+
+
+@pytest.mark.parametrize("key", ["vehicle/pose", "vehicle/status", "arm/joints", "world/objects"])
+def test_policy_only_the_vehicle_may_put_state_or_answer_queries(key: str) -> None:
+    for message in ("put", "declare_queryable", "reply"):
+        assert _allowed("vehicle", message, "ingress", key), message
+        for subject in ("operator", "avatar", "intruder"):
+            assert not _allowed(subject, message, "ingress", key), (subject, message)
+
+
+def test_policy_the_avatar_only_subscribes_queries_and_announces_itself() -> None:
+    acl = config_json(CONFIG_DIR / "router-secure.json5", "access_control")
+    assert isinstance(acl, dict)
+    rules = {rule["id"]: rule for rule in acl["rules"]}
+    (avatar_policy,) = [p for p in acl["policies"] if p["subjects"] == ["avatar"]]
+    sent = {m for r in avatar_policy["rules"] if "ingress" in rules[r]["flows"] for m in rules[r]["messages"]}
+    assert sent == {"declare_subscriber", "query", "liveliness_token", "declare_liveliness_subscriber",
+                    "liveliness_query"}  # fmt: skip
+    for key in ("vehicle/pose", "arm/joints", "vehicle/status"):
+        assert _allowed("avatar", "put", "egress", key) and _allowed(
+            "avatar", "declare_subscriber", "ingress", key
+        )
+    assert _allowed("avatar", "query", "ingress", "world/objects")
+    assert _allowed("avatar", "reply", "egress", "world/objects")
+
+
+@pytest.mark.parametrize("role", ["sim-host", "operator-host", "avatar-host"])
+def test_policy_every_host_announces_only_its_own_role_and_sees_all(role: str) -> None:
+    subject = {"sim-host": "vehicle", "operator-host": "operator", "avatar-host": "avatar"}[role]
+    assert _allowed(subject, "liveliness_token", "ingress", f"hosts/{role}/x")
+    for other in {"sim-host", "operator-host", "avatar-host"} - {role}:
+        assert not _allowed(subject, "liveliness_token", "ingress", f"hosts/{other}/x")
+        assert _allowed(subject, "liveliness_token", "egress", f"hosts/{other}/x")
+    assert _allowed(subject, "declare_liveliness_subscriber", "ingress", "hosts/**")
+    assert not _allowed("intruder", "liveliness_token", "ingress", f"hosts/{role}/x")
+
+
+def test_certificates_carry_the_names_the_policy_and_tls_check(tmp_path: Path) -> None:
+    files = certs.create_all(tmp_path, ["192.0.2.10", "vehicle.example"])
+    ca = x509.load_pem_x509_certificate(files[0].certificate.read_bytes())
+    for issued, name in zip(files[1:], [certs.ROUTER_NAME, *certs.HOST_NAMES], strict=True):
+        certificate = x509.load_pem_x509_certificate(issued.certificate.read_bytes())
+        certificate.verify_directly_issued_by(ca)
+        assert certificate.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == name
+        usages = certificate.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value
+        assert (ExtendedKeyUsageOID.SERVER_AUTH in usages) == (name == certs.ROUTER_NAME)
+        assert stat.S_IMODE(issued.private_key.stat().st_mode) == 0o600
+    router = x509.load_pem_x509_certificate(files[1].certificate.read_bytes())
+    names = router.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "vehicle.example" in names.get_values_for_type(x509.DNSName)
+    assert {str(a) for a in names.get_values_for_type(x509.IPAddress)} >= {"192.0.2.10", "127.0.0.1"}
+
+
+def test_certificate_tool_refuses_to_replace_a_ca_and_rotates_one_certificate(tmp_path: Path) -> None:
+    certs.create_all(tmp_path, ["192.0.2.10"])
+    with pytest.raises(FileExistsError, match="issue NAME"):
+        certs.create_all(tmp_path, ["192.0.2.10"])
+    before = x509.load_pem_x509_certificate((tmp_path / "operator.pem").read_bytes()).serial_number
+    assert certs.main(["--dir", str(tmp_path), "issue", "operator"]) == 0
+    after = x509.load_pem_x509_certificate((tmp_path / "operator.pem").read_bytes())
+    assert after.serial_number != before
+    with pytest.raises(ValueError, match="not valid"):
+        certs.check_name("Operator!")
+
+
+def test_certificate_tool_says_where_every_file_goes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert certs.main(["--dir", str(tmp_path), "init", "--router-address", "192.0.2.10"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"vehicle machine: ca.pem router.pem router-key.pem vehicle.pem vehicle-key.pem", out)
+    assert re.search(r"ground machine: ca.pem operator.pem operator-key.pem avatar.pem avatar-key.pem", out)
+    assert "ca-key.pem offline" in out
+
+
+def _unit_settings(path: Path) -> dict[str, str]:
+    lines = [line for line in path.read_text().splitlines() if "=" in line and not line.startswith("#")]
+    return dict(line.split("=", 1) for line in lines)
+
+
+@pytest.mark.parametrize("unit", sorted(SYSTEMD_DIR.glob("*.service")), ids=lambda p: p.name)
+def test_service_units_run_a_console_script_with_an_env_file_naming_a_shipped_config(unit: Path) -> None:
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    settings = _unit_settings(unit)
+    executable, *arguments = settings["ExecStart"].split()
+    assert Path(executable).name in scripts
+    assert arguments[:2] == ["--zenoh-config", "${ZENOH_CONFIG}"]
+    environment = _unit_settings(SYSTEMD_DIR / Path(settings["EnvironmentFile"]).name)
+    assert (CONFIG_DIR / Path(environment["ZENOH_CONFIG"]).name).is_file()
+    for variable in re.findall(r"\$\{?([A-Z_]+)\}?", settings["ExecStart"]):
+        assert variable in environment, variable
+    assert settings["KillSignal"] == "SIGINT"
+
+
+def test_zenoh_router_routes_between_clients_and_stops_on_sigint(tmp_path: Path) -> None:
+    port = free_tcp_port()
+    router = start_host("zenoh-router", ["--listen", f"tcp/127.0.0.1:{port}"], tmp_path)
+    try:
+        assert router.wait_for_log(READY_MESSAGE, 30.0), router.log_text()
+        sessions = []
+        for _ in range(2):
+            config = zenoh.Config()
+            config.insert_json5("mode", '"client"')
+            config.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+            sessions.append(zenoh.open(config))
+        received: list[bytes] = []
+        sessions[1].declare_subscriber("cmd/x", lambda sample: received.append(sample.payload.to_bytes()))
+        assert wait_until(lambda: (sessions[0].put("cmd/x", b"hi"), bool(received))[1], 10.0, poll_s=0.1)
+        for session in sessions:
+            session.close()
+    finally:
+        assert router.stop() == 0, router.log_text()
+
+
+def test_pingpong_measures_plain_and_secure_one_way_delays() -> None:
+    results = pingpong.run(["plain", "secure"], samples=200, rounds=2)
+    for layout in ("plain", "secure"):
+        assert results[layout]["samples"] == 200
+        assert 0 < results[layout]["p50_us"] <= results[layout]["p99_us"] < 1e6
