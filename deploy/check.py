@@ -16,6 +16,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import zenoh
+
 from schemas import VehiclePose, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import (
@@ -97,6 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_common_arguments(parser, "aerial-avatar-check")
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
+    zenoh.init_log_from_env_or("warn")  # Zenoh's own reasons: a refused certificate, a closed port
     options = options_from(args)
     roles = args.wait_for or ["sim-host"]
     try:
