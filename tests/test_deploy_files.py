@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import stat
+import subprocess
 import tomllib
 from pathlib import Path
 
@@ -167,6 +169,11 @@ def test_service_units_run_a_console_script_with_an_env_file_naming_a_shipped_co
     for variable in re.findall(r"\$\{?([A-Z_]+)\}?", settings["ExecStart"]):
         assert variable in environment, variable
     assert settings["KillSignal"] == "SIGINT"
+    if shutil.which("systemd-analyze"):
+        result = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True)
+        # The only complaint allowed: the project is not installed in /opt/aerial-avatar here.
+        problems = [line for line in result.stderr.splitlines() if "is not executable" not in line]
+        assert not problems, problems
 
 
 def test_zenoh_router_routes_between_clients_and_stops_on_sigint(tmp_path: Path) -> None:
