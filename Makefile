@@ -24,13 +24,17 @@ check: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-# The network-namespace tests and aerial-avatar-netns need `ip` (Debian package iproute2).
-# As root (CI) it is installed when missing; otherwise those tests are skipped and say why.
+# Debian packages the tests need: iproute2 (`ip`, for the network-namespace tests) and software
+# Vulkan (mesa-vulkan-drivers, libvulkan1) so the Rerun viewer renders headless for screenshots.
+# As root (CI) the missing ones are installed; otherwise the tests that need them say why they skip.
+SYSTEM_PACKAGES := iproute2 mesa-vulkan-drivers libvulkan1
 system-deps:
-	@command -v ip >/dev/null 2>&1 || { \
+	@missing=$$(for p in $(SYSTEM_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
-	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q iproute2; \
-	  else echo "note: 'ip' (iproute2) missing and not root: the network-namespace tests will be skipped"; fi; }
+	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$missing; \
+	  else echo "note: missing Debian packages ($$missing) and not root: the tests that need them will skip"; fi; \
+	fi
 
 clean:
 	rm -rf $(VENV) demo-output netns-output .pytest_cache .mypy_cache .ruff_cache

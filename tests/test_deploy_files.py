@@ -92,6 +92,7 @@ def test_policy_the_avatar_only_subscribes_queries_and_announces_itself() -> Non
     assert isinstance(acl, dict)
     rules = {rule["id"]: rule for rule in acl["rules"]}
     (avatar_policy,) = [p for p in acl["policies"] if p["subjects"] == ["avatar"]]
+
     def clock_only(rule: dict[str, list[str]]) -> bool:  # every host answers time-of-day queries
         return all(key.startswith("clock/") for key in rule["key_exprs"])
 
