@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test check clean system-deps
+.PHONY: setup demo test check clean system-deps screenshot
 
 setup: $(STAMP)
 
@@ -19,6 +19,11 @@ demo: $(STAMP)
 
 test: $(STAMP) system-deps
 	$(BIN)/python -m pytest
+
+# Screenshots of the demo's recording, rendered by a headless Rerun viewer (software Vulkan).
+screenshot: $(STAMP) system-deps
+	test -f demo-output/demo.rrd || $(BIN)/aerial-avatar-demo
+	$(BIN)/avatar-screenshot demo-output/demo.rrd --out demo-output/screenshots --at 0.4
 
 check: $(STAMP)
 	$(BIN)/ruff check .

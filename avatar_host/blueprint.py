@@ -6,18 +6,31 @@ from __future__ import annotations
 import rerun.blueprint as rrb
 
 from avatar_host import scene
-from avatar_host.robot import BASE_ENTITY, ROBOT_PREFIX
+from avatar_host.robot import ROBOT_PREFIX
 
 HIDE_COLLISIONS = f"- /{ROBOT_PREFIX}/collision_geometries/**"
 
 
 def blueprint() -> rrb.Blueprint:
-    world = rrb.Spatial3DView(name="World", origin="/", contents=["+ /**", HIDE_COLLISIONS, "- /plots/**"])
+    contents = ["+ /**", HIDE_COLLISIONS, "- /plots/**"]
+    world = rrb.Spatial3DView(
+        name="World",
+        origin="/",
+        contents=contents,
+        eye_controls=rrb.EyeControls3D(
+            position=[-2.5, -4.5, 3.5], look_target=[1.0, 1.0, 0.8], eye_up=[0, 0, 1]
+        ),
+    )
     follow = rrb.Spatial3DView(
         name="Following the vehicle",
         origin="/",
-        contents=["+ /**", HIDE_COLLISIONS, "- /plots/**"],
-        eye_controls=rrb.EyeControls3D(tracking_entity=f"/{BASE_ENTITY}"),
+        contents=contents,
+        eye_controls=rrb.EyeControls3D(
+            tracking_entity=f"/{ROBOT_PREFIX}/visual_geometries/base_link",
+            position=[-1.5, -1.5, 2.2],
+            look_target=[0.0, 0.0, 1.2],
+            eye_up=[0, 0, 1],
+        ),
     )
     camera = rrb.Spatial2DView(
         name="Onboard camera", origin=f"/{scene.CAMERA}", contents=["+ /**", HIDE_COLLISIONS]

@@ -104,8 +104,6 @@ class AvatarHost:
         self.counted = dict.fromkeys(STATE_KEYS, 0)
         self.vehicle_mode = ""
         self.failsafe = "none"
-        self.last_setpoint: tuple[float, ...] | None = None
-        self.last_arm_command: tuple[float, ...] | None = None
         self.trail: deque[tuple[float, ...]] = deque(maxlen=config.trail_points)
         self.last_pose: VehiclePose | None = None
         self.last_pose_ns = 0
@@ -217,15 +215,11 @@ class AvatarHost:
 
     def _log_commands(self) -> None:
         for setpoint in self.setpoints.drain():
-            if setpoint.body.position_enu_m != self.last_setpoint:
-                scene.at_stamp(self.rec, setpoint.header.stamp_ns)
-                scene.log_setpoint(self.rec, setpoint.body)
-                self.last_setpoint = setpoint.body.position_enu_m
+            scene.at_stamp(self.rec, setpoint.header.stamp_ns)
+            scene.log_setpoint(self.rec, setpoint.body)
         for command in self.arm_commands.drain():
-            if command.body.joint_positions_rad != self.last_arm_command:
-                scene.at_stamp(self.rec, command.header.stamp_ns)
-                scene.log_arm_command(self.rec, command.body)
-                self.last_arm_command = command.body.joint_positions_rad
+            scene.at_stamp(self.rec, command.header.stamp_ns)
+            scene.log_arm_command(self.rec, command.body)
 
     def _periodic(self, now: float) -> None:
         now_ns = time.time_ns()
