@@ -8,11 +8,13 @@ import rerun.blueprint as rrb
 from avatar_host import scene
 from avatar_host.robot import ROBOT_PREFIX
 
-HIDE_COLLISIONS = f"- /{ROBOT_PREFIX}/collision_geometries/**"
+DEFAULT_ROBOT = "aerial_manipulator"  # the shipped model's name; the layout is sent again for another
 
 
-def blueprint() -> rrb.Blueprint:
-    contents = ["+ /**", HIDE_COLLISIONS, "- /plots/**"]
+def blueprint(robot_name: str = DEFAULT_ROBOT) -> rrb.Blueprint:
+    robot = f"/{ROBOT_PREFIX}/{robot_name}"
+    hide_collisions = f"- {robot}/collision_geometries/**"
+    contents = ["+ /**", hide_collisions, "- /plots/**"]
     world = rrb.Spatial3DView(
         name="World",
         origin="/",
@@ -26,14 +28,14 @@ def blueprint() -> rrb.Blueprint:
         origin="/",
         contents=contents,
         eye_controls=rrb.EyeControls3D(
-            tracking_entity=f"/{ROBOT_PREFIX}/visual_geometries/base_link",
+            tracking_entity=f"{robot}/visual_geometries/base_link",
             position=[-1.5, -1.5, 2.2],
             look_target=[0.0, 0.0, 1.2],
             eye_up=[0, 0, 1],
         ),
     )
     camera = rrb.Spatial2DView(
-        name="Onboard camera", origin=f"/{scene.CAMERA}", contents=["+ /**", HIDE_COLLISIONS]
+        name="Onboard camera", origin=f"/{scene.CAMERA}", contents=["+ /**", hide_collisions]
     )
     plots = rrb.Vertical(
         rrb.TimeSeriesView(

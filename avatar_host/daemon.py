@@ -15,7 +15,7 @@ from pathlib import Path
 import rerun as rr
 
 from avatar_host import scene
-from avatar_host.blueprint import blueprint
+from avatar_host.blueprint import DEFAULT_ROBOT, blueprint
 from avatar_host.latency import DelayStats, format_summary
 from avatar_host.robot import RobotView, log_base
 from avatar_host.world import log_objects, log_world
@@ -29,7 +29,7 @@ from schemas import (
     WorldDescription,
     WorldObjects,
 )
-from schemas.bus import Bus, Inbox
+from schemas.bus import Bus, Inbox, Received
 from schemas.cli import (
     StopSignal,
     add_common_arguments,
@@ -39,6 +39,7 @@ from schemas.cli import (
     run_host,
     setup_logging,
 )
+from schemas.codec import M
 
 ROLE = "avatar-host"
 VEHICLE_ROLE = "sim-host"
@@ -47,6 +48,8 @@ IDLE_WAKE_S = 0.05  # with no message, wake this often for the freshness check a
 FRESHNESS_PERIOD_S = 0.1
 RATE_PERIOD_S = 1.0
 TRAIL_PERIOD_S = 0.2
+QUERY_TRIES = 5
+QUERY_RETRY_S = 0.2
 STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY, WorldObjects.KEY)
 log = logging.getLogger("avatar_host")
 
@@ -124,19 +127,30 @@ class AvatarHost:
         log.log(logging.WARNING if level == "WARN" else logging.INFO, "%s", text)
         scene.log_event(self.rec, time.time_ns(), text, level)
 
+    def _ask(self, message_type: type[M]) -> Received[M] | None:
+        """Query with a few tries: a sim that has just come online may not have its answer routed yet."""
+        for _ in range(QUERY_TRIES):
+            answer = self.bus.query(message_type, self.config.query_timeout_s)
+            if answer is not None:
+                return answer
+            time.sleep(QUERY_RETRY_S)
+        return None
+
     def load_model_and_world(self) -> None:
         """Ask the sim for its model and world and draw them (again, after a restart)."""
-        model = self.bus.query(RobotModel, self.config.query_timeout_s)
+        model = self._ask(RobotModel)
         if model is None:
             self.event("no answer to the vehicle/model query: the robot is drawn as soon as it comes", "WARN")
         else:
             if self.robot is not None:
                 self.robot.close()
             self.robot = RobotView(self.rec, model.body.urdf_xml, model.body.name)
+            if self.robot.tree.name != DEFAULT_ROBOT:
+                self.rec.send_blueprint(blueprint(self.robot.tree.name))
             self.root_frame = self.robot.root_frame
             scene.log_onboard_camera(self.rec, self.root_frame)
             self.event(f"robot model '{model.body.name}' received ({len(self.robot.link_names)} links)")
-        world = self.bus.query(WorldDescription, self.config.query_timeout_s)
+        world = self._ask(WorldDescription)
         if world is None:
             self.event("no answer to the world/description query", "WARN")
         else:

@@ -155,3 +155,16 @@ def test_a_missing_config_file_is_named() -> None:
     options = ZenohOptions(None, (), (), Path("/nonexistent/z.json5"), True, "", "h", "INFO")
     with pytest.raises(FileNotFoundError, match=r"/nonexistent/z\.json5"):
         zenoh_config(options)
+
+
+def test_every_shipped_config_and_the_default_keep_a_deep_transmit_queue() -> None:
+    from pathlib import Path
+
+    from schemas.cli import ZenohOptions, zenoh_config
+
+    configs = [zenoh_config(ZenohOptions(None, (), (), None, False, "", "h", "INFO"))]
+    folder = Path(__file__).resolve().parent.parent / "deploy" / "zenoh"
+    configs += [zenoh.Config.from_file(str(path)) for path in sorted(folder.glob("*.json5"))]
+    for config in configs:
+        assert config.get_json("transport/link/tx/queue/size/data") == "16"
+        assert config.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop") == "20000"
