@@ -58,7 +58,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     processing = stats["processing"]
     print(
         f"avatar processing (taken in → logged): p50 {processing['p50_ms']:.3f} ms, "
-        f"p99 {processing['p99_ms']:.3f} ms, max {processing['max_ms']:.2f} ms over {processing['count']} messages"
+        f"p99 {processing['p99_ms']:.3f} ms, max {processing['max_ms']:.2f} ms, "
+        f"over {processing['count']} messages"
     )
     print(f"avatar CPU share: {stats['cpu_share'] * 100:.1f} % of one core")
     for key, figures in stats["keys"].items():
