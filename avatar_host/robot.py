@@ -46,6 +46,7 @@ class RobotView:
         rec.log_file_from_path(path, entity_path_prefix=ROBOT_PREFIX, static=True)
         self.root_frame = self.tree.root_link().name
         self.link_names = [joint.child_link for joint in self.tree.joints()] + [self.root_frame]
+        self._fingers_logged: tuple[float, ...] | None = None
         self._joints = {
             name: joint
             for name in (*ARM_JOINTS, *FINGER_JOINTS)
@@ -53,9 +54,16 @@ class RobotView:
         }
 
     def log_joints(self, joints: ArmJoints) -> None:
+        """One transform per arm joint per message; the fingers only when they move (they mostly
+        rest open or closed, and each transform costs ~60 us to log)."""
         values = dict(zip(ARM_JOINTS, joints.positions_rad, strict=True))
-        values.update(zip(FINGER_JOINTS, joints.finger_positions_m, strict=True))
+        fingers = tuple(round(value, 4) for value in joints.finger_positions_m)  # 0.1 mm
+        if fingers != self._fingers_logged:
+            values.update(zip(FINGER_JOINTS, joints.finger_positions_m, strict=True))
+            self._fingers_logged = fingers
         for name, joint in self._joints.items():
+            if name not in values:
+                continue
             value = values[name]
             if joint.joint_type != "continuous":  # the sim sits on its limits within float noise
                 value = min(max(value, joint.limit_lower), joint.limit_upper)
