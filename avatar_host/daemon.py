@@ -107,6 +107,7 @@ class AvatarHost:
         self.counted = dict.fromkeys(STATE_KEYS, 0)
         self.vehicle_mode = ""
         self.failsafe = "none"
+        self.rejected = 0
         self.trail: deque[tuple[float, ...]] = deque(maxlen=config.trail_points)
         self.last_pose: VehiclePose | None = None
         self.last_pose_ns = 0
@@ -214,6 +215,12 @@ class AvatarHost:
             if status.failsafe != self.failsafe:
                 self.event(f"failsafe: {self.failsafe} → {status.failsafe}", "WARN")
                 self.failsafe = status.failsafe
+            rejected = sum(status.rejected.values())
+            if rejected > self.rejected:
+                self.event(
+                    f"vehicle rejected {rejected - self.rejected} command(s): {status.last_rejection}", "WARN"
+                )
+            self.rejected = rejected
             self.rec.log(scene.delay_entity(VehicleStatus.KEY), rr.Scalars([message.delay_ns * 1e-6]))
             self._done(VehicleStatus.KEY, message.received_ns, message.delay_ns)
         return len(messages)

@@ -237,3 +237,26 @@ def test_a_real_viewer_renders_every_view_without_error(flight: Flight, tmp_path
         with Image.open(tmp_path / name) as image:
             colours = image.convert("RGB").getcolors(maxcolors=1 << 20)
         assert colours is not None and len(colours) >= 5, f"{name} is blank"
+
+
+def test_serve_web_serves_the_web_viewer(tmp_path: Path) -> None:
+    import urllib.request
+
+    web_port = free_tcp_port()
+    avatar = start_host("avatar-host", [*loopback_flags(free_tcp_port(), listen=False),
+                                        "--serve-web", str(web_port)], tmp_path)
+    pages: list[bytes] = []
+
+    def page_served() -> bool:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=2) as response:
+                pages.append(response.read())
+            return True
+        except OSError:
+            return False
+
+    try:
+        assert wait_until(page_served, 20.0, poll_s=0.2), avatar.log_text()
+        assert b"Rerun" in pages[-1] and b"<html" in pages[-1]
+    finally:
+        assert avatar.stop() == 0, avatar.log_text()
