@@ -197,14 +197,16 @@ def test_avatar_redraws_model_and_world_after_the_sim_restarts(tmp_path: Path) -
         "avatar-host", [*loopback_flags(port, listen=False), "--save", str(recording)], tmp_path
     )
     try:
-        assert wait_until(lambda: avatar.log_text().count("robot model") == 1, 30.0), avatar.log_text()
+        world_received = "world 'pick-and-place yard' received"
+        assert wait_until(lambda: avatar.log_text().count(world_received) == 1, 30.0), avatar.log_text()
+        assert avatar.log_text().count("robot model") == 1
         sim.process.send_signal(signal.SIGKILL)
         sim.process.wait()
         assert wait_until(lambda: "sim-host" in avatar.log_text() and "offline" in avatar.log_text(), 15.0)
         assert wait_until(lambda: "STALE" in avatar.log_text(), 10.0), avatar.log_text()
         sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path, name="sim-2")
         assert wait_until(lambda: avatar.log_text().count("robot model") == 2, 40.0), avatar.log_text()
-        assert wait_until(lambda: avatar.log_text().count("world 'pick-and-place yard' received") == 2, 10.0)
+        assert wait_until(lambda: avatar.log_text().count(world_received) == 2, 10.0)
         assert wait_until(lambda: "live again" in avatar.log_text(), 10.0)
         assert avatar.process.poll() is None
     finally:
@@ -243,8 +245,11 @@ def test_serve_web_serves_the_web_viewer(tmp_path: Path) -> None:
     import urllib.request
 
     web_port = free_tcp_port()
-    avatar = start_host("avatar-host", [*loopback_flags(free_tcp_port(), listen=False),
-                                        "--serve-web", str(web_port)], tmp_path)
+    avatar = start_host(
+        "avatar-host",
+        [*loopback_flags(free_tcp_port(), listen=False), "--serve-web", str(web_port)],
+        tmp_path,
+    )
     pages: list[bytes] = []
 
     def page_served() -> bool:
