@@ -1,4 +1,4 @@
-"""The demo: sim, avatar and operator as separate processes on loopback fly the demo mission.
+"""The demo: sim, avatar and operator as separate processes on loopback fly the seed's pick and place.
 
 Saves the avatar's Rerun recording, prints a summary read back from it, exits 0 when every
 waypoint of the mission was reached. With a display (or --viewer) it opens the recording in Rerun.
@@ -27,7 +27,7 @@ WAYPOINT_TOLERANCE_M = 0.10
 
 
 def default_mission() -> Path:
-    return Path(str(resources.files("operator_host") / "missions" / "demo.toml"))
+    return Path(str(resources.files("operator_host") / "missions" / "pick_and_place.toml"))
 
 
 def fly(mission_path: Path, out_dir: Path, recording: Path) -> int:
@@ -74,6 +74,12 @@ def summarise(mission: Mission, recording: Path) -> bool:
         print(
             f"  waypoint {target.tolist()} m: closest approach {closest_m * 100:.1f} cm "
             f"{'reached' if ok else 'MISSED'}"
+        )
+    _, objects_m, _ = read_transforms(recording, "/world/objects/payload")
+    if len(objects_m):
+        carried_m = float(objects_m[:, 2].max() - objects_m[0, 2])
+        print(
+            f"  the 160 g payload: lifted {carried_m:.2f} m, ended at {np.round(objects_m[-1], 2).tolist()} m"
         )
     for key in (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY):
         _, delays_ms = read_scalars(recording, f"/{delay_entity(key)}")
