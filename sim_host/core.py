@@ -73,18 +73,15 @@ class SimCore:
         return self.physics.sim_time_s
 
     def vehicle(self) -> safety.Vehicle:
+        """What the safety rules see: where the vehicle is, and whether it rests on the ground
+        (within 3 cm of its resting height at start, not moving vertically)."""
         state = self.state
-        height_m = float(state.position_enu_m[2]) - getattr(
-            self, "ground_height_m", float(state.position_enu_m[2])
-        )
+        height_m = float(state.position_enu_m[2]) - self.ground_height_m
         on_ground = (
             height_m < ON_GROUND_HEIGHT_M and abs(float(state.velocity_enu_mps[2])) < ON_GROUND_SPEED_MPS
         )
         return safety.Vehicle(
-            state.position_enu_m,
-            yaw_of(state.orientation_xyzw),
-            on_ground,
-            getattr(self, "ground_height_m", 0.0),
+            state.position_enu_m, yaw_of(state.orientation_xyzw), on_ground, self.ground_height_m
         )
 
     def request_mode(self, request: str) -> str | None:
