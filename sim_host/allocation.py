@@ -37,11 +37,12 @@ class Allocator:
         thrusts += max(0.0, -float(thrusts.min()))
         thrusts -= max(0.0, float(thrusts.max()) - limit)
         yaw = self.inverse[:, 3] * float(torque_flu_nm[2])
-        scale = 1.0
-        for base, extra in zip(thrusts, yaw, strict=True):
-            if extra > 0 and base + extra > limit:
-                scale = min(scale, (limit - base) / extra)
-            elif extra < 0 and base + extra < 0:
-                scale = min(scale, -base / extra)
-        result: Vec = np.clip(thrusts + max(scale, 0.0) * yaw, 0.0, limit)
+        wanted = thrusts + yaw
+        if wanted.min() >= 0.0 and wanted.max() <= limit:
+            return wanted
+        # Yaw last: the largest share of the yaw torque that keeps every rotor within its limits.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(yaw > 0, (limit - thrusts) / yaw, np.where(yaw < 0, -thrusts / yaw, np.inf))
+        scale = float(np.clip(room.min(), 0.0, 1.0))
+        result: Vec = np.minimum(np.maximum(thrusts + scale * yaw, 0.0), limit)
         return result

@@ -22,7 +22,8 @@ class ArmGains:
 
 def rate_limited_target(current_rad: Vec, commanded_rad: Vec, max_rate_rad_s: float, dt_s: float) -> Vec:
     """Move the internal target toward the command no faster than max_rate_rad_s."""
-    step = np.clip(commanded_rad - current_rad, -max_rate_rad_s * dt_s, max_rate_rad_s * dt_s)
+    limit = max_rate_rad_s * dt_s
+    step = np.minimum(np.maximum(commanded_rad - current_rad, -limit), limit)
     result: Vec = current_rad + step
     return result
 
@@ -33,5 +34,5 @@ def pd_torque_nm(
     torque = gains.stiffness_nm_per_rad * (target_rad - angles_rad) + gains.damping_nms_per_rad * (
         target_rate_rad_s - rates_rad_s
     )
-    result: Vec = np.clip(torque, -gains.max_torque_nm, gains.max_torque_nm)
+    result: Vec = np.minimum(np.maximum(torque, -gains.max_torque_nm), gains.max_torque_nm)
     return result

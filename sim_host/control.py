@@ -146,6 +146,7 @@ def control(
     """One tick of the controller; `applied` is what the rotors produced on the previous tick."""
     omega = state.angular_velocity_flu_rps
     inertia = inertia_kgm2  # diagonal
+    gyroscopic = cross(omega, inertia * omega)
     disturbance, integral = _momentum_observer(
         mass_kg * state.velocity_enu_mps,
         previous.momentum_integral_enu_ns,
@@ -158,7 +159,7 @@ def control(
     torque_disturbance, angular_integral = _momentum_observer(
         inertia * omega,
         previous.angular_momentum_integral_flu_nms,
-        applied.torque_flu_nm - cross(omega, inertia * omega),
+        applied.torque_flu_nm - gyroscopic,
         previous.torque_disturbance_flu_nm,
         gains.torque_disturbance_bandwidth_rad_s,
         gains.max_torque_disturbance_nm,
@@ -190,13 +191,14 @@ def control(
         blend = dt_s / (gains.desired_rate_filter_s + dt_s)
         rate_d = rate_d + blend * (raw - rate_d)
 
-    relative = rotation.T @ rotation_d
-    attitude_error = 0.5 * vee(rotation_d.T @ rotation - rotation.T @ rotation_d)
-    rate_error = omega - relative @ rate_d
+    relative = rotation.T @ rotation_d  # R^T R_d, so R_d^T R is its transpose
+    attitude_error = 0.5 * vee(relative.T - relative)
+    rate_d_body = relative @ rate_d
+    rate_error = omega - rate_d_body
     torque = (
         inertia * (-gains.attitude_per_s2 * attitude_error - gains.rate_per_s * rate_error)
-        + cross(omega, inertia * omega)
-        - inertia * cross(omega, relative @ rate_d)
+        + gyroscopic
+        - inertia * cross(omega, rate_d_body)
         - torque_disturbance
     )
     next_state = ControllerState(

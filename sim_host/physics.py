@@ -185,15 +185,11 @@ class PhysicsWorld:
         """Each rotor's thrust along body z at its position, and their reaction torque; cleared each step."""
         rotation = state.rotation_matrix()
         axis = rotation[:, 2]
-        positions = state.position_enu_m + rotor_positions_flu_m @ rotation.T
-        for position, thrust in zip(positions, thrusts_n, strict=True):
+        positions = (state.position_enu_m + rotor_positions_flu_m @ rotation.T).tolist()
+        forces = np.outer(thrusts_n, axis).tolist()  # one conversion for all six, not twelve
+        for position, force in zip(positions, forces, strict=True):
             pybullet.applyExternalForce(
-                self.robot,
-                -1,
-                (axis * thrust).tolist(),
-                position.tolist(),
-                pybullet.WORLD_FRAME,
-                physicsClientId=self._client,
+                self.robot, -1, force, position, pybullet.WORLD_FRAME, physicsClientId=self._client
             )
         pybullet.applyExternalTorque(
             self.robot,

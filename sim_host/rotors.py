@@ -5,6 +5,9 @@ Pure: speeds in rad/s, thrusts in N, torques in N*m about body z.
 
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 
 from sim_host.rotation import Vec
@@ -19,9 +22,16 @@ def commanded_speeds_rad_s(thrusts_n: Vec, rotor: RotorParams) -> Vec:
 
 def step_speeds_rad_s(speeds: Vec, commanded: Vec, rotor: RotorParams, dt_s: float) -> Vec:
     """Exact first-order lag over dt with the up or down time constant, per rotor."""
-    time_constant = np.where(commanded > speeds, rotor.time_constant_up_s, rotor.time_constant_down_s)
-    result: Vec = commanded + (speeds - commanded) * np.exp(-dt_s / time_constant)
+    decay = np.where(
+        commanded > speeds, _decay(rotor.time_constant_up_s, dt_s), _decay(rotor.time_constant_down_s, dt_s)
+    )
+    result: Vec = commanded + (speeds - commanded) * decay
     return result
+
+
+@functools.cache
+def _decay(time_constant_s: float, dt_s: float) -> float:
+    return math.exp(-dt_s / time_constant_s)
 
 
 def lag_compensated_rad_s(desired: Vec, previous_desired: Vec, rotor: RotorParams, dt_s: float) -> Vec:
@@ -30,7 +40,7 @@ def lag_compensated_rad_s(desired: Vec, previous_desired: Vec, rotor: RotorParam
     (25 ms) leaves extra thrust whenever the vehicle levels out, and it climbs."""
     rate = (desired - previous_desired) / dt_s
     time_constant = np.where(rate > 0, rotor.time_constant_up_s, rotor.time_constant_down_s)
-    result: Vec = np.clip(desired + time_constant * rate, 0.0, rotor.max_speed_rad_s)
+    result: Vec = np.minimum(np.maximum(desired + time_constant * rate, 0.0), rotor.max_speed_rad_s)
     return result
 
 
@@ -40,8 +50,7 @@ def thrusts_n(speeds: Vec, rotor: RotorParams) -> Vec:
 
 
 def yaw_reaction_nm(thrusts: Vec, airframe: Airframe) -> float:
-    signs = np.array([r.yaw_torque_sign for r in airframe.rotors])
-    return float(airframe.rotor.moment_constant_m * signs @ thrusts)
+    return float(airframe.yaw_torque_signs() @ thrusts) * airframe.rotor.moment_constant_m
 
 
 def hover_speed_rad_s(mass_kg: float, gravity_mps2: float, airframe: Airframe) -> float:
