@@ -29,12 +29,16 @@ check: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-# Debian packages the tests need: iproute2 (`ip`, for the network-namespace tests) and software
-# Vulkan (mesa-vulkan-drivers, libvulkan1) so the Rerun viewer renders headless for screenshots.
+# Debian packages the tests need: iproute2 (`ip`, for the network-namespace tests), software
+# Vulkan (mesa-vulkan-drivers, libvulkan1) so the Rerun viewer renders headless for screenshots,
+# and chromium (+ node and npm when missing) for the WebXR page test with an emulated headset.
 # As root (CI) the missing ones are installed; otherwise the tests that need them say why they skip.
-SYSTEM_PACKAGES := iproute2 mesa-vulkan-drivers libvulkan1
+SYSTEM_PACKAGES := iproute2 mesa-vulkan-drivers libvulkan1 chromium
 system-deps:
 	@missing=$$(for p in $(SYSTEM_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	command -v node >/dev/null 2>&1 || missing="$$missing nodejs"; \
+	command -v npm >/dev/null 2>&1 || missing="$$missing npm"; \
+	missing=$$(echo $$missing); \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$missing; \
