@@ -115,7 +115,9 @@ def parse_hand(raw: object, where: str) -> HandState | None:
     if not isinstance(stick, list | tuple) or len(stick) != 2:
         raise InputError(f"{where}.thumbstick: must be an array of 2 numbers")
     return HandState(
-        position_m=None if position is None or orientation is None else (position[0], position[1], position[2]),
+        position_m=None
+        if position is None or orientation is None
+        else (position[0], position[1], position[2]),
         orientation_xyzw=None
         if position is None or orientation is None
         else (orientation[0], orientation[1], orientation[2], orientation[3]),

@@ -1,4 +1,4 @@
-"""operator-host: streams the pilot's commands (here from a mission file) to the vehicle."""
+"""operator-host: streams the pilot's commands (headset, gamepad, keyboard, mission, replay)."""
 
 from __future__ import annotations
 
@@ -7,13 +7,17 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
+from operator_host.mapping import Mapper
 from operator_host.mission import Mission, MissionError, load_mission
+from operator_host.options import add_input_arguments, make_source, mapping_config
+from operator_host.sources import TraceError, TraceRecorder
+from operator_host.teleop import Clock, Teleop
 from schemas import ArmCommand, ModeCommand, Setpoint, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import (
     StopSignal,
+    ZenohOptions,
     add_common_arguments,
     keyspace,
     open_session,
@@ -105,19 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Operator station: maps pilot input to cmd/setpoint, cmd/arm and cmd/mode, "
         "streamed at a fixed rate.",
     )
-    parser.add_argument(
-        "--input",
-        choices=("script",),
-        default="script",
-        help="input source; 'script' plays --mission (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--mission",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="mission file (TOML) for --input script; see operator_host/missions/",
-    )
+    add_input_arguments(parser)
     parser.add_argument(
         "--rate-hz", type=float, default=50.0, help="command stream rate, Hz (default: %(default)s)"
     )
@@ -134,11 +126,17 @@ def build_parser() -> argparse.ArgumentParser:
 def main(args: argparse.Namespace) -> int:
     options = options_from(args)
     setup_logging(options.log_level)
-    if args.mission is None:
-        log.error("--input script needs --mission FILE")
-        return 2
     if args.rate_hz <= 0:
         log.error("--rate-hz must be positive")
+        return 2
+    if args.input == "script":
+        return _fly_mission(args, options)
+    return _teleoperate(args, options)
+
+
+def _fly_mission(args: argparse.Namespace, options: ZenohOptions) -> int:
+    if args.mission is None:
+        log.error("--input script needs --mission FILE")
         return 2
     try:
         mission = load_mission(args.mission)
@@ -159,6 +157,45 @@ def main(args: argparse.Namespace) -> int:
             player.play(stop)
         finally:
             bus.close()
+    return 0
+
+
+def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
+    clock = Clock()
+    try:
+        config = mapping_config(args)
+        source = make_source(args, clock)
+    except (ValueError, TraceError) as error:
+        log.error("%s", error)
+        return 2
+    stop = StopSignal()
+    recorder = None
+    try:
+        source.connect()
+    except RuntimeError as error:
+        log.error("%s", error)
+        return 2
+    try:
+        if args.record is not None:
+            recorder = TraceRecorder(args.record, source.name)
+            log.info("recording the controller trace to %s", args.record)
+        with open_session(options) as session:
+            bus = Bus(session, keyspace(options), ROLE, options.host_id)
+            teleop = Teleop(bus, source, Mapper(config), args.rate_hz, clock, recorder)
+            bus.announce()
+            try:
+                if not teleop.wait_for_vehicle(stop, args.wait_for_vehicle_s):
+                    if stop.is_set():
+                        return 0
+                    log.error("no vehicle came online within %.0f s", args.wait_for_vehicle_s)
+                    return 1
+                teleop.run(stop)
+            finally:
+                bus.close()
+    finally:
+        source.close()
+        if recorder is not None:
+            recorder.close()
     return 0
 
 

@@ -29,7 +29,8 @@ class Limits:
             raise ValueError("speed, acceleration and yaw-rate limits must be positive")
         if any(lo >= hi for lo, hi in zip(self.geofence_min_enu_m, self.geofence_max_enu_m, strict=True)):
             raise ValueError(
-                f"geofence {self.geofence_min_enu_m}..{self.geofence_max_enu_m}: every min must be below its max"
+                f"geofence {self.geofence_min_enu_m}..{self.geofence_max_enu_m}: "
+                "every min must be below its max"
             )
 
 

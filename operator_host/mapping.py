@@ -111,7 +111,9 @@ class Mapper:
         self._previous_buttons: dict[str, tuple[bool, ...]] = {"left": (), "right": ()}
         self._tracking = {"left": _Tracking(), "right": _Tracking()}
 
-    def update(self, state: ControllerState | None, now_s: float, dt_s: float, vehicle: VehicleView) -> Commands:
+    def update(
+        self, state: ControllerState | None, now_s: float, dt_s: float, vehicle: VehicleView
+    ) -> Commands:
         events: list[str] = []
         fresh = state is not None and now_s - state.t_s <= self.config.stale_after_s
         left = state.left if state is not None and fresh else None
@@ -208,7 +210,9 @@ class Mapper:
         events: list[str],
     ) -> None:
         config = self.config
-        held = self._engage("left_grip", left.grip if left is not None else 0.0) and config.arm_from_controller
+        held = (
+            self._engage("left_grip", left.grip if left is not None else 0.0) and config.arm_from_controller
+        )
         if self._arm_latch is not None and not (held and tracked):
             self._arm_latch = None
         if held and tracked and self._arm_latch is None:
@@ -239,7 +243,9 @@ class Mapper:
         self.arm_rad[1] = float(np.clip(self.arm_rad[1], *ARM_PITCH_RANGE_RAD))
         self.arm_rad[2] = float(np.clip(self.arm_rad[2], *WRIST_RANGE_RAD))
 
-    def _buttons(self, left: HandState | None, right: HandState | None, vehicle: VehicleView) -> tuple[ModeCommand, ...]:
+    def _buttons(
+        self, left: HandState | None, right: HandState | None, vehicle: VehicleView
+    ) -> tuple[ModeCommand, ...]:
         requests: list[str] = []
         if self._rising("right", right, BUTTON_A):
             requests += {"": ["arm", "takeoff"], "disarmed": ["arm", "takeoff"], "armed": ["takeoff"]}.get(

@@ -41,7 +41,9 @@ class Pilot:
     def step(self, right: HandState | None = None, left: HandState | None = None, n: int = 1) -> Commands:
         for _ in range(n):
             self.t_s += DT_S
-            commands = self.mapper.update(ControllerState(self.t_s, left, right), self.t_s, DT_S, self.vehicle)
+            commands = self.mapper.update(
+                ControllerState(self.t_s, left, right), self.t_s, DT_S, self.vehicle
+            )
         return commands
 
     def position(self, commands: Commands) -> np.ndarray:
@@ -98,7 +100,7 @@ def test_no_jump_on_release_and_re_clutch() -> None:
     regrip = pilot.step(hand((0.0, 1.0, 0.3), grip=1.0))
     assert np.allclose(pilot.position(regrip), held)
     again = pilot.step(hand((0.0, 1.0, -0.1), grip=1.0), n=3)
-    assert np.allclose(pilot.position(again), held + [0.4, 0.0, 0.0])
+    assert np.allclose(pilot.position(again), held + np.array([0.4, 0.0, 0.0]))
 
 
 def test_yaw_follows_the_controller_heading_and_wraps_at_pi() -> None:

@@ -1,0 +1,147 @@
+"""operator-host's input and mapping flags, and the input source they choose."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+from operator_host.limits import Limits
+from operator_host.mapping import MappingConfig
+from operator_host.sources import InputSource, ReplaySource, load_trace
+
+INPUTS = ("script", "webxr", "gamepad", "keyboard", "replay")
+
+
+def add_input_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--input",
+        choices=INPUTS,
+        default="script",
+        help="input source: 'script' plays --mission, 'webxr' serves the headset page, 'gamepad' "
+        "(pygame), 'keyboard' (this terminal), 'replay' plays --trace (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--mission",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="mission file (TOML) for --input script; see operator_host/missions/",
+    )
+    parser.add_argument(
+        "--trace",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="controller trace (JSON lines) for --input replay",
+    )
+    parser.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="record the controller trace of a live input to FILE (JSON lines)",
+    )
+    web = parser.add_argument_group("webxr page")
+    web.add_argument(
+        "--web-host",
+        default="127.0.0.1",
+        help="address to serve the page on; 0.0.0.0 for a headset on the LAN (default: %(default)s)",
+    )
+    web.add_argument(
+        "--web-port", type=int, default=8080, help="port, 0 for any free one (default: %(default)s)"
+    )
+    web.add_argument(
+        "--https",
+        action="store_true",
+        help="serve https (needed off localhost) with --certificate, or a self-signed one made once",
+    )
+    web.add_argument(
+        "--certificate", type=Path, default=None, metavar="PEM", help="TLS certificate for --https"
+    )
+    web.add_argument("--private-key", type=Path, default=None, metavar="PEM", help="its private key")
+    parser.add_argument("--gamepad-index", type=int, default=0, help="which gamepad (default: %(default)s)")
+    mapping = parser.add_argument_group("mapping")
+    mapping.add_argument(
+        "--scale", type=float, default=1.0, help="vehicle metres per controller metre (default: %(default)s)"
+    )
+    mapping.add_argument(
+        "--pilot-heading-deg",
+        type=float,
+        default=0.0,
+        help="world direction the pilot faces, deg, 0 = east, 90 = north (default: %(default)s)",
+    )
+    mapping.add_argument(
+        "--no-controller-yaw",
+        action="store_true",
+        help="turn the vehicle with the thumbstick only, not with the controller's heading",
+    )
+    mapping.add_argument(
+        "--max-speed-mps", type=float, default=1.0, help="setpoint speed limit (default: %(default)s)"
+    )
+    mapping.add_argument(
+        "--max-acceleration-mps2",
+        type=float,
+        default=2.0,
+        help="setpoint acceleration limit (default: %(default)s)",
+    )
+    mapping.add_argument(
+        "--geofence",
+        type=float,
+        nargs=6,
+        default=None,
+        metavar=("XMIN", "YMIN", "ZMIN", "XMAX", "YMAX", "ZMAX"),
+        help="setpoints are clamped into this box, world ENU, m (default: ±45, ±45, 0.3..25)",
+    )
+
+
+def mapping_config(args: argparse.Namespace) -> MappingConfig:
+    """The mapping's configuration from the flags; ValueError names the bad flag."""
+    if not args.scale > 0:
+        raise ValueError("--scale must be positive")
+    if args.max_speed_mps > 5.0:
+        raise ValueError("--max-speed-mps above 5 m/s: the vehicle refuses setpoints that fast")
+    fence = args.geofence or [*Limits().geofence_min_enu_m, *Limits().geofence_max_enu_m]
+    try:
+        limits = Limits(
+            max_speed_mps=args.max_speed_mps,
+            max_acceleration_mps2=args.max_acceleration_mps2,
+            geofence_min_enu_m=(fence[0], fence[1], fence[2]),
+            geofence_max_enu_m=(fence[3], fence[4], fence[5]),
+        )
+    except ValueError as error:
+        raise ValueError(f"--max-speed-mps/--max-acceleration-mps2/--geofence: {error}") from None
+    return MappingConfig(
+        translation_scale=args.scale,
+        pilot_heading_rad=math.radians(args.pilot_heading_deg),
+        yaw_from_controller=not args.no_controller_yaw,
+        frozen_pose_s=1.0 if args.input == "webxr" else None,
+        limits=limits,
+    )
+
+
+def make_source(args: argparse.Namespace, clock: Callable[[], float]) -> InputSource:
+    """The chosen live or replayed source (not connected yet); ValueError names what is missing."""
+    if args.input == "replay":
+        if args.trace is None:
+            raise ValueError("--input replay needs --trace FILE")
+        if args.record is not None:
+            raise ValueError("--record records a live input, not a replay")
+        return ReplaySource(load_trace(args.trace))
+    if args.input == "webxr":
+        from operator_host.webxr import WebConfig, WebXRSource
+
+        if (args.certificate is None) != (args.private_key is None):
+            raise ValueError("--certificate and --private-key go together")
+        config = WebConfig(args.web_host, args.web_port, args.https, args.certificate, args.private_key)
+        return WebXRSource(config, clock)
+    if args.input == "gamepad":
+        from operator_host.gamepad import GamepadSource
+
+        return GamepadSource(index=args.gamepad_index)
+    if args.input == "keyboard":
+        from operator_host.keyboard import KeyboardSource
+
+        return KeyboardSource()
+    raise ValueError(f"--input {args.input} is not a live source")

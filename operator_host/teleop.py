@@ -1,0 +1,182 @@
+"""The live operator loop: read the input source, map it, publish commands at a fixed rate.
+
+Every tick (default 50 Hz) it reads the newest controller state, records it (--record), maps it
+and publishes cmd/arm, the mode requests of buttons pressed, and cmd/setpoint while the vehicle
+flies and accepts setpoints, whether or not the pilot moves, so the vehicle knows the link is
+alive. It logs the vehicle's mode, failsafe and refusals as they change and hands them to the
+source to show (the WebXR page). Ticks are on a fixed schedule, so a replay at the same ticks
+maps the same states to the same commands.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+from operator_host.controller import ControllerState
+from operator_host.mapping import Commands, Mapper, VehicleView
+from operator_host.sources import Feedback, InputSource, TraceRecorder
+from schemas import ArmCommand, ModeCommand, Setpoint, VehiclePose, VehicleStatus
+from schemas.bus import Bus
+from schemas.cli import StopSignal
+
+VEHICLE_ROLE = "sim-host"
+FEEDBACK_EVERY_TICKS = 5
+MAX_LAG_S = 0.2  # further behind the schedule than this: skip ahead rather than catch up in a burst
+log = logging.getLogger("operator_host")
+
+
+class Clock:
+    """Seconds since the operator started streaming (monotonic); sources stamp input with it."""
+
+    def __init__(self) -> None:
+        self.start = time.monotonic()
+
+    def restart(self) -> None:
+        self.start = time.monotonic()
+
+    def __call__(self) -> float:
+        return time.monotonic() - self.start
+
+
+def _yaw_from_quaternion(q_xyzw: tuple[float, ...]) -> float:
+    x, y, z, w = q_xyzw
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+@dataclass(slots=True)
+class _Seen:
+    """What was last logged, so each change is logged once."""
+
+    status: tuple[object, ...] = ()
+    rejection: str = ""
+
+
+class Teleop:
+    def __init__(
+        self,
+        bus: Bus,
+        source: InputSource,
+        mapper: Mapper,
+        rate_hz: float,
+        clock: Clock,
+        recorder: TraceRecorder | None = None,
+    ) -> None:
+        self.source, self.mapper, self.clock, self.recorder = source, mapper, clock, recorder
+        self.period_s = 1.0 / rate_hz
+        self.setpoints = bus.publisher(Setpoint)
+        self.arm_commands = bus.publisher(ArmCommand)
+        self.mode_commands = bus.publisher(ModeCommand)
+        self.status_inbox = bus.inbox(VehicleStatus)
+        self.pose_inbox = bus.inbox(VehiclePose)
+        self.presence = bus.presence()
+        self.status: VehicleStatus | None = None
+        self.pose: VehiclePose | None = None
+        self.published = 0
+        self._seen = _Seen()
+
+    def wait_for_vehicle(self, stop: StopSignal, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        log.info("waiting up to %.0f s for a vehicle (%s) to come online", timeout_s, VEHICLE_ROLE)
+        while not stop.is_set() and time.monotonic() < deadline:
+            if self.presence.wait_for(VEHICLE_ROLE, 0.1):
+                remaining = max(0.1, deadline - time.monotonic())
+                publishers = (self.setpoints, self.arm_commands, self.mode_commands)
+                if all(p.wait_matched(remaining) for p in publishers):
+                    return True
+        return False
+
+    def run(self, stop: StopSignal) -> None:
+        log.info("streaming commands from --input %s at %.0f Hz", self.source.name, 1.0 / self.period_s)
+        self.clock.restart()
+        tick = 0
+        while not stop.is_set():
+            now_s = tick * self.period_s
+            if self.source.finished(now_s):
+                log.info("input %s finished after %.1f s", self.source.name, now_s)
+                return
+            self.tick(now_s, tick)
+            tick += 1
+            lag_s = self.clock() - tick * self.period_s
+            if lag_s > MAX_LAG_S:
+                skipped = int(lag_s / self.period_s)
+                log.warning("operator loop %.0f ms behind: skipping %d ticks", lag_s * 1e3, skipped)
+                tick += skipped
+            stop.wait(max(0.0, tick * self.period_s - self.clock()))
+
+    def tick(self, now_s: float, tick: int) -> Commands:
+        self._watch()
+        state: ControllerState | None = self.source.read(now_s)
+        if self.recorder is not None:
+            self.recorder.record(state)
+        online = self.presence.is_online(VEHICLE_ROLE)
+        commands = self.mapper.update(
+            state, now_s, self.period_s, self.vehicle_view() if online else VehicleView()
+        )
+        for event in commands.events:
+            log.info("t=%.2f s: %s", now_s, event)
+        if online:
+            for request in commands.modes:
+                log.info("t=%.2f s: request %s", now_s, request.request)
+                self.mode_commands.publish(request)
+            self.arm_commands.publish(commands.arm)
+            if commands.setpoint is not None:
+                self.setpoints.publish(commands.setpoint)
+                self.published += 1
+        if tick % FEEDBACK_EVERY_TICKS == 0:
+            self.source.feedback(self.feedback(online, commands))
+        return commands
+
+    def vehicle_view(self) -> VehicleView:
+        status, pose = self.status, self.pose
+        if status is None:
+            return VehicleView()
+        return VehicleView(
+            status.mode,
+            status.setpoints_blocked,
+            pose.position_enu_m if pose is not None else None,
+            _yaw_from_quaternion(pose.orientation_xyzw) if pose is not None else 0.0,
+        )
+
+    def feedback(self, online: bool, commands: Commands) -> Feedback:
+        status, pose = self.status, self.pose
+        return Feedback(
+            vehicle_online=online,
+            mode=status.mode if status is not None else "",
+            failsafe=status.failsafe if status is not None else "",
+            setpoints_blocked=status.setpoints_blocked if status is not None else "",
+            position_enu_m=tuple(round(v, 3) for v in pose.position_enu_m) if pose is not None else None,
+            yaw_rad=_yaw_from_quaternion(pose.orientation_xyzw) if pose is not None else 0.0,
+            streaming=commands.setpoint is not None and online,
+            clutched=commands.clutched,
+            gripper_closed=commands.arm.gripper_closed,
+        )
+
+    def _watch(self) -> None:
+        for event in self.presence.drain():
+            level = logging.WARNING if event.role == VEHICLE_ROLE and not event.online else logging.INFO
+            log.log(level, "%s %s %s", event.role, event.host_id, "online" if event.online else "offline")
+        status, pose = self.status_inbox.newest(), self.pose_inbox.newest()
+        self.pose = pose.body if pose is not None else self.pose
+        if status is None:
+            return
+        body = self.status = status.body
+        summary = (body.mode, body.failsafe, body.offboard, body.setpoints_blocked)
+        if summary != self._seen.status:
+            self._seen.status = summary
+            level = logging.WARNING if body.failsafe != "none" else logging.INFO
+            log.log(
+                level,
+                "vehicle mode: %s, failsafe: %s, offboard: %s%s",
+                body.mode,
+                body.failsafe,
+                "yes" if body.offboard else "no",
+                f", setpoints blocked: {body.setpoints_blocked} (send resume)"
+                if body.setpoints_blocked
+                else "",
+            )
+        if body.last_rejection and body.last_rejection != self._seen.rejection:
+            self._seen.rejection = body.last_rejection
+            log.warning("vehicle refused a command: %s", body.last_rejection)
