@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test check clean system-deps screenshot
+.PHONY: setup demo test check clean system-deps screenshot webxr-deps
 
 setup: $(STAMP)
 
@@ -17,8 +17,19 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/aerial-avatar-demo
 
-test: $(STAMP) system-deps
+test: $(STAMP) system-deps webxr-deps
 	$(BIN)/python -m pytest
+
+# The WebXR page test's npm packages (IWER, playwright-core; test-only), from the lock file.
+# Playwright never downloads a browser here: the test drives Debian's /usr/bin/chromium.
+WEBXR_TEST := tests/webxr
+webxr-deps:
+	@if command -v npm >/dev/null 2>&1; then \
+	  if [ ! -f $(WEBXR_TEST)/node_modules/.package-lock.json ] || \
+	     [ $(WEBXR_TEST)/package-lock.json -nt $(WEBXR_TEST)/node_modules/.package-lock.json ]; then \
+	    cd $(WEBXR_TEST) && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error; \
+	  fi; \
+	else echo "note: npm is missing: the WebXR page test will skip"; fi
 
 # Screenshots of the demo's recording, rendered by a headless Rerun viewer (software Vulkan).
 screenshot: $(STAMP) system-deps
@@ -46,4 +57,4 @@ system-deps:
 	fi
 
 clean:
-	rm -rf $(VENV) demo-output netns-output .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(WEBXR_TEST)/node_modules demo-output netns-output .pytest_cache .mypy_cache .ruff_cache

@@ -52,9 +52,10 @@ function render(status) {
 function hand(source, frame, space) {
   const pose = frame.getPose(source.gripSpace || source.targetRaySpace, space);
   const gamepad = source.gamepad;
-  const tracked = pose && !pose.emulatedPosition;
-  const p = tracked ? pose.transform.position : null;
-  const q = tracked ? pose.transform.orientation : null;
+  // No pose: not tracked. (pose.emulatedPosition is not used: emulators set it on every pose;
+  // a controller that keeps reporting one frozen pose is caught by operator-host instead.)
+  const p = pose ? pose.transform.position : null;
+  const q = pose ? pose.transform.orientation : null;
   const clamp = (v) => Math.max(-1, Math.min(1, v || 0));
   const value = (i) => (gamepad.buttons[i] ? Math.max(0, Math.min(1, gamepad.buttons[i].value)) : 0);
   return {
@@ -77,6 +78,7 @@ function onFrame(time, frame) {
     }
   }
   if (page.socket && page.socket.readyState === WebSocket.OPEN) {
+    page.lastMessage = message;
     page.socket.send(JSON.stringify(message));
     page.sent += 1;
     if (page.sent % 30 === 0) show("sent", String(page.sent));
