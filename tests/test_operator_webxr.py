@@ -89,7 +89,11 @@ def test_emulated_headset_moving_the_right_controller_half_a_metre_forward_flies
             events[event["event"]] = event
             if event["event"] == "driven":
                 break
-        assert "arrived" in events, (events, driver.stderr.read() if driver.stderr else "", flight.operator.log_text())
+        assert "arrived" in events, (
+            events,
+            driver.stderr.read() if driver.stderr else "",
+            flight.operator.log_text(),
+        )
         # Let the vehicle settle on the setpoint, then compare with where it was at the latch.
         clutched_ns = int(float(str(events["clutched"]["time_ms"])) * 1e6)
         start = flight.watch.position_at(clutched_ns)
@@ -116,14 +120,20 @@ async def _send_garbage(url: str) -> dict[str, object]:
     valid = {
         "type": "controllers",
         "left": None,
-        "right": {"position_m": [0.0, 1.2, 0.0], "orientation_xyzw": [0, 0, 0, 1], "trigger": 0.0,
-                  "grip": 0.0, "buttons": [False] * 4 + [True], "thumbstick": [0.0, 0.0]},
+        "right": {
+            "position_m": [0.0, 1.2, 0.0],
+            "orientation_xyzw": [0, 0, 0, 1],
+            "trigger": 0.0,
+            "grip": 0.0,
+            "buttons": [False] * 4 + [True],
+            "thumbstick": [0.0, 0.0],
+        },
     }
     absurd = [
-        {**valid, "right": {**valid["right"], "position_m": [1e9, 0.0, 0.0]}},  # type: ignore[dict-item]
-        {**valid, "right": {**valid["right"], "trigger": 7.0}},  # type: ignore[dict-item]
-        {**valid, "right": {**valid["right"], "orientation_xyzw": [0, 0, 0, 3]}},  # type: ignore[dict-item]
-        {**valid, "right": {**valid["right"], "buttons": ["yes"]}},  # type: ignore[dict-item]
+        {**valid, "right": {**valid["right"], "position_m": [1e9, 0.0, 0.0]}},
+        {**valid, "right": {**valid["right"], "trigger": 7.0}},
+        {**valid, "right": {**valid["right"], "orientation_xyzw": [0, 0, 0, 3]}},
+        {**valid, "right": {**valid["right"], "buttons": ["yes"]}},
         {"type": "controllers", "left": "hand"},
         [1, 2, 3],
     ]
@@ -144,14 +154,14 @@ async def _send_garbage(url: str) -> dict[str, object]:
             received = json.loads((await ws.receive(timeout=5.0)).data)
             if received.get("type") == "status":
                 status = received
-                if status["input"]["rejected_by_kind"].get("flood", 0) > 0:  # type: ignore[index]
+                if status["input"]["rejected_by_kind"].get("flood", 0) > 0:
                     break
         return status
 
 
 def test_bad_websocket_input_is_rejected_counted_and_streaming_holds(flight: Flight) -> None:
     status = asyncio.run(_send_garbage(flight.url))
-    counts = status["input"]["rejected_by_kind"]  # type: ignore[index]
+    counts = status["input"]["rejected_by_kind"]
     assert counts["not_json"] >= 1 and counts["too_large"] >= 1 and counts["binary"] >= 1
     assert counts["invalid"] >= 6
     assert counts["flood"] > 1000
