@@ -70,6 +70,13 @@ class WebXRSource(InputSource):
                 f"cannot serve the WebXR page on {self.config.host}:{self.config.port}: {self._error}"
             )
         log.info("WebXR page: open %s in the headset's browser, then Enter VR", self.url)
+        if self.config.host in ("0.0.0.0", "::"):
+            port = self.url.rsplit(":", 1)[1]
+            others = [n for n in local_names("") if n not in ("localhost", "127.0.0.1", "::1")]
+            log.info(
+                "from another machine: %s",
+                ", ".join(f"{self.url.split(':')[0]}://{n}:{port}" for n in others),
+            )
         if not self.config.https and self.config.host not in ("127.0.0.1", "localhost", "::1"):
             log.warning("plain http off localhost: browsers allow WebXR only over https; add --https")
 
