@@ -7,8 +7,10 @@ import asyncio
 import json
 import os
 import shutil
+import ssl
 import subprocess
 import time
+import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -185,3 +187,22 @@ def test_bad_websocket_input_is_rejected_counted_and_streaming_holds(flight: Fli
     assert wait_until(streamed_for_two_seconds, 10.0)  # the input went stale: setpoints still stream
     assert flight.watch.status.failsafe == "none" and flight.watch.status.offboard
     assert np.linalg.norm(flight.watch.position - held) < 0.05  # holding, not moving
+
+
+def test_https_serves_the_page_with_a_self_signed_certificate_made_once(tmp_path: Path) -> None:
+    from operator_host.webxr import WebConfig, WebXRSource
+
+    for attempt in range(2):
+        source = WebXRSource(WebConfig(port=0, https=True, tls_directory=tmp_path), clock=time.monotonic)
+        source.connect()
+        try:
+            assert source.url.startswith("https://localhost:")
+            context = ssl.create_default_context(cafile=str(tmp_path / "webxr.pem"))
+            with urllib.request.urlopen(source.url, context=context, timeout=10) as response:
+                assert b"Enter VR" in response.read()
+        finally:
+            source.close()
+        if attempt == 0:
+            made = (tmp_path / "webxr.pem").read_bytes()
+    assert (tmp_path / "webxr.pem").read_bytes() == made  # reused, not made again
+    assert (tmp_path / "webxr-key.pem").stat().st_mode & 0o077 == 0
