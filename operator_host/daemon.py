@@ -8,12 +8,13 @@ import math
 import time
 from collections.abc import Sequence
 
+from operator_host.link import VEHICLE_ROLE, CommandLink, run_when_vehicle_online
 from operator_host.mapping import Mapper
 from operator_host.mission import Mission, MissionError, load_mission
 from operator_host.options import add_input_arguments, make_source, mapping_config
 from operator_host.sources import TraceError, TraceRecorder
 from operator_host.teleop import Clock, Teleop
-from schemas import ArmCommand, ModeCommand, Setpoint, VehicleStatus
+from schemas import VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import (
     StopSignal,
@@ -27,34 +28,19 @@ from schemas.cli import (
 )
 
 ROLE = "operator-host"
-VEHICLE_ROLE = "sim-host"
 log = logging.getLogger("operator_host")
 
 
-class MissionPlayer:
+class MissionPlayer(CommandLink):
     """Plays a mission against the wall clock, streaming the current commands at a fixed rate."""
 
     def __init__(self, bus: Bus, mission: Mission, rate_hz: float) -> None:
         self.bus = bus
         self.mission = mission
+        super().__init__(bus)
         self.period_s = 1.0 / rate_hz
-        self.setpoints = bus.publisher(Setpoint)
-        self.arm_commands = bus.publisher(ArmCommand)
-        self.mode_commands = bus.publisher(ModeCommand)
         self.status = bus.inbox(VehicleStatus)
-        self.presence = bus.presence()
         self.vehicle_mode = ""
-
-    def wait_for_vehicle(self, stop: StopSignal, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        log.info("waiting up to %.0f s for a vehicle (%s) to come online", timeout_s, VEHICLE_ROLE)
-        while not stop.is_set() and time.monotonic() < deadline:
-            if self.presence.wait_for(VEHICLE_ROLE, 0.1):
-                remaining = max(0.1, deadline - time.monotonic())
-                publishers = (self.setpoints, self.arm_commands, self.mode_commands)
-                if all(p.wait_matched(remaining) for p in publishers):
-                    return True
-        return False
 
     def _watch(self) -> None:
         for event in self.presence.drain():
@@ -149,15 +135,9 @@ def _fly_mission(args: argparse.Namespace, options: ZenohOptions) -> int:
         player = MissionPlayer(bus, mission, args.rate_hz)
         bus.announce()
         try:
-            if not player.wait_for_vehicle(stop, args.wait_for_vehicle_s):
-                if stop.is_set():
-                    return 0
-                log.error("no vehicle came online within %.0f s", args.wait_for_vehicle_s)
-                return 1
-            player.play(stop)
+            return run_when_vehicle_online(player, stop, args.wait_for_vehicle_s, player.play)
         finally:
             bus.close()
-    return 0
 
 
 def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
@@ -184,12 +164,7 @@ def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
             teleop = Teleop(bus, source, Mapper(config), args.rate_hz, clock, recorder)
             bus.announce()
             try:
-                if not teleop.wait_for_vehicle(stop, args.wait_for_vehicle_s):
-                    if stop.is_set():
-                        return 0
-                    log.error("no vehicle came online within %.0f s", args.wait_for_vehicle_s)
-                    return 1
-                teleop.run(stop)
+                return run_when_vehicle_online(teleop, stop, args.wait_for_vehicle_s, teleop.run)
             finally:
                 bus.close()
     finally:

@@ -16,13 +16,13 @@ import time
 from dataclasses import dataclass
 
 from operator_host.controller import ControllerState
+from operator_host.link import VEHICLE_ROLE, CommandLink
 from operator_host.mapping import Commands, Mapper, VehicleView
 from operator_host.sources import Feedback, InputSource, TraceRecorder
-from schemas import ArmCommand, ModeCommand, Setpoint, VehiclePose, VehicleStatus
+from schemas import VehiclePose, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import StopSignal
 
-VEHICLE_ROLE = "sim-host"
 FEEDBACK_EVERY_TICKS = 5
 MAX_LAG_S = 0.2  # further behind the schedule than this: skip ahead rather than catch up in a burst
 log = logging.getLogger("operator_host")
@@ -54,7 +54,7 @@ class _Seen:
     rejection: str = ""
 
 
-class Teleop:
+class Teleop(CommandLink):
     def __init__(
         self,
         bus: Bus,
@@ -64,29 +64,15 @@ class Teleop:
         clock: Clock,
         recorder: TraceRecorder | None = None,
     ) -> None:
+        super().__init__(bus)
         self.source, self.mapper, self.clock, self.recorder = source, mapper, clock, recorder
         self.period_s = 1.0 / rate_hz
-        self.setpoints = bus.publisher(Setpoint)
-        self.arm_commands = bus.publisher(ArmCommand)
-        self.mode_commands = bus.publisher(ModeCommand)
         self.status_inbox = bus.inbox(VehicleStatus)
         self.pose_inbox = bus.inbox(VehiclePose)
-        self.presence = bus.presence()
         self.status: VehicleStatus | None = None
         self.pose: VehiclePose | None = None
         self.published = 0
         self._seen = _Seen()
-
-    def wait_for_vehicle(self, stop: StopSignal, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        log.info("waiting up to %.0f s for a vehicle (%s) to come online", timeout_s, VEHICLE_ROLE)
-        while not stop.is_set() and time.monotonic() < deadline:
-            if self.presence.wait_for(VEHICLE_ROLE, 0.1):
-                remaining = max(0.1, deadline - time.monotonic())
-                publishers = (self.setpoints, self.arm_commands, self.mode_commands)
-                if all(p.wait_matched(remaining) for p in publishers):
-                    return True
-        return False
 
     def run(self, stop: StopSignal) -> None:
         log.info("streaming commands from --input %s at %.0f Hz", self.source.name, 1.0 / self.period_s)
