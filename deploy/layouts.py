@@ -35,12 +35,19 @@ class Layout:
     vehicle: str
     operator: str
     avatar: str
+    monitor: str  # read-only tools on the ground machine (teleop-bench's probe)
 
 
 LAYOUTS = {
-    "plain": Layout("plain", "tcp", None, "vehicle.json5", "ground.json5", "ground.json5"),
+    "plain": Layout("plain", "tcp", None, "vehicle.json5", "ground.json5", "ground.json5", "ground.json5"),
     "routed": Layout(
-        "routed", "tcp", "router.json5", "vehicle-routed.json5", "ground-routed.json5", "ground-routed.json5"
+        "routed",
+        "tcp",
+        "router.json5",
+        "vehicle-routed.json5",
+        "ground-routed.json5",
+        "ground-routed.json5",
+        "ground-routed.json5",
     ),
     "secure": Layout(
         "secure",
@@ -49,6 +56,7 @@ LAYOUTS = {
         "vehicle-secure.json5",
         "operator-secure.json5",
         "avatar-secure.json5",
+        "monitor-secure.json5",
     ),
 }
 
@@ -59,7 +67,12 @@ def config_files(layout: Layout, out_dir: Path, certs_dir: Path | None) -> dict[
     Returns the file of each process: 'router' (if the layout has one), 'vehicle', 'operator', 'avatar'.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    names = {"vehicle": layout.vehicle, "operator": layout.operator, "avatar": layout.avatar}
+    names = {
+        "vehicle": layout.vehicle,
+        "operator": layout.operator,
+        "avatar": layout.avatar,
+        "monitor": layout.monitor,
+    }
     if layout.router is not None:
         names["router"] = layout.router
     files: dict[str, Path] = {}

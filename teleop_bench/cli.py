@@ -78,6 +78,14 @@ def build_parser() -> argparse.ArgumentParser:
         mode.add_argument(
             "--command-rate-hz", type=float, default=50.0, help="operator stream rate (default: %(default)s)"
         )
+    two.add_argument(
+        "--layout",
+        choices=("peer", "routed", "secure"),
+        default="peer",
+        help="how the two namespaces talk: 'peer' (the sim listens, the others connect; default), or a "
+        "deploy/ layout through a Zenoh router: 'routed' (TCP) or 'secure' (mutual TLS + access control, "
+        "with fresh certificates)",
+    )
     local.add_argument(
         "--link-delay-ms",
         type=float,
@@ -128,6 +136,7 @@ def setup_of(args: argparse.Namespace, raw: RawRun, result: Figures) -> dict[str
         rates |= {"state_hz": args.state_rate_hz, "command_hz": args.command_rate_hz}
     return {
         "mode": args.bench_mode,
+        "layout": getattr(args, "layout", "peer"),
         "duration_s": args.duration,
         "warmup_s": args.warmup,
         "window": result.window.as_json(),
@@ -231,6 +240,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.load,
                 getattr(args, "link_delay_ms", 0.0),
                 args.out,
+                getattr(args, "layout", "peer"),
             )
             raw = run_started(setup, two_hosts=args.bench_mode == "two-hosts", progress=reporter)
             clocks = Clocks()

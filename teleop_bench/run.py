@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -15,7 +16,11 @@ import numpy as np
 
 from avatar_host.recording import read_scalars
 from avatar_host.scene import delay_entity
+from deploy import certs
 from deploy.launch import HostProcess, free_tcp_port
+from deploy.layouts import LAYOUTS, config_files
+from deploy.layouts import PORT as LAYOUT_PORT
+from deploy.router import READY_MESSAGE
 from schemas import encode
 from teleop_bench import hosts, netns
 from teleop_bench.analysis import STATE_KEYS, Receipts, probe_rows
@@ -38,6 +43,7 @@ class StartedSetup:
     load: bool
     link_delay_ms: float
     out_dir: Path
+    layout: str = "peer"  # two-hosts: "peer" (the bench's own), or a deploy/ layout ("routed", "secure")
 
 
 @dataclass
@@ -114,6 +120,45 @@ def _read_json(path: Path, process: HostProcess) -> dict[str, Any]:
     return result
 
 
+def _start_layout(
+    name: str,
+    vehicle_address: str,
+    out: Path,
+    logs: Path,
+    processes: hosts.Processes,
+    vehicle_prefix: list[str],
+    progress: Progress,
+) -> dict[str, list[str]]:
+    """Start a deploy/ layout's router in the vehicle namespace (with fresh certificates for the
+    secure one) and return each process's Zenoh flags: the hosts then run as that layout's."""
+    layout = LAYOUTS[name]
+    certs_dir = None
+    if layout.scheme == "tls":
+        progress("making certificates", 0.0)
+        certs_dir = out / "certs"
+        shutil.rmtree(certs_dir, ignore_errors=True)
+        certs.create_all(certs_dir, [vehicle_address])
+        certs.issue(certs_dir, "monitor")  # the probe watches every stream and may put nothing
+    configs = config_files(layout, out / "zenoh", certs_dir)
+    if layout.router is not None:
+        progress("starting the Zenoh router", 0.0)
+        router = processes.add(
+            hosts.launch(
+                "zenoh-router",
+                hosts.host_command("zenoh-router", "--zenoh-config", str(configs["router"])),
+                logs,
+                vehicle_prefix,
+            )
+        )
+        if not router.wait_for_log(READY_MESSAGE, START_TIMEOUT_S):
+            raise BenchError(f"the Zenoh router did not start; see {router.log_path}")
+    endpoint = f"{layout.scheme}/{vehicle_address}:{LAYOUT_PORT}"
+    flags = {role: ["--zenoh-config", str(configs[role]), "--connect", endpoint]
+             for role in ("avatar", "operator", "monitor")}  # fmt: skip
+    flags["vehicle"] = ["--zenoh-config", str(configs["vehicle"])]
+    return flags
+
+
 def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> RawRun:
     """local / two-hosts: start everything, fly the bench mission for the duration, stop everything."""
     out, logs = setup.out_dir, setup.out_dir / "logs"
@@ -147,11 +192,15 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
         else:
             ground_sim, ground_pong = sim_endpoint, pong_endpoint
         net = ["--no-multicast-scouting"]
+        flags = {role: ["--connect", ground_sim, *net] for role in ("avatar", "operator", "monitor")}
+        flags["vehicle"] = ["--listen", sim_endpoint, *net]
+        if setup.layout != "peer":
+            if not two_hosts:
+                raise BenchError("--layout works in two-hosts mode only")
+            flags = _start_layout(setup.layout, address, out, logs, processes, vehicle_prefix, progress)
         progress("starting sim-host, avatar-host and the floor's pong", 0.0)
         sim_args = [
-            "--listen",
-            sim_endpoint,
-            *net,
+            *flags["vehicle"],
             "--physics-rate-hz",
             str(setup.physics_rate_hz),
             "--state-rate-hz",
@@ -171,9 +220,7 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
         avatar = processes.add(
             hosts.launch(
                 "avatar-host",
-                hosts.host_command(
-                    "avatar-host", "--connect", ground_sim, *net, "--save", str(out / "avatar.rrd")
-                ),
+                hosts.host_command("avatar-host", *flags["avatar"], "--save", str(out / "avatar.rrd")),
                 logs,
                 ground_prefix,
             )
@@ -192,9 +239,7 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
                 "probe",
                 hosts.module_command(
                     "teleop_bench.probe",
-                    "--connect",
-                    ground_sim,
-                    *net,
+                    *flags["monitor"],
                     "--out",
                     str(out / "probe.json"),
                     "--ready-file",
@@ -217,9 +262,7 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
                 "operator-host",
                 hosts.host_command(
                     "operator-host",
-                    "--connect",
-                    ground_sim,
-                    *net,
+                    *flags["operator"],
                     "--mission",
                     str(out / "mission.toml"),
                     "--rate-hz",

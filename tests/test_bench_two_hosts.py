@@ -41,6 +41,22 @@ def test_two_hosts_measures_every_hop_across_the_veth_and_removes_its_namespaces
     assert not [line for line in netns_list() if line.startswith("tbench") and _is_dead_owner(line)]
 
 
+@needs_root
+def test_two_hosts_through_the_secure_layout_measures_every_hop(tmp_path: Path) -> None:
+    """The TLS + access-control cost is measured with the same tool: every host behind the router,
+    on mutual TLS with its own certificate, the probe on the read-only 'monitor' one."""
+    figures, _ = run_bench(tmp_path, "two-hosts", "--layout", "secure", "--duration", "4")
+    assert figures["setup"]["layout"] == "secure"
+    for key in HOPS:
+        hop = figures["hops"][key]
+        assert hop["count"] > 0, key
+        assert_ordered(hop, key)
+        assert hop["lost"] <= max(2, 0.01 * hop["count"]), key
+    assert_ordered(figures["end_to_end"], "end_to_end")
+    router_log = (tmp_path / "logs" / "zenoh-router.log").read_text()
+    assert "Traceback" not in router_log
+
+
 def netns_list() -> list[str]:
     result = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=False)
     return [line.split()[0] for line in result.stdout.splitlines() if line.split()]

@@ -208,3 +208,12 @@ def test_pingpong_measures_plain_and_secure_one_way_delays() -> None:
     for layout in ("plain", "secure"):
         assert results[layout]["samples"] == 200
         assert 0 < results[layout]["p50_us"] <= results[layout]["p99_us"] < 1e6
+
+
+def test_policy_the_monitor_watches_everything_and_puts_nothing() -> None:
+    for key in ("cmd/setpoint", "cmd/arm", "vehicle/pose", "arm/joints", "world/objects"):
+        assert _allowed("monitor", "declare_subscriber", "ingress", key), key
+        assert _allowed("monitor", "put", "egress", key), key  # deliveries to it
+        assert not _allowed("monitor", "put", "ingress", key), key
+    assert not _allowed("monitor", "declare_queryable", "ingress", "vehicle/model")
+    assert not _allowed("monitor", "liveliness_token", "ingress", "hosts/sim-host/fake")
