@@ -120,6 +120,24 @@ def _read_json(path: Path, process: HostProcess) -> dict[str, Any]:
     return result
 
 
+def _launch_probe(
+    processes: hosts.Processes, network: list[str], out: Path, wait_for: list[str], prefix: list[str]
+) -> HostProcess:
+    """The probe records every stream into out/probe.json; it writes out/probe.ready once the
+    `wait_for` roles are online."""
+    command = hosts.module_command(
+        "teleop_bench.probe",
+        *network,
+        "--out",
+        str(out / "probe.json"),
+        "--ready-file",
+        str(out / "probe.ready"),
+        "--wait-for",
+        *wait_for,
+    )
+    return processes.add(hosts.launch("probe", command, out / "logs", prefix))
+
+
 def _start_layout(
     name: str,
     vehicle_address: str,
@@ -234,24 +252,7 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
                 processes.add(
                     hosts.launch(f"load-{place}", [sys.executable, "-c", hosts.HOG_CODE], logs, prefix)
                 )
-        probe = processes.add(
-            hosts.launch(
-                "probe",
-                hosts.module_command(
-                    "teleop_bench.probe",
-                    *flags["monitor"],
-                    "--out",
-                    str(out / "probe.json"),
-                    "--ready-file",
-                    str(out / "probe.ready"),
-                    "--wait-for",
-                    "sim-host",
-                    "avatar-host",
-                ),
-                logs,
-                ground_prefix,
-            )
-        )
+        probe = _launch_probe(processes, flags["monitor"], out, ["sim-host", "avatar-host"], ground_prefix)
         if not hosts.wait_for_file(out / "probe.ready", probe, START_TIMEOUT_S):
             raise BenchError(
                 f"sim-host and avatar-host did not come online in {START_TIMEOUT_S:.0f} s; see {logs}"
@@ -343,22 +344,7 @@ def run_attached(
         if load:
             processes.add(hosts.launch("load-here", [sys.executable, "-c", hosts.HOG_CODE], logs))
         progress("waiting for a sim-host", 0.0)
-        probe = processes.add(
-            hosts.launch(
-                "probe",
-                hosts.module_command(
-                    "teleop_bench.probe",
-                    *network,
-                    "--out",
-                    str(out / "probe.json"),
-                    "--ready-file",
-                    str(out / "probe.ready"),
-                    "--wait-for",
-                    "sim-host",
-                ),
-                logs,
-            )
-        )
+        probe = _launch_probe(processes, network, out, ["sim-host"], [])
         if not hosts.wait_for_file(out / "probe.ready", probe, START_TIMEOUT_S):
             raise BenchError(f"no sim-host came online in {START_TIMEOUT_S:.0f} s; see {probe.log_path}")
         clock_key = f"{namespace}/clock/sim-host/*" if namespace else "clock/sim-host/*"
