@@ -105,8 +105,11 @@ def options_from(args: argparse.Namespace) -> ZenohOptions:
 # Zenoh's default transmit queue holds 2 batches per priority and drops a message after waiting 1 ms
 # for room; with express (unbatched) messages a receiver that stalls for a few ms (GIL, a busy
 # machine) then loses state messages. A deeper queue and a longer wait keep the stream lossless
-# through such stalls without blocking the sender. The shipped config files carry the same values.
-TX_QUEUE_JSON5 = {
+# through such stalls without blocking the sender. A frozen peer is noticed after the lease (Zenoh's
+# default is 10 s; 1 s lets the others act as for a lost link within about a second). The shipped
+# config files carry the same values.
+TX_DEFAULTS_JSON5 = {
+    "transport/link/tx/lease": "1000",
     "transport/link/tx/queue/size/data": "16",
     "transport/link/tx/queue/congestion_control/drop/wait_before_drop": "20000",
 }
@@ -119,7 +122,7 @@ def zenoh_config(options: ZenohOptions) -> zenoh.Config:
         config = zenoh.Config.from_file(str(options.config_file))
     else:
         config = zenoh.Config()
-        for key, value in TX_QUEUE_JSON5.items():
+        for key, value in TX_DEFAULTS_JSON5.items():
             config.insert_json5(key, value)
     if options.mode is not None:
         config.insert_json5("mode", json.dumps(options.mode))

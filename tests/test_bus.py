@@ -147,6 +147,14 @@ def test_command_line_flags_override_the_config_file() -> None:
     assert config.get_json("transport/link/tx/lease") == "1000"
 
 
+def test_hosts_run_without_a_config_file_get_the_one_second_lease_and_the_deeper_queue() -> None:
+    from schemas.cli import ZenohOptions, zenoh_config
+
+    config = zenoh_config(ZenohOptions(None, (), (), None, False, "", "h", "INFO"))
+    assert config.get_json("transport/link/tx/lease") == "1000"
+    assert config.get_json("transport/link/tx/queue/size/data") == "16"
+
+
 def test_a_missing_config_file_is_named() -> None:
     from pathlib import Path
 
