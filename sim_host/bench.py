@@ -16,7 +16,6 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import zenoh
 
 from deploy.launch import free_tcp_port
@@ -53,18 +52,18 @@ def run_loop(seconds: float, fast: bool) -> dict[str, float]:
         started = time.perf_counter()
         host.run(StopSignal(()))
         wall_s = time.perf_counter() - started
-        lateness_ms = host.lateness_s[: min(host.ticks, len(host.lateness_s))] * 1e3
         subscriber.undeclare()
         host.core.close()
+        lateness_ms = host.lateness_ms()
         return {
             "sim_s": host.core.sim_time_s,
             "wall_s": wall_s,
             "real_time_factor": host.core.sim_time_s / wall_s,
             "tick_us": wall_s / max(host.ticks, 1) * 1e6,
             "overruns": float(host.loop_overruns),
-            "jitter_p50_ms": float(np.percentile(lateness_ms, 50)),
-            "jitter_p99_ms": float(np.percentile(lateness_ms, 99)),
-            "jitter_max_ms": float(lateness_ms.max()),
+            "jitter_p50_ms": lateness_ms["p50"],
+            "jitter_p99_ms": lateness_ms["p99"],
+            "jitter_max_ms": lateness_ms["max"],
         }
     finally:
         listener.close()

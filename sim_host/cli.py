@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -125,6 +127,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
         help="box setpoints must stay in, world ENU, m (default: -50 -50 0 50 50 30)",
     )
+    parser.add_argument(
+        "--stats-json",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="on exit, write the run's figures (loop timing, accepted/invalid/refused per command key)",
+    )
     add_common_arguments(parser, ROLE)
     return parser
 
@@ -185,11 +194,15 @@ def main(args: argparse.Namespace) -> int:
     with open_session(options) as session:
         bus = Bus(session, keyspace(options), ROLE, options.host_id)
         host = SimHost(bus, config)
+        started_s = time.monotonic()
         try:
             host.run(stop)
         finally:
             bus.close()
             host.core.close()
+            if args.stats_json is not None:
+                summary = host.summary(time.monotonic() - started_s)
+                args.stats_json.write_text(json.dumps(summary, indent=2))
     log.info("stopped after %.1f s simulated, %d overruns", host.core.sim_time_s, host.loop_overruns)
     return 0
 

@@ -190,6 +190,38 @@ class SimHost:
             )
         )
 
+    def lateness_ms(self) -> dict[str, float]:
+        """How late ticks started (the last JITTER_WINDOW of them): p50, p99 and max, ms."""
+        lateness_ms = self.lateness_s[: min(self.ticks, JITTER_WINDOW)] * 1e3
+        if len(lateness_ms) == 0:
+            return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+        p50, p99 = np.percentile(lateness_ms, [50, 99])
+        return {"p50": float(p50), "p99": float(p99), "max": float(lateness_ms.max())}
+
+    def summary(self, wall_s: float) -> dict[str, object]:
+        """What the run did, for --stats-json: rates, loop timing, and every command key's counts."""
+        sim_time_s = self.core.sim_time_s
+        keys: dict[str, object] = {}
+        for inbox in (self.setpoints, self.arm_commands, self.mode_commands):
+            stats = inbox.stats
+            keys[inbox.key] = {
+                "accepted": stats.accepted,
+                "invalid": stats.rejected,
+                "refused": self.refused.get(inbox.key, 0),
+                "gaps": stats.gaps,
+                "last_rejection": stats.last_rejection,
+            }
+        return {
+            "ticks": self.ticks,
+            "sim_time_s": sim_time_s,
+            "wall_s": wall_s,
+            "real_time_factor": sim_time_s / wall_s if wall_s > 0 else 0.0,
+            "loop_overruns": self.loop_overruns,
+            "lateness_ms": self.lateness_ms(),
+            "last_setpoint_seq": self.last_setpoint_seq,
+            "keys": keys,
+        }
+
     def log_changes(self, previous_mode: str, previous_failsafe: str) -> None:
         flight = self.core.flight
         if flight.failsafe != previous_failsafe:

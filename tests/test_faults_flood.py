@@ -1,0 +1,134 @@
+"""A runaway operator: 10,000 valid setpoints a second for 10 s against the real sim-host."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import psutil
+import zenoh
+from conftest import loopback_options, wait_until
+from sprayer import flood_position_m
+
+from deploy.launch import loopback_flags, start_host
+from schemas import KeySpace, ModeCommand, VehiclePose, VehicleStatus
+from schemas.bus import Bus, Received
+from schemas.cli import zenoh_config
+
+FLOOD_RATE_HZ = 10_000.0
+FLOOD_S = 10.0
+SPRAYER = Path(__file__).resolve().parent / "sprayer.py"
+MIB = 1 << 20
+
+
+@dataclass
+class Watch:
+    """What a second client sees of the sim during the flood, and the sim's memory."""
+
+    poses: list[Received[VehiclePose]] = field(default_factory=list)
+    status: list[Received[VehicleStatus]] = field(default_factory=list)
+    rss_bytes: list[tuple[float, int]] = field(default_factory=list)  # (wall clock s, bytes)
+
+
+def _watch(bus: Bus, sim_pid: int, watch: Watch, stop: threading.Event) -> None:
+    poses, status = bus.inbox(VehiclePose), bus.inbox(VehicleStatus)
+    process = psutil.Process(sim_pid)
+    next_sample_s = 0.0
+    while not stop.is_set():
+        watch.poses.extend(poses.drain())
+        watch.status.extend(status.drain())
+        now_s = time.time()
+        if now_s >= next_sample_s:
+            watch.rss_bytes.append((now_s, process.memory_info().rss))
+            next_sample_s = now_s + 0.5
+        stop.wait(0.005)
+
+
+def _fly_up(bus: Bus, watch: Watch) -> None:
+    modes = bus.publisher(ModeCommand)
+    assert modes.wait_matched(10.0)
+    for request in ("arm", "takeoff"):
+        modes.publish(ModeCommand(request))
+    assert wait_until(lambda: bool(watch.status) and watch.status[-1].body.mode == "flying", 20.0), (
+        watch.status[-1].body if watch.status else "no status"
+    )
+
+
+def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newest(
+    tmp_path: Path, port: int
+) -> None:
+    stats_path = tmp_path / "sim-stats.json"
+    flags = [*loopback_flags(port, listen=True), "--stats-json", str(stats_path)]
+    sim = start_host("sim-host", flags, tmp_path)
+    watch, stop = Watch(), threading.Event()
+    with zenoh.open(zenoh_config(loopback_options(port, listen=False))) as session:
+        bus = Bus(session, KeySpace(), "test-observer", "observer")
+        watcher = threading.Thread(target=_watch, args=(bus, sim.process.pid, watch, stop))
+        watcher.start()
+        try:
+            _fly_up(bus, watch)
+            started_s = time.time()
+            sprayer = subprocess.run(
+                [sys.executable, str(SPRAYER), "flood", "--connect", f"tcp/127.0.0.1:{port}",
+                 "--rate-hz", str(FLOOD_RATE_HZ), "--duration-s", str(FLOOD_S)],
+                capture_output=True, text=True, timeout=FLOOD_S + 60.0, check=False,
+            )  # fmt: skip
+            ended_s = time.time()
+            assert sprayer.returncode == 0, sprayer.stderr
+            report = json.loads(sprayer.stdout)
+            final_m = np.array(flood_position_m(report["last_seq"], FLOOD_RATE_HZ))
+            wait_until(lambda: bool(watch.poses) and _distance_m(watch.poses[-1], final_m) < 0.03, 10.0)
+        finally:
+            stop.set()
+            watcher.join(timeout=10.0)
+    assert sim.process.poll() is None, sim.log_text()
+    assert sim.stop() == 0, sim.log_text()
+    stats = json.loads(stats_path.read_text())
+
+    # The flood really was 10,000 a second, and the sim validated every setpoint of it.
+    assert report["rate_hz"] > 0.95 * FLOOD_RATE_HZ, report
+    setpoints = stats["keys"]["cmd/setpoint"]
+    assert setpoints["accepted"] + setpoints["invalid"] >= 0.99 * report["sent"], (setpoints, report)
+    assert setpoints["invalid"] == 0 and setpoints["gaps"] == 0, setpoints
+
+    # The physics rate holds: simulated time advances with wall time during the flood.
+    during = [s for s in watch.status if started_s + 1.0 <= s.received_ns * 1e-9 <= ended_s]
+    assert len(during) > 0.5 * (FLOOD_S - 1.0) * 10
+    first, last = during[0], during[-1]
+    wall_s = (last.header.stamp_ns - first.header.stamp_ns) * 1e-9
+    rate = (last.body.sim_time_s - first.body.sim_time_s) / wall_s
+    assert rate > 0.97, f"simulated/wall time during the flood {rate:.3f}"
+
+    # It flies on the newest setpoint: the applied one is never older than a few ticks, and the
+    # vehicle ends where the last one points.
+    applied = [(p.header.stamp_ns, p.body.reflects) for p in watch.poses if p.body.reflects is not None]
+    refs = [ref for _, ref in applied if ref.source == "sprayer"]
+    assert all(b.seq >= a.seq for a, b in itertools.pairwise(refs)), "an older setpoint applied after a newer"
+    last_sent_ns = max(ref.stamp_ns for ref in refs)
+    ages_ms = np.array(
+        [(stamp_ns - ref.stamp_ns) * 1e-6 for stamp_ns, ref in applied if stamp_ns <= last_sent_ns]
+    )
+    p50, p99 = np.percentile(ages_ms, [50, 99])
+    assert p99 < 20.0, f"age of the applied setpoint p50 {p50:.2f} ms, p99 {p99:.2f} ms"
+    assert _distance_m(watch.poses[-1], final_m) < 0.03
+
+    # Memory stays flat once the flood is under way.
+    rss = [(t, r) for t, r in watch.rss_bytes if started_s + 2.0 <= t <= ended_s]
+    growth_mib = (max(r for _, r in rss) - rss[0][1]) / MIB
+    assert growth_mib < 8.0, f"sim-host RSS grew {growth_mib:.1f} MiB during the flood"
+    print(
+        f"flood {report['rate_hz']:.0f}/s for {report['wall_s']:.1f} s: sim/wall time {rate:.3f}, "
+        f"applied setpoint age p50 {p50:.2f} ms p99 {p99:.2f} ms, RSS growth {growth_mib:.1f} MiB, "
+        f"overruns {stats['loop_overruns']} in {stats['ticks']} ticks"
+    )
+
+
+def _distance_m(pose: Received[VehiclePose], target_m: np.ndarray) -> float:
+    return float(np.linalg.norm(np.array(pose.body.position_enu_m) - target_m))
