@@ -295,6 +295,13 @@ class AvatarHost:
                 stats.rejected,
                 stats.gaps,
             )
+        for commands in (self.setpoints, self.arm_commands):
+            counts = commands.stats
+            keys[commands.key] = {
+                "accepted": counts.accepted,
+                "rejected": counts.rejected,
+                "gaps": counts.gaps,
+            }
         summary["keys"] = keys
         log.info("%s", format_summary("avatar processing (receive → logged)", self.processing.summary_ms()))
         log.info("CPU share %.1f %% of one core over %.1f s", 100 * cpu_s / max(wall_s, 1e-9), wall_s)

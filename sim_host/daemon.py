@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from schemas import (
     ArmCommand,
@@ -48,6 +49,13 @@ class SimConfig:
     max_command_age_s: float = 0.5
 
 
+def _percentiles(values: NDArray[np.float64]) -> dict[str, float]:
+    if len(values) == 0:
+        return {"p50": 0.0, "p99": 0.0, "p99.9": 0.0, "max": 0.0}
+    p50, p99, p999 = np.percentile(values, [50, 99, 99.9])
+    return {"p50": float(p50), "p99": float(p99), "p99.9": float(p999), "max": float(values.max())}
+
+
 def command_ref(message: Received[Setpoint] | Received[ArmCommand]) -> CommandRef:
     header = message.header
     return CommandRef(header.seq, header.stamp_ns, header.source, message.received_ns)
@@ -68,6 +76,7 @@ class SimHost:
         self.last_refusal = ""
         self.loop_overruns = 0
         self.lateness_s = np.zeros(JITTER_WINDOW)
+        self.intake_s = np.zeros(JITTER_WINDOW)  # time each tick spent taking (and rejecting) commands
         self.ticks = 0
         self.setpoints = bus.inbox(Setpoint, capacity=4096)
         self.arm_commands = bus.inbox(ArmCommand, capacity=4096)
@@ -192,11 +201,11 @@ class SimHost:
 
     def lateness_ms(self) -> dict[str, float]:
         """How late ticks started (the last JITTER_WINDOW of them): p50, p99 and max, ms."""
-        lateness_ms = self.lateness_s[: min(self.ticks, JITTER_WINDOW)] * 1e3
-        if len(lateness_ms) == 0:
-            return {"p50": 0.0, "p99": 0.0, "max": 0.0}
-        p50, p99 = np.percentile(lateness_ms, [50, 99])
-        return {"p50": float(p50), "p99": float(p99), "max": float(lateness_ms.max())}
+        return _percentiles(self.lateness_s[: min(self.ticks, JITTER_WINDOW)] * 1e3)
+
+    def intake_ms(self) -> dict[str, float]:
+        """How long ticks spent taking in commands, valid or not (the last JITTER_WINDOW), ms."""
+        return _percentiles(self.intake_s[: min(self.ticks, JITTER_WINDOW)] * 1e3)
 
     def summary(self, wall_s: float) -> dict[str, object]:
         """What the run did, for --stats-json: rates, loop timing, and every command key's counts."""
@@ -218,6 +227,7 @@ class SimHost:
             "real_time_factor": sim_time_s / wall_s if wall_s > 0 else 0.0,
             "loop_overruns": self.loop_overruns,
             "lateness_ms": self.lateness_ms(),
+            "intake_ms": self.intake_ms(),
             "last_setpoint_seq": self.last_setpoint_seq,
             "keys": keys,
         }
@@ -255,16 +265,18 @@ class SimHost:
             if not config.fast:
                 scheduled = self._wait_for_tick(scheduled, tick_s)
             mode, failsafe = core.flight.mode, core.flight.failsafe
+            intake_start = time.perf_counter()
             self.take_commands()
+            self.intake_s[self.ticks % JITTER_WINDOW] = time.perf_counter() - intake_start
             core.step()
             self.ticks += 1
             if self.ticks % every_state == 0:
                 self.publish_state()
             if self.ticks % every_objects == 0:
                 self.publish_objects()
-            if self.ticks % every_status == 0:
-                self.publish_status()
-            if core.flight.mode != mode or core.flight.failsafe != failsafe or self.ticks % every_status == 0:
+            changed = core.flight.mode != mode or core.flight.failsafe != failsafe
+            if changed or self.ticks % every_status == 0:
+                self.publish_status()  # at its rate, and at once when the mode or failsafe changes
                 self.log_changes(mode, failsafe)
 
     def _wait_for_tick(self, scheduled: float, tick_s: float) -> float:

@@ -104,7 +104,8 @@ def _structural(raw: dict[str, object], rng: random.Random) -> dict[str, object]
             None,
             [1e308] * 2000,
             {"nested": {"deeper": [None]}},
-            2**70,
+            2**64 - 1,
+            -(2**63),
             True,
             b"\x00\x01",
         ]
@@ -113,7 +114,8 @@ def _structural(raw: dict[str, object], rng: random.Random) -> dict[str, object]
 
 
 def _header_mutation(raw: dict[str, object], rng: random.Random) -> dict[str, object]:
-    header = dict(raw["header"]) if isinstance(raw.get("header"), dict) else {}
+    original = raw.get("header")
+    header: dict[str, object] = dict(original) if isinstance(original, dict) else {}
     choice = rng.randrange(4)
     if choice == 0:
         header["version"] = SCHEMA_VERSION + rng.randint(1, 100)

@@ -1,0 +1,138 @@
+"""Live fuzzing: 10,000 malformed payloads on every key the sim and avatar subscribe to, mid-mission.
+
+The pick-and-place mission is flown twice through the three real hosts: once clean, once while a
+raw Zenoh client (tests/sprayer.py, no project code on its send path) sprays garbage. The sprayed
+flight must match the clean one, every bad payload must be counted by each host it reached, and
+the sim's loop must not run late because of it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from avatar_host.recording import read_transforms
+from avatar_host.robot import BASE_ENTITY
+from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host, wait_for_hosts
+
+MISSION = Path(__file__).resolve().parent.parent / "operator_host" / "missions" / "pick_and_place.toml"
+SPRAYER = Path(__file__).resolve().parent / "sprayer.py"
+SIM_KEYS = ("cmd/setpoint", "cmd/arm", "cmd/mode")
+AVATAR_KEYS = ("vehicle/pose", "arm/joints", "vehicle/status", "world/objects", "cmd/setpoint", "cmd/arm")
+SPRAYED_KEYS = sorted(set(SIM_KEYS + AVATAR_KEYS))
+PAYLOADS = 10_000
+SPRAY_RATE_HZ = 400.0  # 25 s of the 33 s mission
+
+
+@dataclass
+class Run:
+    path_m: NDArray[np.float64]
+    sim: dict[str, Any]
+    avatar: dict[str, Any]
+    sprayed: dict[str, Any] | None
+
+
+def _stop_all(hosts: list[HostProcess]) -> list[int]:
+    return [host.stop(timeout_s=10.0) for host in hosts]
+
+
+def _fly(out: Path, spray: bool) -> Run:
+    port = free_tcp_port()
+    recording, sim_stats, avatar_stats = out / "avatar.rrd", out / "sim.json", out / "avatar.json"
+    sim = start_host("sim-host", [*loopback_flags(port, True), "--stats-json", str(sim_stats)], out)
+    avatar_flags = ["--save", str(recording), "--stats-json", str(avatar_stats)]
+    avatar = start_host("avatar-host", [*loopback_flags(port, False), *avatar_flags], out)
+    hosts = [avatar, sim]  # stopped in this order, so the avatar sees everything the sim sent
+    sprayer = None
+    try:
+        assert wait_for_hosts(port, ["sim-host", "avatar-host"], 30.0), sim.log_text() + avatar.log_text()
+        operator = start_host("operator-host", [*loopback_flags(port, False), "--mission", str(MISSION)], out)
+        hosts.insert(0, operator)
+        if spray:
+            spray_flags = ["--count", str(PAYLOADS), "--rate-hz", str(SPRAY_RATE_HZ), "--keys", *SPRAYED_KEYS]
+            sprayer = subprocess.Popen(
+                [sys.executable, str(SPRAYER), "fuzz", "--connect", f"tcp/127.0.0.1:{port}", *spray_flags],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+        assert operator.process.wait(timeout=120) == 0, operator.log_text()
+        report = None
+        if sprayer is not None:
+            stdout, _ = sprayer.communicate(timeout=60)
+            assert sprayer.returncode == 0
+            report = json.loads(stdout)
+        for host in (avatar, sim):
+            assert host.process.poll() is None, f"{host.name} died: {host.log_text()[-2000:]}"
+    finally:
+        codes = _stop_all(hosts)
+        if sprayer is not None and sprayer.poll() is None:
+            sprayer.kill()
+    assert codes == [0] * len(codes), codes
+    _, path_m, _ = read_transforms(recording, f"/{BASE_ENTITY}")
+    return Run(path_m, json.loads(sim_stats.read_text()), json.loads(avatar_stats.read_text()), report)
+
+
+def path_distance_m(a_m: NDArray[np.float64], b_m: NDArray[np.float64]) -> float:
+    """The Hausdorff distance between two paths sampled as points: the worst nearest-point gap."""
+
+    def directed(x_m: NDArray[np.float64], y_m: NDArray[np.float64]) -> float:
+        worst = 0.0
+        for chunk in np.array_split(x_m, max(1, len(x_m) // 500)):
+            gaps = np.linalg.norm(chunk[:, None, :] - y_m[None, :, :], axis=2).min(axis=1)
+            worst = max(worst, float(gaps.max()))
+        return worst
+
+    return max(directed(a_m, b_m), directed(b_m, a_m))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Run]:
+    return _fly(tmp_path_factory.mktemp("clean"), spray=False), _fly(
+        tmp_path_factory.mktemp("fuzz"), spray=True
+    )
+
+
+def test_sprayed_flight_follows_the_clean_flight_within_a_centimetre(runs: tuple[Run, Run]) -> None:
+    clean, sprayed = runs
+    assert len(clean.path_m) > 5000 and len(sprayed.path_m) > 5000
+    distance_m = path_distance_m(clean.path_m, sprayed.path_m)
+    assert distance_m < 0.01, f"paths differ by up to {distance_m * 100:.2f} cm"
+    print(f"clean vs sprayed path: at most {distance_m * 1000:.1f} mm apart")
+
+
+def test_every_sprayed_payload_is_counted_by_each_host_it_reached(runs: tuple[Run, Run]) -> None:
+    _, sprayed = runs
+    assert sprayed.sprayed is not None
+    sent = sprayed.sprayed["sent"]
+    assert sprayed.sprayed["total"] >= PAYLOADS
+    for key in SIM_KEYS:
+        figures = sprayed.sim["keys"][key]
+        assert figures["invalid"] == sent[key], f"sim {key}: sent {sent[key]}, counted {figures}"
+    for key in AVATAR_KEYS:
+        figures = sprayed.avatar["keys"][key]
+        assert figures["rejected"] == sent[key], f"avatar {key}: sent {sent[key]}, counted {figures}"
+    assert sprayed.avatar["keys"]["vehicle/pose"]["gaps"] == 0
+    print("rejected: sim " + ", ".join(f"{k} {sprayed.sim['keys'][k]['invalid']}" for k in SIM_KEYS))
+
+
+def test_the_spray_costs_the_sim_loop_too_little_to_make_a_tick_late(runs: tuple[Run, Run]) -> None:
+    """Rejecting the spray happens in the loop's command intake: it must stay a sliver of the 1 ms
+    tick. Overruns are printed for both runs; on a busy machine they come from elsewhere."""
+    clean, sprayed = runs
+    intake_ms = [run.sim["intake_ms"] for run in (clean, sprayed)]
+    figures = (
+        f"command intake p99 clean {intake_ms[0]['p99']:.3f} ms, sprayed {intake_ms[1]['p99']:.3f} ms; "
+        f"p99.9 clean {intake_ms[0]['p99.9']:.3f} ms, sprayed {intake_ms[1]['p99.9']:.3f} ms; overruns "
+        + ", ".join(f"{run.sim['loop_overruns']} in {run.sim['ticks']} ticks" for run in (clean, sprayed))
+    )
+    assert intake_ms[1]["p99"] < 0.1, figures
+    assert intake_ms[1]["p99.9"] < intake_ms[0]["p99.9"] + 0.3, figures
+    print(figures)

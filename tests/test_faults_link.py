@@ -1,0 +1,261 @@
+"""Link loss against the real hosts: the operator SIGKILLed, and the cable between two network
+namespaces cut for 5 s. The vehicle holds within 1.1 s, lands and disarms as specified, does not
+move for a returning operator until 'resume', and never applies a command older than the limit."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import wait_until
+from watcher import Follower, Seen, Watcher
+
+from deploy.launch import HostProcess, loopback_flags, start_host
+from deploy.netns import NamespacePair, namespace_pair, requirements_missing
+
+SETPOINT_TIMEOUT_S = 1.0
+HOLD_WITHIN_S = 1.1
+HOLD_BEFORE_LAND_S = 5.0
+MAX_COMMAND_AGE_S = 0.5
+WATCHER = Path(__file__).with_name("watcher.py")
+FLY_TO_A_M = (1.0, 0.0, 1.5)
+FLY_TO_B_M = (0.0, 1.0, 1.5)
+
+
+def mission(name: str, lines: str) -> str:
+    return f'name = "{name}"\n{lines}\n[[step]]\nat_s = 300.0\nend = true\n'
+
+
+def step(at_s: float, body: str) -> str:
+    return f"[[step]]\nat_s = {at_s}\n{body}\n"
+
+
+def setpoint(position_m: tuple[float, float, float]) -> str:
+    return f"setpoint = {{ position_enu_m = {list(position_m)}, yaw_rad = 0.0 }}"
+
+
+TAKE_OFF_TO_A = mission(
+    "take off to A",
+    step(0.0, 'mode = "arm"') + step(0.3, 'mode = "takeoff"') + step(2.5, setpoint(FLY_TO_A_M)),
+)
+# A returning operator streams a new setpoint at once and asks to resume a few times (a request
+# sent while the link is still down is simply not sent).
+RESUME_TO_B = mission(
+    "resume to B",
+    step(0.0, setpoint(FLY_TO_B_M)) + "".join(step(t, 'mode = "resume"') for t in (4.0, 6.0, 8.0)),
+)
+
+
+# Flies to A; the test cuts the cable once it is there (about 8 s in) for 5 s. From 20 s it streams
+# B and asks to resume every 2 s: the vehicle must hold, refusing B, until the first resume arrives.
+CUT_MISSION = mission(
+    "cut",
+    step(0.0, 'mode = "arm"')
+    + step(0.3, 'mode = "takeoff"')
+    + step(2.5, setpoint(FLY_TO_A_M))
+    + step(20.0, setpoint(FLY_TO_B_M))
+    + "".join(step(t, 'mode = "resume"') for t in range(22, 60, 2)),
+)
+
+
+def _until(seen: Callable[[], Seen], condition: Callable[[Seen], bool], timeout_s: float, what: str) -> Seen:
+    assert wait_until(lambda: condition(seen()), timeout_s, poll_s=0.05), f"{what}: {seen().last_status()}"
+    return seen()
+
+
+def _status_since(seen: Seen, stamp_ns: int) -> list[dict[str, Any]]:
+    return [s for s in seen.status if s["stamp_ns"] >= stamp_ns]
+
+
+def _first(seen: Seen, since_ns: int, condition: Callable[[dict[str, Any]], bool]) -> dict[str, Any] | None:
+    return next((s for s in _status_since(seen, since_ns) if condition(s)), None)
+
+
+def _near(seen: Seen, target_m: tuple[float, float, float], tolerance_m: float = 0.05) -> bool:
+    return bool(seen.poses) and _distance_m(seen.poses[-1]["position_enu_m"], target_m) < tolerance_m
+
+
+def _distance_m(a_m: Any, b_m: Any) -> float:
+    return float(np.linalg.norm(np.array(a_m) - np.array(b_m)))
+
+
+def _last_setpoint_sim_s(seen: Seen, before_ns: int) -> float:
+    """Simulated time at which the sim applied its last setpoint before `before_ns` (to a pose period)."""
+    poses = [p for p in seen.poses if p["reflects"] is not None and p["stamp_ns"] < before_ns]
+    last_seq = poses[-1]["reflects"]["seq"]
+    return float(next(p["sim_time_s"] for p in poses if p["reflects"]["seq"] == last_seq))
+
+
+def _assert_no_stale_command_applied(seen: Seen) -> None:
+    ages_s = [
+        (p["reflects"]["received_ns"] - p["reflects"]["stamp_ns"]) * 1e-9 for p in seen.poses if p["reflects"]
+    ]
+    assert ages_s and max(ages_s) <= MAX_COMMAND_AGE_S, f"oldest command applied: {max(ages_s):.3f} s"
+
+
+def _hold(seen: Callable[[], Seen], lost_ns: int) -> tuple[dict[str, Any], float]:
+    """Wait for the hold after the link was lost at lost_ns; return it and how long after the last
+    applied setpoint it came."""
+    now = _until(
+        seen, lambda s: _first(s, lost_ns, lambda x: x["failsafe"] == "hold") is not None, 10.0, "no hold"
+    )
+    hold = _first(now, lost_ns, lambda x: x["failsafe"] == "hold")
+    assert hold is not None
+    # The autopilot's timers run on simulated time, which a loaded machine can slow below wall time.
+    after_last_setpoint_s = hold["sim_time_s"] - _last_setpoint_sim_s(now, hold["stamp_ns"])
+    assert after_last_setpoint_s <= HOLD_WITHIN_S, (
+        f"hold {after_last_setpoint_s:.3f} s after the last setpoint"
+    )
+    assert hold["setpoints_blocked"], hold
+    return hold, after_last_setpoint_s
+
+
+def _stays_put_until_resumed(seen: Callable[[], Seen], hold: dict[str, Any]) -> float:
+    """The returning operator's setpoints are refused and the vehicle holds until 'resume' comes;
+    then it flies to B. Returns how far it drifted while holding, m."""
+    resumed_at = _until(
+        seen,
+        lambda s: _first(s, hold["stamp_ns"], lambda x: x["failsafe"] == "none") is not None,
+        30.0,
+        "no resume",
+    )
+    resumed = _first(resumed_at, hold["stamp_ns"], lambda x: x["failsafe"] == "none")
+    assert resumed is not None
+    refused = [s for s in _status_since(resumed_at, hold["stamp_ns"]) if s["stamp_ns"] < resumed["stamp_ns"]]
+    assert any("resume" in s["last_rejection"] for s in refused), (
+        "the returning operator's setpoints were not refused"
+    )
+    held = [
+        p["position_enu_m"]
+        for p in resumed_at.poses
+        if hold["stamp_ns"] <= p["stamp_ns"] < resumed["stamp_ns"]
+    ]
+    drift_m = max(_distance_m(position, held[0]) for position in held)
+    assert drift_m < 0.05, f"moved {drift_m:.3f} m before 'resume'"
+    _until(seen, lambda s: _near(s, FLY_TO_B_M), 20.0, "did not fly to B after resume")
+    return drift_m
+
+
+def test_operator_killed_hold_then_land_then_disarm_and_a_restarted_one_waits_for_resume(
+    tmp_path: Path, port: int
+) -> None:
+    sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
+    watcher = Watcher(f"tcp/127.0.0.1:{port}")
+    hosts: list[HostProcess] = [sim]
+    try:
+
+        def fly(name: str, text: str) -> HostProcess:
+            path = tmp_path / f"{name}.toml"
+            path.write_text(text)
+            host = start_host(
+                "operator-host", [*loopback_flags(port, False), "--mission", str(path)], tmp_path, name
+            )
+            hosts.insert(0, host)
+            return host
+
+        seen = lambda: watcher.seen  # noqa: E731
+        first = fly("operator-a", TAKE_OFF_TO_A)
+        _until(seen, lambda s: _near(s, FLY_TO_A_M), 40.0, "did not reach A")
+        killed_ns = time.time_ns()
+        first.process.send_signal(signal.SIGKILL)
+        hold, hold_s = _hold(seen, killed_ns)
+
+        fly("operator-b", RESUME_TO_B)
+        drift_m = _stays_put_until_resumed(seen, hold)
+
+        killed_ns = time.time_ns()
+        hosts[0].process.send_signal(signal.SIGKILL)
+        second_hold, second_hold_s = _hold(seen, killed_ns)
+        landed = _until(
+            seen,
+            lambda s: _first(s, second_hold["stamp_ns"], lambda x: x["mode"] == "disarmed") is not None,
+            30.0,
+            "did not land and disarm",
+        )
+        landing = _first(landed, second_hold["stamp_ns"], lambda x: x["mode"] == "landing")
+        disarmed = _first(landed, second_hold["stamp_ns"], lambda x: x["mode"] == "disarmed")
+        assert landing is not None and disarmed is not None
+        land_after_hold_s = landing["sim_time_s"] - second_hold["sim_time_s"]
+        assert HOLD_BEFORE_LAND_S - 0.1 <= land_after_hold_s <= HOLD_BEFORE_LAND_S + 0.5, land_after_hold_s
+        assert landing["failsafe"] == "land" and disarmed["failsafe"] == "land"
+        assert landed.poses[-1]["position_enu_m"][2] < 0.3
+        _assert_no_stale_command_applied(landed)
+        print(
+            f"SIGKILL: hold {hold_s:.3f} s and {second_hold_s:.3f} s after the last setpoint; "
+            f"drift before resume {drift_m * 1000:.1f} mm; land {land_after_hold_s:.2f} s after hold; "
+            f"disarmed {disarmed['sim_time_s'] - landing['sim_time_s']:.2f} s after landing began (sim time)"
+        )
+    finally:
+        watcher.close()
+        for host in hosts:
+            host.stop()
+    assert sim.process.returncode == 0, sim.log_text()
+
+
+def _commands_flow_again_s(seen: Seen, back_ns: int) -> float:
+    """Wall time from `back_ns` to the first status counting a setpoint that arrived after it."""
+    after = _status_since(seen, back_ns)
+    counted = after[0]["accepted"].get("cmd/setpoint", 0)
+    first = next(s for s in after if s["accepted"].get("cmd/setpoint", 0) > counted)
+    return float(first["stamp_ns"] - back_ns) * 1e-9
+
+
+def _set_link(pair: NamespacePair, up: bool) -> None:
+    subprocess.run(["ip", "-n", pair.vehicle, "link", "set", "eth0", "up" if up else "down"], check=True)
+
+
+@pytest.mark.skipif(requirements_missing() is not None, reason=str(requirements_missing()))
+def test_cable_cut_for_five_seconds_hold_then_recovery_with_no_stale_command(tmp_path: Path) -> None:
+    with namespace_pair() as pair:
+        vehicle, ground = ["ip", "netns", "exec", pair.vehicle], ["ip", "netns", "exec", pair.ground]
+        sim_flags = ["--listen", f"tcp/{pair.vehicle_address}:7447", "--listen", "tcp/127.0.0.1:7448"]
+        # A longer hold than the default, so the vehicle is still holding when the cable is back.
+        sim_flags += ["--no-multicast-scouting", "--hold-before-land-s", "20"]
+        sim = start_host("sim-host", sim_flags, tmp_path, prefix=vehicle)
+        record = tmp_path / "watch.jsonl"
+        watcher = subprocess.Popen(
+            [*vehicle, sys.executable, str(WATCHER), "--connect", "tcp/127.0.0.1:7448", "--out", str(record)]
+        )
+        hosts: list[HostProcess] = [sim]
+        try:
+            seen = Follower(record)
+            operator_flags = ["--connect", f"tcp/{pair.vehicle_address}:7447", "--no-multicast-scouting"]
+            path = tmp_path / "mission.toml"
+            path.write_text(CUT_MISSION)
+            operator = start_host(
+                "operator-host", [*operator_flags, "--mission", str(path)], tmp_path, prefix=ground
+            )
+            hosts.insert(0, operator)
+            _until(seen, lambda s: _near(s, FLY_TO_A_M), 40.0, "did not reach A")
+            cut_ns = time.time_ns()
+            _set_link(pair, up=False)
+            hold, hold_s = _hold(seen, cut_ns)
+            _until(seen, lambda s: time.time_ns() - cut_ns > 5e9, 10.0, "")
+            _set_link(pair, up=True)
+            back_ns = time.time_ns()
+            drift_m = _stays_put_until_resumed(seen, hold)
+            now = seen()
+            _assert_no_stale_command_applied(now)
+            reconnect_s = _commands_flow_again_s(now, back_ns)
+            assert reconnect_s < 10.0, (
+                f"commands reached the sim again {reconnect_s:.2f} s after the link returned"
+            )
+            stale = [s for s in _status_since(now, back_ns) if "stale" in s["last_rejection"]]
+            print(
+                f"cable cut 5 s: hold {hold_s:.3f} s after the last setpoint; drift {drift_m * 1000:.1f} mm; "
+                f"commands reach the sim again {reconnect_s:.2f} s after the link returns; "
+                f"status reports naming a refused stale command: {len(stale)}"
+            )
+        finally:
+            for host in hosts:
+                host.stop()
+            watcher.terminate()
+            watcher.wait(timeout=10)
+        assert sim.process.returncode == 0, sim.log_text()
