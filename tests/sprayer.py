@@ -25,18 +25,15 @@ import zenoh
 from samples import SAMPLES
 
 from schemas import (
+    MESSAGE_TYPES,
     SCHEMA_VERSION,
-    ArmCommand,
-    ArmJoints,
     Header,
     KeySpace,
     Message,
     MessageError,
-    ModeCommand,
+    RobotModel,
     Setpoint,
-    VehiclePose,
-    VehicleStatus,
-    WorldObjects,
+    WorldDescription,
     decode,
     encode,
 )
@@ -46,17 +43,11 @@ from schemas.cli import ZenohOptions, zenoh_config
 FLOOD_START_ENU_M = (0.0, 0.0, 1.6)
 FLOOD_SPEED_MPS = 0.1
 SOURCE = "sprayer"
+# Every key a host subscribes to (the model and the world are queries, not subscriptions).
 FUZZ_TYPES: dict[str, type[Message]] = {
     message_type.KEY: message_type
-    for message_type in (
-        Setpoint,
-        ArmCommand,
-        ModeCommand,
-        VehiclePose,
-        ArmJoints,
-        VehicleStatus,
-        WorldObjects,
-    )
+    for message_type in MESSAGE_TYPES
+    if message_type not in (RobotModel, WorldDescription)
 }
 
 

@@ -78,6 +78,20 @@ def _first(seen: Seen, since_ns: int, condition: Callable[[dict[str, Any]], bool
     return next((s for s in _status_since(seen, since_ns) if condition(s)), None)
 
 
+def _wait_status(
+    seen: Callable[[], Seen],
+    since_ns: int,
+    condition: Callable[[dict[str, Any]], bool],
+    timeout_s: float,
+    what: str,
+) -> tuple[Seen, dict[str, Any]]:
+    """Wait for the first status stamped at or after since_ns that meets `condition`."""
+    now = _until(seen, lambda s: _first(s, since_ns, condition) is not None, timeout_s, what)
+    status = _first(now, since_ns, condition)
+    assert status is not None
+    return now, status
+
+
 def _near(seen: Seen, target_m: tuple[float, float, float], tolerance_m: float = 0.05) -> bool:
     return bool(seen.poses) and _distance_m(seen.poses[-1]["position_enu_m"], target_m) < tolerance_m
 
@@ -103,11 +117,7 @@ def _assert_no_stale_command_applied(seen: Seen) -> None:
 def _hold(seen: Callable[[], Seen], lost_ns: int) -> tuple[dict[str, Any], float]:
     """Wait for the hold after the link was lost at lost_ns; return it and how long after the last
     applied setpoint it came."""
-    now = _until(
-        seen, lambda s: _first(s, lost_ns, lambda x: x["failsafe"] == "hold") is not None, 10.0, "no hold"
-    )
-    hold = _first(now, lost_ns, lambda x: x["failsafe"] == "hold")
-    assert hold is not None
+    now, hold = _wait_status(seen, lost_ns, lambda x: x["failsafe"] == "hold", 10.0, "no hold")
     # The autopilot's timers run on simulated time, which a loaded machine can slow below wall time.
     after_last_setpoint_s = hold["sim_time_s"] - _last_setpoint_sim_s(now, hold["stamp_ns"])
     assert after_last_setpoint_s <= HOLD_WITHIN_S, (
@@ -120,14 +130,9 @@ def _hold(seen: Callable[[], Seen], lost_ns: int) -> tuple[dict[str, Any], float
 def _stays_put_until_resumed(seen: Callable[[], Seen], hold: dict[str, Any]) -> float:
     """The returning operator's setpoints are refused and the vehicle holds until 'resume' comes;
     then it flies to B. Returns how far it drifted while holding, m."""
-    resumed_at = _until(
-        seen,
-        lambda s: _first(s, hold["stamp_ns"], lambda x: x["failsafe"] == "none") is not None,
-        30.0,
-        "no resume",
+    resumed_at, resumed = _wait_status(
+        seen, hold["stamp_ns"], lambda x: x["failsafe"] == "none", 30.0, "no resume"
     )
-    resumed = _first(resumed_at, hold["stamp_ns"], lambda x: x["failsafe"] == "none")
-    assert resumed is not None
     refused = [s for s in _status_since(resumed_at, hold["stamp_ns"]) if s["stamp_ns"] < resumed["stamp_ns"]]
     assert any("resume" in s["last_rejection"] for s in refused), (
         "the returning operator's setpoints were not refused"
@@ -173,15 +178,11 @@ def test_operator_killed_hold_then_land_then_disarm_and_a_restarted_one_waits_fo
         killed_ns = time.time_ns()
         hosts[0].process.send_signal(signal.SIGKILL)
         second_hold, second_hold_s = _hold(seen, killed_ns)
-        landed = _until(
-            seen,
-            lambda s: _first(s, second_hold["stamp_ns"], lambda x: x["mode"] == "disarmed") is not None,
-            30.0,
-            "did not land and disarm",
+        landed, disarmed = _wait_status(
+            seen, second_hold["stamp_ns"], lambda x: x["mode"] == "disarmed", 30.0, "did not land and disarm"
         )
         landing = _first(landed, second_hold["stamp_ns"], lambda x: x["mode"] == "landing")
-        disarmed = _first(landed, second_hold["stamp_ns"], lambda x: x["mode"] == "disarmed")
-        assert landing is not None and disarmed is not None
+        assert landing is not None
         land_after_hold_s = landing["sim_time_s"] - second_hold["sim_time_s"]
         assert HOLD_BEFORE_LAND_S - 0.1 <= land_after_hold_s <= HOLD_BEFORE_LAND_S + 0.5, land_after_hold_s
         assert landing["failsafe"] == "land" and disarmed["failsafe"] == "land"
