@@ -287,13 +287,15 @@ class AvatarHost:
                 "accepted": stats.accepted,
                 "rejected": stats.rejected,
                 "gaps": stats.gaps,
+                "overflowed": stats.overflowed,
             }
             log.info(
-                "%s; accepted %d, rejected %d, sequence gaps %d",
+                "%s; accepted %d, rejected %d, sequence gaps %d, overflowed %d",
                 format_summary(key, self.delays[key].summary_ms()),
                 stats.accepted,
                 stats.rejected,
                 stats.gaps,
+                stats.overflowed,
             )
         for commands in (self.setpoints, self.arm_commands):
             counts = commands.stats

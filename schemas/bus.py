@@ -83,6 +83,7 @@ class InboxStats:
     accepted: int = 0
     rejected: int = 0
     gaps: int = 0
+    overflowed: int = 0  # arrivals dropped because the consumer fell a whole capacity behind
     last_rejection: str = ""
     last_seq_by_source: dict[str, int] = field(default_factory=dict)
 
@@ -118,10 +119,12 @@ class Inbox(Generic[M]):
         if doorbell is None:
             self._fifo = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
         else:
-            arrivals = self._arrivals
+            arrivals, stats = self._arrivals, self.stats
 
             def on_sample(sample: zenoh.Sample) -> None:
                 # Runs on Zenoh's callback thread and needs the GIL: stamp, queue, ring; nothing else.
+                if len(arrivals) == capacity:
+                    stats.overflowed += 1  # the deque drops its oldest: say so, never silently
                 arrivals.append((time.time_ns(), sample.payload.to_bytes()))
                 doorbell.set()
 

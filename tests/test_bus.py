@@ -34,6 +34,22 @@ def test_every_message_type_crosses_the_bus_with_its_header(
     assert inbox.stats.accepted == 3 and inbox.stats.rejected == 0 and inbox.stats.gaps == 0
 
 
+def test_an_arrival_stamped_inbox_that_overflows_counts_what_it_dropped(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    sender = Bus(session_pair[0], KeySpace(), "sim-host", "sim")
+    receiver = Bus(session_pair[1], KeySpace(), "avatar-host", "avatar")
+    inbox = receiver.inbox(VehiclePose, capacity=4, stamp_arrival=True)
+    publisher = sender.publisher(VehiclePose)
+    assert publisher.wait_matched(5.0)
+    for _ in range(10):
+        publisher.publish(SAMPLES[VehiclePose])
+    assert wait_until(lambda: inbox.stats.overflowed == 6, 5.0), inbox.stats
+    kept = inbox.drain()
+    assert [m.header.seq for m in kept] == [6, 7, 8, 9]  # the newest four; the six before are counted
+    assert inbox.stats.gaps == 0  # nothing was seen before the drain, so no gap can be inferred
+
+
 def test_newest_returns_the_last_valid_message_even_behind_garbage(
     session_pair: tuple[zenoh.Session, zenoh.Session],
 ) -> None:
