@@ -105,13 +105,18 @@ def options_from(args: argparse.Namespace) -> ZenohOptions:
 # Zenoh's default transmit queue holds 2 batches per priority and drops a message after waiting 1 ms
 # for room; with express (unbatched) messages a receiver that stalls for a few ms (GIL, a busy
 # machine) then loses state messages. A deeper queue and a longer wait keep the stream lossless
-# through such stalls without blocking the sender. A frozen peer is noticed after the lease (Zenoh's
-# default is 10 s; 1 s lets the others act as for a lost link within about a second). The shipped
-# config files carry the same values.
-TX_DEFAULTS_JSON5 = {
+# through such stalls without blocking the sender (once a message has been dropped, the next ones
+# are dropped at once until the queue drains, so a frozen receiver costs the sender one 20 ms wait).
+# A frozen peer is noticed after the lease (Zenoh's default is 10 s; 1 s lets the others act as for
+# a lost link within about a second). A lost link to a --connect endpoint is retried at once, then
+# after 1, 2 and 4 s and every 4 s (Zenoh's default), so a restarted vehicle could wait 4 s for its
+# operator; retrying after 0.1, 0.2, 0.4 s and then every 0.5 s brings it back within about half a
+# second. The shipped config files carry the same values.
+LINK_DEFAULTS_JSON5 = {
     "transport/link/tx/lease": "1000",
     "transport/link/tx/queue/size/data": "16",
     "transport/link/tx/queue/congestion_control/drop/wait_before_drop": "20000",
+    "connect/retry": "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}",
 }
 
 
@@ -122,7 +127,7 @@ def zenoh_config(options: ZenohOptions) -> zenoh.Config:
         config = zenoh.Config.from_file(str(options.config_file))
     else:
         config = zenoh.Config()
-        for key, value in TX_DEFAULTS_JSON5.items():
+        for key, value in LINK_DEFAULTS_JSON5.items():
             config.insert_json5(key, value)
     if options.mode is not None:
         config.insert_json5("mode", json.dumps(options.mode))

@@ -155,6 +155,17 @@ def test_hosts_run_without_a_config_file_get_the_one_second_lease_and_the_deeper
     assert config.get_json("transport/link/tx/queue/size/data") == "16"
 
 
+def test_hosts_run_without_a_config_file_retry_a_lost_link_at_least_every_half_second() -> None:
+    """Zenoh's default backs off to a retry every 4 s: a restarted vehicle would wait that long."""
+    import json
+
+    from schemas.cli import ZenohOptions, zenoh_config
+
+    options = ZenohOptions(None, ("tcp/127.0.0.1:17999",), (), None, False, "", "h", "INFO")
+    retry = json.loads(zenoh_config(options).get_json("connect/retry"))
+    assert retry == {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2.0}
+
+
 def test_a_missing_config_file_is_named() -> None:
     from pathlib import Path
 

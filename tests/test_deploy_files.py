@@ -36,6 +36,15 @@ def test_every_config_is_valid_zenoh_json5_with_scouting_off(path: Path) -> None
     assert config_json(path, "transport/link/tx/lease") == 1000
 
 
+@pytest.mark.parametrize("path", CONFIGS, ids=[p.name for p in CONFIGS])
+def test_every_host_config_retries_a_lost_link_at_least_every_half_second(path: Path) -> None:
+    if config_json(path, "mode") == "router":
+        assert config_json(path, "connect/endpoints") == []  # a router only listens here
+        return
+    retry = config_json(path, "connect/retry")
+    assert isinstance(retry, dict) and retry["period_max_ms"] <= 500 and retry["period_init_ms"] <= 100, retry
+
+
 def test_every_layout_names_existing_configs() -> None:
     for layout in LAYOUTS.values():
         for name in (layout.router, layout.vehicle, layout.operator, layout.avatar):
