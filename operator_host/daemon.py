@@ -8,7 +8,7 @@ import math
 import time
 from collections.abc import Sequence
 
-from operator_host.link import VEHICLE_ROLE, CommandLink, run_when_vehicle_online
+from operator_host.link import MAX_LAG_S, CommandLink, run_when_vehicle_online
 from operator_host.mapping import Mapper
 from operator_host.mission import Mission, MissionError, load_mission
 from operator_host.options import add_input_arguments, make_source, mapping_config
@@ -32,7 +32,10 @@ log = logging.getLogger("operator_host")
 
 
 class MissionPlayer(CommandLink):
-    """Plays a mission against the wall clock, streaming the current commands at a fixed rate."""
+    """Plays a mission against the wall clock, streaming the current commands at a fixed rate.
+
+    The mission's clock runs on while no vehicle is online; nothing is sent then, and when a
+    vehicle is back it gets the commands of the mission's time at that moment."""
 
     def __init__(self, bus: Bus, mission: Mission, rate_hz: float) -> None:
         self.bus = bus
@@ -40,17 +43,13 @@ class MissionPlayer(CommandLink):
         super().__init__(bus)
         self.period_s = 1.0 / rate_hz
         self.status = bus.inbox(VehicleStatus)
-        self.vehicle_mode = ""
 
-    def _watch(self) -> None:
-        for event in self.presence.drain():
-            state = "online" if event.online else "offline"
-            level = logging.WARNING if event.role == VEHICLE_ROLE and not event.online else logging.INFO
-            log.log(level, "%s %s %s", event.role, event.host_id, state)
+    def _watch(self) -> bool:
+        online = self.watch_presence()
         status = self.status.newest()
-        if status is not None and status.body.mode != self.vehicle_mode:
-            log.info("vehicle mode: %s", status.body.mode)
-            self.vehicle_mode = status.body.mode
+        if online and status is not None:
+            self.log_status(status.body)
+        return online
 
     def play(self, stop: StopSignal) -> None:
         mission = self.mission
@@ -68,14 +67,22 @@ class MissionPlayer(CommandLink):
             if now_s >= mission.duration_s:
                 log.info("mission '%s' complete", mission.name)
                 return
-            self._watch()
-            if self.presence.is_online(VEHICLE_ROLE):
+            if self._watch():
                 self._send(previous_s, now_s)
-            else:
-                log.warning("no vehicle online: not streaming commands (t=%.1f s)", now_s)
             previous_s = now_s
-            next_tick += self.period_s
+            next_tick = self._next_tick(next_tick)
             stop.wait(max(0.0, next_tick - time.monotonic()))
+
+    def _next_tick(self, scheduled: float) -> float:
+        """The next tick's time; far behind the schedule (the host stalled), it restarts from now."""
+        now = time.monotonic()
+        lag_s = now - scheduled
+        if lag_s > MAX_LAG_S:
+            log.warning(
+                "mission loop %.0f ms behind: skipping %d ticks", lag_s * 1e3, int(lag_s / self.period_s)
+            )
+            return now + self.period_s
+        return scheduled + self.period_s
 
     def _send(self, previous_s: float, now_s: float) -> None:
         for request in self.mission.modes_between(previous_s, now_s):

@@ -1,17 +1,32 @@
-"""The operator's side of the link: command publishers, and waiting for a vehicle to listen."""
+"""The operator's side of the link: command publishers, the vehicle's presence and status.
+
+Commands go out only while a vehicle holds its presence token. The vehicle going away (a crash,
+a restart, a frozen host noticed after the Zenoh lease) and coming back are each logged once,
+saying what it means for the command stream; so are the vehicle's mode, failsafe and refusals.
+"""
 
 from __future__ import annotations
 
 import logging
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
-from schemas import ArmCommand, ModeCommand, Setpoint
+from schemas import ArmCommand, ModeCommand, Setpoint, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import StopSignal
 
 VEHICLE_ROLE = "sim-host"
+MAX_LAG_S = 0.2  # further behind the schedule than this: skip ahead rather than catch up in a burst
 log = logging.getLogger("operator_host")
+
+
+@dataclass(slots=True)
+class _Seen:
+    """What was last logged of the vehicle's status, so each change is logged once."""
+
+    status: tuple[object, ...] = ()
+    rejection: str = ""
 
 
 class CommandLink:
@@ -22,18 +37,60 @@ class CommandLink:
         self.arm_commands = bus.publisher(ArmCommand)
         self.mode_commands = bus.publisher(ModeCommand)
         self.presence = bus.presence()
+        self._seen = _Seen()
 
     def wait_for_vehicle(self, stop: StopSignal, timeout_s: float) -> bool:
         """Until a vehicle is online and subscribed to every command key (or stop, or timeout)."""
         deadline = time.monotonic() + timeout_s
-        log.info("waiting up to %.0f s for a vehicle (%s) to come online", timeout_s, VEHICLE_ROLE)
+        log.info(
+            "no vehicle online yet: sending no commands, waiting up to %.0f s for one (%s)",
+            timeout_s,
+            VEHICLE_ROLE,
+        )
         while not stop.is_set() and time.monotonic() < deadline:
             if self.presence.wait_for(VEHICLE_ROLE, 0.1):
                 remaining = max(0.1, deadline - time.monotonic())
                 publishers = (self.setpoints, self.arm_commands, self.mode_commands)
                 if all(p.wait_matched(remaining) for p in publishers):
+                    log.info("vehicle online: streaming commands")
                     return True
         return False
+
+    def watch_presence(self) -> bool:
+        """Log the hosts coming and going and whether a vehicle is online now (commands may go out).
+
+        Each presence event is one change, so the vehicle leaving and coming back are said once."""
+        for event in self.presence.drain():
+            if event.role != VEHICLE_ROLE:
+                log.info("%s %s %s", event.role, event.host_id, "online" if event.online else "offline")
+            elif event.online:
+                log.info("vehicle %s online: streaming commands again", event.host_id)
+            else:
+                log.warning(
+                    "vehicle %s offline: not streaming commands until a vehicle is back", event.host_id
+                )
+                self._seen = _Seen()  # a vehicle that comes back has its mode logged afresh
+        return self.presence.is_online(VEHICLE_ROLE)
+
+    def log_status(self, status: VehicleStatus) -> None:
+        """Log the vehicle's mode, failsafe and refusals when they change."""
+        summary = (status.mode, status.failsafe, status.offboard, status.setpoints_blocked)
+        if summary != self._seen.status:
+            self._seen.status = summary
+            level = logging.WARNING if status.failsafe != "none" else logging.INFO
+            log.log(
+                level,
+                "vehicle mode: %s, failsafe: %s, offboard: %s%s",
+                status.mode,
+                status.failsafe,
+                "yes" if status.offboard else "no",
+                f", setpoints blocked: {status.setpoints_blocked} (send resume)"
+                if status.setpoints_blocked
+                else "",
+            )
+        if status.last_rejection and status.last_rejection != self._seen.rejection:
+            self._seen.rejection = status.last_rejection
+            log.warning("vehicle refused a command: %s", status.last_rejection)
 
 
 def run_when_vehicle_online(

@@ -13,10 +13,9 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
 
 from operator_host.controller import ControllerState
-from operator_host.link import VEHICLE_ROLE, CommandLink
+from operator_host.link import MAX_LAG_S, CommandLink
 from operator_host.mapping import Commands, Mapper, VehicleView
 from operator_host.sources import Feedback, InputSource, TraceRecorder
 from schemas import VehiclePose, VehicleStatus
@@ -24,7 +23,6 @@ from schemas.bus import Bus
 from schemas.cli import StopSignal
 
 FEEDBACK_EVERY_TICKS = 5
-MAX_LAG_S = 0.2  # further behind the schedule than this: skip ahead rather than catch up in a burst
 log = logging.getLogger("operator_host")
 
 
@@ -46,14 +44,6 @@ def _yaw_from_quaternion(q_xyzw: tuple[float, ...]) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-@dataclass(slots=True)
-class _Seen:
-    """What was last logged, so each change is logged once."""
-
-    status: tuple[object, ...] = ()
-    rejection: str = ""
-
-
 class Teleop(CommandLink):
     def __init__(
         self,
@@ -72,7 +62,6 @@ class Teleop(CommandLink):
         self.status: VehicleStatus | None = None
         self.pose: VehiclePose | None = None
         self.published = 0
-        self._seen = _Seen()
 
     def run(self, stop: StopSignal) -> None:
         log.info("streaming commands from --input %s at %.0f Hz", self.source.name, 1.0 / self.period_s)
@@ -93,11 +82,10 @@ class Teleop(CommandLink):
             stop.wait(max(0.0, tick * self.period_s - self.clock()))
 
     def tick(self, now_s: float, tick: int) -> Commands:
-        self._watch()
+        online = self._watch()
         state: ControllerState | None = self.source.read(now_s)
         if self.recorder is not None:
             self.recorder.record(state)
-        online = self.presence.is_online(VEHICLE_ROLE)
         commands = self.mapper.update(
             state, now_s, self.period_s, self.vehicle_view() if online else VehicleView()
         )
@@ -111,6 +99,9 @@ class Teleop(CommandLink):
             if commands.setpoint is not None:
                 self.setpoints.publish(commands.setpoint)
                 self.published += 1
+        elif commands.modes:
+            requests = ", ".join(request.request for request in commands.modes)
+            log.warning("t=%.2f s: no vehicle online: request %s not sent", now_s, requests)
         if tick % FEEDBACK_EVERY_TICKS == 0:
             self.source.feedback(self.feedback(online, commands))
         return commands
@@ -140,29 +131,16 @@ class Teleop(CommandLink):
             gripper_closed=commands.arm.gripper_closed,
         )
 
-    def _watch(self) -> None:
-        for event in self.presence.drain():
-            level = logging.WARNING if event.role == VEHICLE_ROLE and not event.online else logging.INFO
-            log.log(level, "%s %s %s", event.role, event.host_id, "online" if event.online else "offline")
+    def _watch(self) -> bool:
+        """Presence and the newest status and pose; what was known of a vehicle that went away is
+        forgotten, so nothing is streamed to a returning one from its old pose and mode."""
+        online = self.watch_presence()
         status, pose = self.status_inbox.newest(), self.pose_inbox.newest()
+        if not online:
+            self.status = self.pose = None
+            return False
         self.pose = pose.body if pose is not None else self.pose
-        if status is None:
-            return
-        body = self.status = status.body
-        summary = (body.mode, body.failsafe, body.offboard, body.setpoints_blocked)
-        if summary != self._seen.status:
-            self._seen.status = summary
-            level = logging.WARNING if body.failsafe != "none" else logging.INFO
-            log.log(
-                level,
-                "vehicle mode: %s, failsafe: %s, offboard: %s%s",
-                body.mode,
-                body.failsafe,
-                "yes" if body.offboard else "no",
-                f", setpoints blocked: {body.setpoints_blocked} (send resume)"
-                if body.setpoints_blocked
-                else "",
-            )
-        if body.last_rejection and body.last_rejection != self._seen.rejection:
-            self._seen.rejection = body.last_rejection
-            log.warning("vehicle refused a command: %s", body.last_rejection)
+        if status is not None:
+            self.status = status.body
+            self.log_status(status.body)
+        return True
