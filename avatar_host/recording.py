@@ -45,3 +45,16 @@ def read_scalars(path: Path, entity: str) -> tuple[NDArray[np.int64], NDArray[np
     """Stamps (ns) and values (NxK) of the Scalars logged on `entity`."""
     stamps, (values,) = _columns(path, entity, ("Scalars:scalars",))
     return stamps, values.reshape(len(stamps), -1)
+
+
+def read_events(path: Path, entity: str = "/events") -> list[tuple[int, str]]:
+    """(stamp ns, text) of every TextLog on `entity` (the avatar's events), in stamp order."""
+    events: list[tuple[int, str]] = []
+    for chunk in RrdReader(path).stream().filter(content=entity):
+        batch = chunk.to_record_batch()
+        if "TextLog:text" not in batch.schema.names:
+            continue
+        stamps = batch.column(STAMP_TIMELINE).cast(pa.int64()).to_pylist()
+        texts = batch.column("TextLog:text").to_pylist()
+        events.extend((int(stamp), str(text[0])) for stamp, text in zip(stamps, texts, strict=True))
+    return sorted(events)
