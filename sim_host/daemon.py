@@ -76,7 +76,9 @@ class SimHost:
         self.last_refusal = ""
         self.loop_overruns = 0
         self.lateness_s = np.zeros(JITTER_WINDOW)
-        self.intake_s = np.zeros(JITTER_WINDOW)  # time each tick spent taking (and rejecting) commands
+        # CPU time each tick spent taking (and rejecting) commands: what input costs the loop, without
+        # the time other processes held the core.
+        self.intake_s = np.zeros(JITTER_WINDOW)
         self.ticks = 0
         self.setpoints = bus.inbox(Setpoint, capacity=4096)
         self.arm_commands = bus.inbox(ArmCommand, capacity=4096)
@@ -204,7 +206,7 @@ class SimHost:
         return _percentiles(self.lateness_s[: min(self.ticks, JITTER_WINDOW)] * 1e3)
 
     def intake_ms(self) -> dict[str, float]:
-        """How long ticks spent taking in commands, valid or not (the last JITTER_WINDOW), ms."""
+        """CPU time ticks spent taking in commands, valid or not (the last JITTER_WINDOW), ms."""
         return _percentiles(self.intake_s[: min(self.ticks, JITTER_WINDOW)] * 1e3)
 
     def summary(self, wall_s: float) -> dict[str, object]:
@@ -265,9 +267,9 @@ class SimHost:
             if not config.fast:
                 scheduled = self._wait_for_tick(scheduled, tick_s)
             mode, failsafe = core.flight.mode, core.flight.failsafe
-            intake_start = time.perf_counter()
+            intake_start = time.thread_time()
             self.take_commands()
-            self.intake_s[self.ticks % JITTER_WINDOW] = time.perf_counter() - intake_start
+            self.intake_s[self.ticks % JITTER_WINDOW] = time.thread_time() - intake_start
             core.step()
             self.ticks += 1
             if self.ticks % every_state == 0:

@@ -163,7 +163,11 @@ def fuzz(session: zenoh.Session, keys: list[str], count: int, rate_hz: float, se
     """`count` payloads spread over `keys` round robin, at rate_hz, straight onto Zenoh."""
     rng = random.Random(seed)
     streams = {key: payloads(FUZZ_TYPES[key], rng) for key in keys}
-    publishers = {key: session.declare_publisher(key) for key in keys}
+    # Blocking rather than dropping when the receivers' queues are full: every payload arrives, so
+    # each receiver's count must match what was sent exactly.
+    publishers = {
+        key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK) for key in keys
+    }
     sent = dict.fromkeys(keys, 0)
     start = time.monotonic()
     for index in range(count):

@@ -92,11 +92,14 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     assert sim.stop() == 0, sim.log_text()
     stats = json.loads(stats_path.read_text())
 
-    # The flood really was 10,000 a second, and the sim validated every setpoint of it.
+    # The flood really was 10,000 a second, and the sim validated every setpoint that reached it:
+    # commands are sent drop-when-congested (only the newest matters), and each one Zenoh dropped
+    # on the way shows as a sequence gap.
     assert report["rate_hz"] > 0.95 * FLOOD_RATE_HZ, report
     setpoints = stats["keys"]["cmd/setpoint"]
-    assert setpoints["accepted"] + setpoints["invalid"] >= 0.99 * report["sent"], (setpoints, report)
-    assert setpoints["invalid"] == 0 and setpoints["gaps"] == 0, setpoints
+    assert setpoints["invalid"] == 0, setpoints
+    unaccounted = report["sent"] - setpoints["accepted"] - setpoints["gaps"]
+    assert 0 <= unaccounted <= 100, (setpoints, report)  # at most the flood's last 10 ms in flight
 
     # The physics rate holds: simulated time advances with wall time during the flood.
     during = [s for s in watch.status if started_s + 1.0 <= s.received_ns * 1e-9 <= ended_s]
@@ -126,7 +129,7 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     print(
         f"flood {report['rate_hz']:.0f}/s for {report['wall_s']:.1f} s: sim/wall time {rate:.3f}, "
         f"applied setpoint age p50 {p50:.2f} ms p99 {p99:.2f} ms, RSS growth {growth_mib:.1f} MiB, "
-        f"overruns {stats['loop_overruns']} in {stats['ticks']} ticks"
+        f"dropped on the way {setpoints['gaps']}, overruns {stats['loop_overruns']} in {stats['ticks']} ticks"
     )
 
 

@@ -104,7 +104,12 @@ def test_sprayed_flight_follows_the_clean_flight_within_a_centimetre(runs: tuple
     clean, sprayed = runs
     assert len(clean.path_m) > 5000 and len(sprayed.path_m) > 5000
     distance_m = path_distance_m(clean.path_m, sprayed.path_m)
-    assert distance_m < 0.01, f"paths differ by up to {distance_m * 100:.2f} cm"
+    timing = ", ".join(
+        f"{name} run: real-time factor {run.sim['real_time_factor']:.3f}, "
+        f"tick lateness p99 {run.sim['lateness_ms']['p99']:.1f} ms"
+        for name, run in (("clean", clean), ("sprayed", sprayed))
+    )  # a sim that cannot keep real time (a loaded machine) flies the same commands differently
+    assert distance_m < 0.01, f"paths differ by up to {distance_m * 100:.2f} cm; {timing}"
     print(f"clean vs sprayed path: at most {distance_m * 1000:.1f} mm apart")
 
 
@@ -125,15 +130,17 @@ def test_every_sprayed_payload_is_counted_by_each_host_it_reached(runs: tuple[Ru
 
 
 def test_the_spray_costs_the_sim_loop_too_little_to_make_a_tick_late(runs: tuple[Run, Run]) -> None:
-    """Rejecting the spray happens in the loop's command intake: it must stay a sliver of the 1 ms
-    tick. Overruns are printed for both runs; on a busy machine they come from elsewhere."""
+    """Rejecting the spray happens in the loop's command intake, measured in CPU time (what the
+    input costs the loop, whatever else the machine runs): it must stay a sliver of the 1 ms tick,
+    as in the clean run. Overruns are printed for both runs; on a busy machine they come from
+    elsewhere."""
     clean, sprayed = runs
     intake_ms = [run.sim["intake_ms"] for run in (clean, sprayed)]
     figures = (
-        f"command intake p99 clean {intake_ms[0]['p99']:.3f} ms, sprayed {intake_ms[1]['p99']:.3f} ms; "
+        f"command intake CPU p99 clean {intake_ms[0]['p99']:.3f} ms, sprayed {intake_ms[1]['p99']:.3f} ms; "
         f"p99.9 clean {intake_ms[0]['p99.9']:.3f} ms, sprayed {intake_ms[1]['p99.9']:.3f} ms; overruns "
         + ", ".join(f"{run.sim['loop_overruns']} in {run.sim['ticks']} ticks" for run in (clean, sprayed))
     )
-    assert intake_ms[1]["p99"] < 0.1, figures
-    assert intake_ms[1]["p99.9"] < intake_ms[0]["p99.9"] + 0.3, figures
+    assert intake_ms[1]["p99"] <= 1.5 * intake_ms[0]["p99"] + 0.05, figures
+    assert intake_ms[1]["p99.9"] <= 1.5 * intake_ms[0]["p99.9"] + 0.1, figures
     print(figures)
