@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from schemas.cli import add_common_arguments
-from teleop_bench import netns
+from teleop_bench import netns, soak
 from teleop_bench.analysis import Clocks, Figures, figures
 from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
 from teleop_bench.stats import format_table, progress_bar
@@ -33,11 +33,15 @@ def build_parser() -> argparse.ArgumentParser:
         "two-hosts", help="sim in one network namespace, operator + avatar in another (root)"
     )
     attach = modes.add_parser("attach", help="measure hosts already running elsewhere (starts nothing)")
-    for mode in (local, two, attach):
+    soak_mode = modes.add_parser(
+        "soak",
+        help="a long local run: memory, CPU and delays of every host sampled as it goes, and their trends",
+    )
+    for mode in (local, two, attach, soak_mode):
         mode.add_argument(
             "--duration",
             type=float,
-            default=10.0,
+            default=600.0 if mode is soak_mode else 10.0,
             metavar="S",
             help="measure S seconds (default: %(default)s)",
         )
@@ -49,9 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
             help="leave out each stream's first S seconds (connection set-up; default: %(default)s)",
         )
         mode.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
-        mode.add_argument(
-            "--plot", type=Path, metavar="FILE.png", help="draw delay histograms and vehicle vs avatar"
-        )
+        if mode is not soak_mode:
+            mode.add_argument(
+                "--plot", type=Path, metavar="FILE.png", help="draw delay histograms and vehicle vs avatar"
+            )
         mode.add_argument(
             "--load", action="store_true", help="run a CPU hog beside each host (a busy machine)"
         )
@@ -65,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="DIR",
             help="folder for host logs, the avatar's recording and raw samples (default: %(default)s)",
         )
-    for mode in (local, two):
+    for mode in (local, two, soak_mode):
         mode.add_argument(
             "--physics-rate-hz", type=float, default=1000.0, help="sim physics rate (default: %(default)s)"
         )
@@ -95,6 +100,20 @@ def build_parser() -> argparse.ArgumentParser:
         "direction by MS (a stand-in for netem; default: none)",
     )
     add_common_arguments(attach, "teleop-bench")
+    soak_mode.add_argument(
+        "--sample-s",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="sample memory, CPU and delays every S seconds (default: %(default)s)",
+    )
+    soak_mode.add_argument(
+        "--settle-s",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="leave the samples of the first S seconds out of the trends (start-up; default: %(default)s)",
+    )
     return parser
 
 
@@ -204,8 +223,80 @@ def _terminate(signum: int, _frame: object) -> None:
     raise KeyboardInterrupt(f"signal {signum}")  # unwinds through the cleanup like Ctrl-C
 
 
+class SoakProgress:
+    """The progress line shows the newest sample's memory figures while measuring."""
+
+    def __init__(self, reporter: Reporter) -> None:
+        self.reporter = reporter
+        self.latest = ""
+
+    def __call__(self, phase: str, done_s: float) -> None:
+        self.reporter(self.latest if phase == "measuring" and self.latest else phase, done_s)
+
+    def sampled(self, sample: soak.Sample) -> None:
+        self.latest = soak.progress_text(sample)
+
+
+def soak_main(args: argparse.Namespace) -> int:
+    """teleop-bench soak: the local run, sampled every --sample-s, then the sample table and trends."""
+    signal.signal(signal.SIGTERM, _terminate)
+    reporter = Reporter(args.duration)
+    progress = SoakProgress(reporter)
+    sampler = soak.Sampler(args.sample_s, args.duration, args.out / "avatar.rrd", progress.sampled)
+    setup = StartedSetup(
+        args.duration + soak.TAIL_S,
+        args.physics_rate_hz,
+        args.state_rate_hz,
+        args.command_rate_hz,
+        args.floor_rate_hz,
+        args.load,
+        0.0,
+        args.out,
+        spill_every_s=args.sample_s,
+    )
+    try:
+        raw = run_started(setup, two_hosts=False, progress=progress, watch=sampler)
+    except BenchError as error:
+        reporter.done()
+        print(f"teleop-bench: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        reporter.done()
+        print("teleop-bench: interrupted; every process stopped", file=sys.stderr)
+        return 130
+    reporter.done()
+    samples = sampler.samples
+    soak.fill_delays(samples, raw.probe, raw.receipts, raw.floor)
+    trends = soak.trends_of(samples, args.settle_s)
+    result = figures(raw.probe, raw.receipts, raw.floor, Clocks(), args.warmup)
+    print(
+        f"teleop-bench soak: {args.duration:.0f} s, a sample every {args.sample_s:.0f} s "
+        f"({len(samples)} samples), trends over the samples from {args.settle_s:.0f} s on"
+    )
+    print(soak.sample_table(samples))
+    last_s = samples[-1].t_s if samples else 0.0
+    print("\n".join(soak.verdict_lines(trends, args.settle_s, last_s)))
+    print(soak.summary_line(trends))
+    print("the whole run:")
+    print(format_table(result.rows, float(result.floor["p50_ms"])))
+    if args.json is not None:
+        report = {
+            "samples": [sample.as_json() for sample in samples],
+            "trends": trends.as_json(),
+            "hops": result.hops,
+            "end_to_end": result.end_to_end,
+            "floor": result.floor,
+            "setup": setup_of(args, raw, result) | {"sample_s": args.sample_s, "settle_s": args.settle_s},
+        }
+        args.json.write_text(json.dumps(_without_nan(report), indent=2, allow_nan=False))
+        print(f"samples and figures written to {args.json}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.bench_mode == "soak":
+        return soak_main(args)
     if args.bench_mode == "two-hosts":
         try:
             netns.check_can_create()

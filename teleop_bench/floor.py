@@ -3,6 +3,8 @@
 `pong` (at the sim's place) echoes every ping; `ping` (at the avatar's place) sends pings of the
 state messages' payload size at a fixed rate and records RTT / 2. `ping --query KEY` instead queries a
 host's clock queryable, which echoes the payload (attach mode, where nothing can be started remotely).
+Each ping's send time (Unix ns) is kept beside its delay; with --spill-dir both are written there in
+chunks as it goes (see teleop_bench.spill), so a long run does not grow the ping.
 Run by teleop-bench as `python -m teleop_bench.floor ping|pong ...`.
 """
 
@@ -20,6 +22,7 @@ from pathlib import Path
 import zenoh
 
 from schemas.cli import StopSignal, add_common_arguments, keyspace, open_session, options_from, setup_logging
+from teleop_bench.spill import Spill
 
 PING_KEY = "bench/floor/ping"
 PONG_KEY = "bench/floor/pong"
@@ -85,22 +88,35 @@ def ping(pinger: PubSubPinger | QueryPinger, args: argparse.Namespace, stop: Sto
     for seq in range(-50, 0):  # warm the path up (first round trips set up routes and buffers)
         pinger.round_trip_ns(seq, payload)
     one_way_ms: list[float] = []
+    sent_unix_ns: list[int] = []
     lost = 0
     period_s = 1.0 / args.rate_hz
     start = next_s = time.monotonic()
     seq = 0
+    spill = Spill(args.spill_dir, args.spill_every_s)
     while not stop.is_set() and time.monotonic() - start < args.duration_s:
+        sent_ns = time.time_ns()
         rtt_ns = pinger.round_trip_ns(seq, payload)
         if rtt_ns is None:
             lost += 1
         else:
             one_way_ms.append(rtt_ns * 0.5e-6)
+            sent_unix_ns.append(sent_ns)
         seq += 1
+        if spill.due():
+            spill.write({"one_way_ms": one_way_ms, "sent_unix_ns": sent_unix_ns})
+            one_way_ms, sent_unix_ns = [], []
         next_s += period_s
         time.sleep(max(0.0, next_s - time.monotonic()))
     elapsed_s = time.monotonic() - start
-    achieved_hz = (len(one_way_ms) + lost) / elapsed_s if elapsed_s > 0 else 0.0  # below the asked rate
-    return {"one_way_ms": one_way_ms, "lost": lost, "payload_bytes": len(payload), "rate_hz": achieved_hz}
+    achieved_hz = (seq / elapsed_s) if elapsed_s > 0 else 0.0  # below the asked rate
+    return {
+        "one_way_ms": one_way_ms,
+        "sent_unix_ns": sent_unix_ns,
+        "lost": lost,
+        "payload_bytes": len(payload),
+        "rate_hz": achieved_hz,
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,6 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--duration-s", type=float, default=5.0)
     parser.add_argument("--payload-bytes", type=int, default=300)
     parser.add_argument("--wait-timeout-s", type=float, default=60.0)
+    parser.add_argument("--spill-dir", type=Path, help="ping: write the delays here in chunks as they come")
+    parser.add_argument("--spill-every-s", type=float, default=10.0, help="ping: seconds between chunks")
     add_common_arguments(parser, "teleop-bench-floor")
     return parser
 

@@ -2,8 +2,10 @@
 
 Run by teleop-bench as `python -m teleop_bench.probe` (in the ground namespace in two-hosts mode).
 It waits for the roles it is told to, writes READY_FILE, records until SIGINT/SIGTERM, then writes
-one JSON file: per key the rows (seq, stamp_ns, arrival_ns, reflects...), pose positions, and the
-clock offset of every host seen (estimated when the host appears).
+one JSON file: per key the rows (seq, stamp_ns, arrival_ns, reflects...), pose positions, the sim's
+rejected-command count per status, and the clock offset of every host seen (estimated when the host
+appears). With --spill-dir the rows are written there in chunks as it goes (see teleop_bench.spill),
+so a long run does not grow the probe; the JSON then holds only the rows after the last chunk.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from schemas import ArmCommand, ArmJoints, CommandRef, Setpoint, VehiclePose, Ve
 from schemas.bus import Bus, Received
 from schemas.cli import StopSignal, add_common_arguments, keyspace, open_session, options_from, setup_logging
 from teleop_bench.clock import measure_offset
+from teleop_bench.spill import Spill
 
 ROLE = "teleop-bench"
 COMMAND_TYPES: dict[str, type[Setpoint] | type[ArmCommand]] = {
@@ -59,6 +62,7 @@ class Probe:
         self.commands = {key: bus.inbox(t, stamp_arrival=True) for key, t in COMMAND_TYPES.items()}
         self.command_rows: dict[str, list[list[int]]] = {key: [] for key in COMMAND_TYPES}
         self.accepted_rows: list[list[int]] = []  # [status stamp_ns, accepted cmd/setpoint, cmd/arm]
+        self.rejected_rows: list[list[int]] = []  # [status stamp_ns, commands the sim rejected so far]
         self.presence = bus.presence()
         self.rows: dict[str, list[list[int]]] = {
             VehiclePose.KEY: [],
@@ -90,6 +94,7 @@ class Probe:
             body = status.body
             accepted = [body.accepted.get(key, 0) for key in COMMAND_TYPES]
             self.accepted_rows.append([status.header.stamp_ns, *accepted])
+            self.rejected_rows.append([status.header.stamp_ns, sum(body.rejected.values())])
             self.status_body = {
                 "physics_rate_hz": body.physics_rate_hz,
                 "loop_overruns": body.loop_overruns,
@@ -123,12 +128,27 @@ class Probe:
                 self.hosts[host_id] = {"role": role, "clock": offset.as_json() if offset else None}
                 log.info("%s %s online, clock offset %s", role, host_id, offset)
 
+    def take_chunk(self) -> dict[str, Any]:
+        """The rows recorded since the last chunk, forgotten here (a spill)."""
+        chunk = {
+            "rows": self.rows,
+            "positions_m": self.positions_m,
+            "rejected_rows": self.rejected_rows,
+        }
+        self.rows = {key: [] for key in self.rows}
+        self.positions_m, self.rejected_rows = [], []
+        self.accepted_rows = self.accepted_rows[-1:]  # wait_final_status looks at the newest
+        for rows in self.command_rows.values():
+            del rows[:-1]
+        return chunk
+
     def result(self) -> dict[str, Any]:
         gaps = {inbox.key: inbox.stats.gaps for inbox in (self.poses, self.joints, self.status)}
         return {
             "columns": ROW_COLUMNS,
             "rows": self.rows,
             "positions_m": self.positions_m,
+            "rejected_rows": self.rejected_rows,
             "sources": self.sources,
             "reflected_sources": self.reflected_sources,
             "gaps": gaps,
@@ -143,6 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ready-file", type=Path, required=True, help="created once the roles are online")
     parser.add_argument("--wait-for", nargs="*", default=["sim-host"], metavar="ROLE")
     parser.add_argument("--wait-timeout-s", type=float, default=60.0)
+    parser.add_argument("--spill-dir", type=Path, help="write the rows here in chunks as they come")
+    parser.add_argument("--spill-every-s", type=float, default=10.0, help="seconds between chunks")
     add_common_arguments(parser, ROLE)
     return parser
 
@@ -164,10 +186,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         probe.watch_hosts()
         probe.take()
         args.ready_file.write_text("ready\n")
+        spill = Spill(args.spill_dir, args.spill_every_s)
         while not stop.is_set():
             bus.wait_for_messages(0.05)
             probe.take()
             probe.watch_hosts()
+            if spill.due():
+                spill.write(probe.take_chunk())
         probe.take()
         probe.wait_final_status()
         args.out.write_text(json.dumps(probe.result()))

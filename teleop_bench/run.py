@@ -26,6 +26,7 @@ from teleop_bench import hosts, netns
 from teleop_bench.analysis import STATE_KEYS, Receipts, probe_rows
 from teleop_bench.relay import DelayingRelay
 from teleop_bench.sample import representative_pose
+from teleop_bench.spill import clear, read_chunks
 
 NETNS_PORTS = (7447, 7448)  # fresh namespaces: the usual Zenoh port is free
 START_TIMEOUT_S = 60.0
@@ -44,6 +45,7 @@ class StartedSetup:
     link_delay_ms: float
     out_dir: Path
     layout: str = "peer"  # two-hosts: "peer" (the bench's own), or a deploy/ layout ("routed", "secure")
+    spill_every_s: float | None = None  # the probe and the ping write their samples to disk this often
 
 
 @dataclass
@@ -60,6 +62,9 @@ class BenchError(RuntimeError):
 
 
 Progress = Callable[[str, float], None]  # (phase, seconds measured so far)
+Watch = Callable[[hosts.Processes], None]  # called about every POLL_S while measuring (the soak's sampler)
+POLL_S = 0.2
+PROBE_CHUNKS, FLOOR_CHUNKS = "probe-chunks", "floor-chunks"
 
 
 def payload_bytes() -> int:
@@ -108,6 +113,25 @@ def probe_receipts(probe: dict[str, Any]) -> dict[str, Receipts]:
     return out
 
 
+def joined(parts: list[dict[str, Any]], name: str) -> list[Any]:
+    return [item for part in parts for item in part.get(name, [])]
+
+
+def merge_probe(final: dict[str, Any], chunks: list[dict[str, Any]]) -> dict[str, Any]:
+    """The probe's result with the rows it spilled put back in front, as if it had kept them."""
+    parts = [*chunks, final]
+    merged = dict(final)
+    merged["rows"] = {key: joined([part["rows"] for part in parts], key) for key in final["rows"]}
+    for name in ("positions_m", "rejected_rows"):
+        merged[name] = joined(parts, name)
+    return merged
+
+
+def merge_floor(final: dict[str, Any], chunks: list[dict[str, Any]]) -> dict[str, Any]:
+    parts = [*chunks, final]
+    return final | {name: joined(parts, name) for name in ("one_way_ms", "sent_unix_ns")}
+
+
 def _stop(processes: hosts.Processes, process: HostProcess, what: str) -> None:
     if processes.stop(process) not in (0, -2):
         raise BenchError(f"{what} did not stop cleanly; see {process.log_path}")
@@ -120,8 +144,17 @@ def _read_json(path: Path, process: HostProcess) -> dict[str, Any]:
     return result
 
 
+def spill_flags(out: Path, chunks: str, every_s: float | None) -> list[str]:
+    return [] if every_s is None else ["--spill-dir", str(out / chunks), "--spill-every-s", str(every_s)]
+
+
 def _launch_probe(
-    processes: hosts.Processes, network: list[str], out: Path, wait_for: list[str], prefix: list[str]
+    processes: hosts.Processes,
+    network: list[str],
+    out: Path,
+    wait_for: list[str],
+    prefix: list[str],
+    spill_every_s: float | None = None,
 ) -> HostProcess:
     """The probe records every stream into out/probe.json; it writes out/probe.ready once the
     `wait_for` roles are online."""
@@ -132,6 +165,7 @@ def _launch_probe(
         str(out / "probe.json"),
         "--ready-file",
         str(out / "probe.ready"),
+        *spill_flags(out, PROBE_CHUNKS, spill_every_s),
         "--wait-for",
         *wait_for,
     )
@@ -177,12 +211,16 @@ def _start_layout(
     return flags
 
 
-def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> RawRun:
+def run_started(
+    setup: StartedSetup, two_hosts: bool, progress: Progress, watch: Watch | None = None
+) -> RawRun:
     """local / two-hosts: start everything, fly the bench mission for the duration, stop everything."""
     out, logs = setup.out_dir, setup.out_dir / "logs"
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("probe.json", "floor.json", "probe.ready", "avatar.rrd"):
         (out / stale).unlink(missing_ok=True)
+    for chunks in (PROBE_CHUNKS, FLOOR_CHUNKS):
+        clear(out / chunks)
     (out / "mission.toml").write_text(mission_toml(setup.duration_s))
     size = payload_bytes()
     processes = hosts.Processes()
@@ -252,7 +290,14 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
                 processes.add(
                     hosts.launch(f"load-{place}", [sys.executable, "-c", hosts.HOG_CODE], logs, prefix)
                 )
-        probe = _launch_probe(processes, flags["monitor"], out, ["sim-host", "avatar-host"], ground_prefix)
+        probe = _launch_probe(
+            processes,
+            flags["monitor"],
+            out,
+            ["sim-host", "avatar-host"],
+            ground_prefix,
+            setup.spill_every_s,
+        )
         if not hosts.wait_for_file(out / "probe.ready", probe, START_TIMEOUT_S):
             raise BenchError(
                 f"sim-host and avatar-host did not come online in {START_TIMEOUT_S:.0f} s; see {logs}"
@@ -290,6 +335,7 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
                     str(setup.duration_s),
                     "--payload-bytes",
                     str(size),
+                    *spill_flags(out, FLOOR_CHUNKS, setup.spill_every_s),
                 ),
                 logs,
                 ground_prefix,
@@ -300,8 +346,10 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
         while operator.process.poll() is None or ping.process.poll() is None:
             if time.monotonic() > deadline:
                 raise BenchError(f"the run did not end in time; see {logs}")
+            if watch is not None:
+                watch(processes)
             progress("measuring", min(time.monotonic() - start, setup.duration_s))
-            time.sleep(0.2)
+            time.sleep(POLL_S)
         progress("stopping hosts", setup.duration_s)
         if operator.process.returncode != 0:
             raise BenchError(
@@ -312,8 +360,8 @@ def run_started(setup: StartedSetup, two_hosts: bool, progress: Progress) -> Raw
         _stop(processes, probe, "the probe")
         _stop(processes, avatar, "avatar-host")
         raw = RawRun(
-            _read_json(out / "probe.json", probe),
-            _read_json(out / "floor.json", ping),
+            merge_probe(_read_json(out / "probe.json", probe), read_chunks(out / PROBE_CHUNKS)),
+            merge_floor(_read_json(out / "floor.json", ping), read_chunks(out / FLOOR_CHUNKS)),
             read_receipts(out / "avatar.rrd"),
             size,
         )
