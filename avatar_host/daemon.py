@@ -69,7 +69,10 @@ def open_recording(
         sinks.append(server)
     if save is not None:
         save.parent.mkdir(parents=True, exist_ok=True)
-        sinks.append(rr.FileSink(str(save)))
+        # No RRD footer: building it keeps an index entry per chunk in memory until the file is
+        # closed (measured: about 15 MiB a minute at 200 Hz), so a long flight would grow without
+        # bound. The file reads and plays the same; `rerun rrd optimize` adds a footer afterwards.
+        sinks.append(rr.FileSink(str(save), write_footer=False))
     rec.set_sinks(*sinks, default_blueprint=blueprint())
     if serve_web_port is not None:
         url = f"rerun+http://127.0.0.1:{serve_web_port + 1}/proxy"

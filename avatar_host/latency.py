@@ -11,7 +11,9 @@ class DelayStats:
     """Delays of one key: a total count, and percentiles over the newest WINDOW_SAMPLES."""
 
     def __init__(self, window: int = WINDOW_SAMPLES) -> None:
-        self._window_ns = np.zeros(window, dtype=np.int64)
+        # Written through now (np.full, not np.zeros' untouched pages), so the window's 512 KiB is
+        # resident from the start instead of creeping up over its first minutes of messages.
+        self._window_ns = np.full(window, 0, dtype=np.int64)
         self.count = 0
 
     def add(self, delay_ns: int) -> None:

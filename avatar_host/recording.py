@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +13,20 @@ from rerun.chunk import RrdReader
 STAMP_TIMELINE = "stamp"
 
 
+def _reader(path: Path) -> RrdReader:
+    """The avatar writes its files without a footer (see daemon.open_recording); a stream read
+    needs none, so Rerun's warning about it says nothing here."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        return RrdReader(path)
+
+
 def _columns(
     path: Path, entity: str, columns: tuple[str, ...]
 ) -> tuple[NDArray[np.int64], list[NDArray[np.float64]]]:
     stamps: list[NDArray[np.int64]] = []
     values: list[list[NDArray[np.float64]]] = [[] for _ in columns]
-    for chunk in RrdReader(path).stream().filter(content=entity):
+    for chunk in _reader(path).stream().filter(content=entity):
         batch = chunk.to_record_batch()
         if not all(name in batch.schema.names for name in columns):
             continue
