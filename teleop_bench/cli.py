@@ -108,6 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="sample memory, CPU and delays every S seconds (default: %(default)s)",
     )
     soak_mode.add_argument(
+        "--report",
+        type=Path,
+        metavar="FILE",
+        help="run nothing: print the table and trends of a soak saved with --json (e.g. with another "
+        "--settle-s)",
+    )
+    soak_mode.add_argument(
         "--settle-s",
         type=float,
         default=60.0,
@@ -238,7 +245,11 @@ class SoakProgress:
 
 
 def soak_main(args: argparse.Namespace) -> int:
-    """teleop-bench soak: the local run, sampled every --sample-s, then the sample table and trends."""
+    """teleop-bench soak: the local run, sampled every --sample-s, then the sample table and trends
+    (or, with --report, those of a soak saved earlier with --json)."""
+    if args.report is not None:
+        print_soak_report(json.loads(args.report.read_text()), args.settle_s)
+        return 0
     signal.signal(signal.SIGTERM, _terminate)
     reporter = Reporter(args.duration)
     progress = SoakProgress(reporter)
@@ -267,30 +278,43 @@ def soak_main(args: argparse.Namespace) -> int:
     reporter.done()
     samples = sampler.samples
     soak.fill_delays(samples, raw.probe, raw.receipts, raw.floor)
-    trends = soak.trends_of(samples, args.settle_s)
     result = figures(raw.probe, raw.receipts, raw.floor, Clocks(), args.warmup)
-    print(
-        f"teleop-bench soak: {args.duration:.0f} s, a sample every {args.sample_s:.0f} s "
-        f"({len(samples)} samples), trends over the samples from {args.settle_s:.0f} s on"
-    )
-    print(soak.sample_table(samples))
-    last_s = samples[-1].t_s if samples else 0.0
-    print("\n".join(soak.verdict_lines(trends, args.settle_s, last_s)))
-    print(soak.summary_line(trends))
-    print("the whole run:")
-    print(format_table(result.rows, float(result.floor["p50_ms"])))
+    changes = soak.mode_changes(raw.probe, samples[0].unix_ns if samples else 0)
+    report = {
+        "samples": [sample.as_json() for sample in samples],
+        "events": [change.as_json() for change in changes],
+        "trends": soak.trends_of(samples, args.settle_s).as_json(),
+        "hops": result.hops,
+        "end_to_end": result.end_to_end,
+        "floor": result.floor,
+        "setup": setup_of(args, raw, result) | {"sample_s": args.sample_s, "settle_s": args.settle_s},
+    }
+    print_soak_report(report, args.settle_s)
     if args.json is not None:
-        report = {
-            "samples": [sample.as_json() for sample in samples],
-            "trends": trends.as_json(),
-            "hops": result.hops,
-            "end_to_end": result.end_to_end,
-            "floor": result.floor,
-            "setup": setup_of(args, raw, result) | {"sample_s": args.sample_s, "settle_s": args.settle_s},
-        }
         args.json.write_text(json.dumps(_without_nan(report), indent=2, allow_nan=False))
         print(f"samples and figures written to {args.json}")
     return 0
+
+
+def print_soak_report(report: dict[str, Any], settle_s: float) -> None:
+    """The sample table, the trends (over the samples from settle_s on), the verdict, what happened
+    to the vehicle, and the whole run's table."""
+    samples = [soak.Sample.from_json(sample) for sample in report["samples"]]
+    changes = [soak.ModeChange(**change) for change in report.get("events", [])]
+    trends = soak.trends_of(samples, settle_s)
+    setup = report["setup"]
+    print(
+        f"teleop-bench soak: {setup['duration_s']:.0f} s, a sample every {setup['sample_s']:.0f} s "
+        f"({len(samples)} samples), trends over the samples from {settle_s:.0f} s on"
+    )
+    print(soak.sample_table(samples))
+    last_s = samples[-1].t_s if samples else 0.0
+    print("\n".join(soak.verdict_lines(trends, settle_s, last_s)))
+    print(soak.summary_line(trends))
+    print("\n".join(soak.run_notes(samples, changes)))
+    print("the whole run:")
+    rows = soak.whole_run_rows(report)
+    print(format_table(rows, float(rows[-1].stats["p50_ms"])))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

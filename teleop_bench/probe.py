@@ -3,9 +3,10 @@
 Run by teleop-bench as `python -m teleop_bench.probe` (in the ground namespace in two-hosts mode).
 It waits for the roles it is told to, writes READY_FILE, records until SIGINT/SIGTERM, then writes
 one JSON file: per key the rows (seq, stamp_ns, arrival_ns, reflects...), pose positions, the sim's
-rejected-command count per status, and the clock offset of every host seen (estimated when the host
-appears). With --spill-dir the rows are written there in chunks as it goes (see teleop_bench.spill),
-so a long run does not grow the probe; the JSON then holds only the rows after the last chunk.
+rejected-command count per status and its mode changes, and the clock offset of every host seen
+(estimated when the host appears). With --spill-dir the rows are written there in chunks as it goes
+(see teleop_bench.spill), so a long run does not grow the probe; the JSON then holds only the rows
+after the last chunk.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ class Probe:
         self.command_rows: dict[str, list[list[int]]] = {key: [] for key in COMMAND_TYPES}
         self.accepted_rows: list[list[int]] = []  # [status stamp_ns, accepted cmd/setpoint, cmd/arm]
         self.rejected_rows: list[list[int]] = []  # [status stamp_ns, commands the sim rejected so far]
+        self.mode_changes: list[tuple[int, str, str]] = []  # (status stamp_ns, mode, failsafe) on change
         self.presence = bus.presence()
         self.rows: dict[str, list[list[int]]] = {
             VehiclePose.KEY: [],
@@ -95,6 +97,8 @@ class Probe:
             accepted = [body.accepted.get(key, 0) for key in COMMAND_TYPES]
             self.accepted_rows.append([status.header.stamp_ns, *accepted])
             self.rejected_rows.append([status.header.stamp_ns, sum(body.rejected.values())])
+            if not self.mode_changes or self.mode_changes[-1][1:] != (body.mode, body.failsafe):
+                self.mode_changes.append((status.header.stamp_ns, body.mode, body.failsafe))
             self.status_body = {
                 "physics_rate_hz": body.physics_rate_hz,
                 "loop_overruns": body.loop_overruns,
@@ -149,6 +153,7 @@ class Probe:
             "rows": self.rows,
             "positions_m": self.positions_m,
             "rejected_rows": self.rejected_rows,
+            "mode_changes": self.mode_changes,
             "sources": self.sources,
             "reflected_sources": self.reflected_sources,
             "gaps": gaps,

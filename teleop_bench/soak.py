@@ -24,6 +24,7 @@ from schemas import ArmJoints, Setpoint, VehiclePose
 from teleop_bench import hosts
 from teleop_bench.analysis import (
     CHAINS,
+    PART_NAMES,
     STATE_KEYS,
     Clocks,
     Ints,
@@ -35,7 +36,7 @@ from teleop_bench.analysis import (
     state_hop,
 )
 from teleop_bench.procfs import ProcessUsage, read_usage
-from teleop_bench.stats import Stats, delay_stats
+from teleop_bench.stats import Row, Stats, delay_stats
 from teleop_bench.trend import GROWS, TOO_FEW, Trend, trend
 
 HOSTS = ("sim-host", "avatar-host", "operator-host")
@@ -75,6 +76,25 @@ class Sample:
             "delays": self.delays,
             "rejected": self.rejected,
         }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Sample:
+        """A sample as --json wrote it (figures with no data were written as null)."""
+        processes: dict[str, dict[str, Any]] = data["processes"]
+        cpu = {name: p["cpu_percent"] for name, p in processes.items() if p.get("cpu_percent") is not None}
+        delays = {key: _nan_for_null(stats) for key, stats in data["delays"].items()}
+        return cls(
+            t_s=data["t_s"],
+            unix_ns=data["unix_ns"],
+            usage={
+                name: ProcessUsage(p["rss_mib"], p["rss_anon_mib"], p["cpu_s"], p["threads"])
+                for name, p in processes.items()
+            },
+            recording_mib=data["recording_mib"],
+            cpu_percent=cpu,
+            delays=delays,
+            rejected=data["rejected"],
+        )
 
 
 def cpu_percent(previous: Sample | None, usage: dict[str, ProcessUsage], t_s: float) -> dict[str, float]:
@@ -176,9 +196,28 @@ def fill_delays(
         sample.rejected = count_in_window(probe.get("rejected_rows", []), window)
 
 
+@dataclass(frozen=True, slots=True)
+class ModeChange:
+    t_s: float  # from the first sample
+    mode: str
+    failsafe: str
+
+    def as_json(self) -> dict[str, float | str]:
+        return {"t_s": self.t_s, "mode": self.mode, "failsafe": self.failsafe}
+
+
+def mode_changes(probe: dict[str, Any], start_unix_ns: int) -> list[ModeChange]:
+    """The vehicle's mode and failsafe changes the probe saw, timed from the first sample."""
+    return [
+        ModeChange((stamp_ns - start_unix_ns) * 1e-9, mode, failsafe)
+        for stamp_ns, mode, failsafe in probe.get("mode_changes", [])
+    ]
+
+
 @dataclass
 class Trends:
     memory_mib: dict[str, Trend]
+    memory_late_mib: dict[str, Trend]  # over the second half only: a leak grows there too
     cpu_percent: dict[str, Trend]
     delays_ms: dict[str, dict[str, Trend]]  # key → {"p50": ..., "p99": ...}
     recording_mib: Trend
@@ -186,6 +225,7 @@ class Trends:
     def as_json(self) -> dict[str, Any]:
         return {
             "memory_mib": {name: t.as_json() for name, t in self.memory_mib.items()},
+            "memory_late_mib": {name: t.as_json() for name, t in self.memory_late_mib.items()},
             "cpu_percent": {name: t.as_json() for name, t in self.cpu_percent.items()},
             "delays_ms": {
                 key: {q: t.as_json() for q, t in by_q.items()} for key, by_q in self.delays_ms.items()
@@ -210,11 +250,18 @@ def _delay(key: str, figure: str) -> Callable[[Sample], float]:
     return lambda s: float(s.delays[key][figure]) if key in s.delays else math.nan
 
 
+def late_start_s(samples: Sequence[Sample], settle_s: float) -> float:
+    """Where the second half of the fitted samples starts."""
+    return (max(settle_s, samples[0].t_s) + samples[-1].t_s) / 2 if samples else settle_s
+
+
 def trends_of(samples: Sequence[Sample], settle_s: float) -> Trends:
-    """Every trend over the samples at or after settle_s."""
+    """Every trend over the samples at or after settle_s (memory also over the second half)."""
     names = [name for name in SAMPLED if any(name in s.usage for s in samples)]
+    late_s = late_start_s(samples, settle_s)
     return Trends(
         memory_mib={n: trend(*_series(samples, _rss(n)), MEMORY_FLOOR_MIB, settle_s) for n in names},
+        memory_late_mib={n: trend(*_series(samples, _rss(n)), MEMORY_FLOOR_MIB, late_s) for n in names},
         cpu_percent={n: trend(*_series(samples, _cpu(n)), CPU_FLOOR_PERCENT, settle_s) for n in names},
         delays_ms={
             key: {
@@ -279,11 +326,22 @@ def trend_line(name: str, t: Trend, unit: str, digits: int) -> str:
     )
 
 
+def late_part(t: Trend) -> str:
+    if math.isnan(t.growth):
+        return f"second half: {t.verdict}"
+    return f"second half: {_signed(t.slope_per_min, 2)} MiB/min, {t.verdict}"
+
+
 def verdict_lines(trends: Trends, settle_s: float, last_s: float) -> list[str]:
     span = f"{settle_s:.0f} s → {last_s:.0f} s"
+    late_s = (settle_s + last_s) / 2
     lines = [
-        f"memory, VmRSS ({span}; flat: growth within max({MEMORY_FLOOR_MIB:.0f} MiB, 3 std)):",
-        *(trend_line(name, t, "MiB", 1) for name, t in trends.memory_mib.items()),
+        f"memory, VmRSS ({span}, and its second half from {late_s:.0f} s; flat: growth within "
+        f"max({MEMORY_FLOOR_MIB:.0f} MiB, 3 std)):",
+        *(
+            f"{trend_line(name, t, 'MiB', 1)}; {late_part(trends.memory_late_mib[name])}"
+            for name, t in trends.memory_mib.items()
+        ),
         f"CPU, % of one core per window ({span}; flat: within max({CPU_FLOOR_PERCENT:.0f} %, 3 std)):",
         *(trend_line(name, t, "%", 1) for name, t in trends.cpu_percent.items()),
         f"delays per window ({span}; flat: within max({DELAY_FLOOR_MS} ms, 3 std)):",
@@ -298,13 +356,16 @@ def verdict_lines(trends: Trends, settle_s: float, last_s: float) -> list[str]:
     return lines
 
 
-def _judged(trends: dict[str, Trend]) -> str:
-    """'flat' when nothing grows (shrinking is no leak), else what grows, and what had too few samples."""
-    off = [
-        f"{name} GROWS {t.slope_per_min:+.2f}/min" if t.verdict == GROWS else f"{name}: {TOO_FEW}"
-        for name, t in trends.items()
-        if t.verdict in (GROWS, TOO_FEW)
-    ]
+def _judged(trends: dict[str, Trend], late: dict[str, Trend] | None = None) -> str:
+    """'flat' when nothing grows (shrinking is no leak), else what grows (and whether it still grew in
+    the second half), and what had too few samples."""
+    off = []
+    for name, t in trends.items():
+        if t.verdict == GROWS:
+            still = f", second half {late[name].verdict}" if late is not None else ""
+            off.append(f"{name} GROWS {t.slope_per_min:+.2f}/min{still}")
+        elif t.verdict == TOO_FEW:
+            off.append(f"{name}: {TOO_FEW}")
     return "; ".join(off) if off else "flat"
 
 
@@ -314,9 +375,43 @@ def summary_line(trends: Trends) -> str:
     delays = {
         f"{key} {q}": t for key, by_q in trends.delays_ms.items() if key != FLOOR for q, t in by_q.items()
     }
-    return f"verdict: memory (MiB) {_judged(memory)}; delays (ms) {_judged(delays)}"
+    return f"verdict: memory (MiB) {_judged(memory, trends.memory_late_mib)}; delays (ms) {_judged(delays)}"
+
+
+def run_notes(samples: Sequence[Sample], changes: Sequence[ModeChange]) -> list[str]:
+    """What else happened: the vehicle's mode changes, and commands the sim rejected."""
+    lines = [
+        f"vehicle at t {c.t_s:.1f} s: mode {c.mode}"
+        + (f", failsafe {c.failsafe}" if c.failsafe != "none" else "")
+        for c in changes
+    ]
+    rejected = [s for s in samples if s.rejected]
+    if rejected:
+        lines.append(
+            f"warning: the sim rejected {sum(s.rejected for s in rejected)} commands, in {len(rejected)} "
+            f"windows from t {rejected[0].t_s:.0f} s (see logs/sim-host.log): those windows do not "
+            "measure a flying vehicle's command hops"
+        )
+    return lines
 
 
 def progress_text(sample: Sample) -> str:
     rss = ", ".join(f"{name} {usage.rss_mib:.0f}" for name, usage in sample.usage.items() if name in HOSTS)
     return f"t {sample.t_s:.0f} s: RSS MiB {rss}"
+
+
+def _nan_for_null(stats: dict[str, Any]) -> dict[str, Any]:
+    return {name: math.nan if value is None else value for name, value in stats.items()}
+
+
+def whole_run_rows(report: dict[str, Any]) -> list[Row]:
+    """The whole run's table rows (as `local` prints them) from the report's JSON figures."""
+    rows = [
+        Row(key, hop["path"], _nan_for_null(hop), hop.get("rate_hz")) for key, hop in report["hops"].items()
+    ]
+    end_to_end = report["end_to_end"]
+    rows.append(Row(END_TO_END, end_to_end["path"], _nan_for_null(end_to_end)))
+    rows.extend(Row("", PART_NAMES[name], _nan_for_null(part)) for name, part in end_to_end["parts"].items())
+    floor = report["floor"]
+    rows.append(Row(FLOOR, f"bare Zenoh {floor['method']}", _nan_for_null(floor), floor["rate_hz"]))
+    return rows

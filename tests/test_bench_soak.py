@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import re
 import subprocess
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -19,12 +20,17 @@ DURATION_S, SAMPLE_S, SETTLE_S = 40, 5, 10
 HOSTS = ("sim-host", "avatar-host", "operator-host")
 PROCESSES = (*HOSTS, "probe", "floor-ping", "floor-pong")
 DELAYS = ("vehicle/pose", "arm/joints", "cmd/setpoint", "cmd/arm", "end to end", "floor")
-VERDICT = re.compile(r": (flat|GROWS|shrinks)$")
+VERDICT = re.compile(r": (flat|GROWS|shrinks)(;|$)")
 
 
 @pytest.fixture(scope="module")
-def soak_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], str]:
-    out = tmp_path_factory.mktemp("bench-soak")
+def soak_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("bench-soak")
+
+
+@pytest.fixture(scope="module")
+def soak_run(soak_out: Path) -> tuple[dict[str, Any], str]:
+    out = soak_out
     command = [
         str(BIN_DIR / "teleop-bench"),
         "soak",
@@ -90,3 +96,33 @@ def test_the_trends_and_printed_verdicts_cover_every_host_and_delay(
     assert sum(line.startswith("| ") and line[2].isdigit() for line in lines) == len(report["samples"])
     assert any(line.startswith("avatar recording: ") for line in lines)
     assert any(line.startswith("verdict: memory (MiB) ") and "; delays (ms) " in line for line in lines)
+
+
+def test_the_vehicles_mode_changes_are_reported(soak_run: tuple[dict[str, Any], str]) -> None:
+    report, stdout = soak_run
+    modes = [event["mode"] for event in report["events"]]
+    assert "flying" in modes, report["events"]
+    assert any(
+        line.startswith("vehicle at t ") and line.endswith("mode flying") for line in stdout.splitlines()
+    )
+
+
+def test_a_saved_soak_reports_again_without_running(
+    soak_run: tuple[dict[str, Any], str], soak_out: Path
+) -> None:
+    stdout = soak_run[1]
+    again = subprocess.run(
+        [
+            str(BIN_DIR / "teleop-bench"),
+            "soak",
+            "--report",
+            str(soak_out / "soak.json"),
+            "--settle-s",
+            str(SETTLE_S),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    assert again.stdout == stdout.replace(f"samples and figures written to {soak_out / 'soak.json'}\n", "")

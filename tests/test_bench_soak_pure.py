@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from pathlib import Path
@@ -15,10 +16,13 @@ from teleop_bench.run import merge_floor, merge_probe
 from teleop_bench.soak import (
     DELAY_KEYS,
     SAMPLED,
+    ModeChange,
     Sample,
     count_in_window,
     cpu_percent,
     fill_delays,
+    mode_changes,
+    run_notes,
     sample_table,
     summary_line,
     trends_of,
@@ -189,4 +193,41 @@ def test_the_summary_names_what_grows_and_calls_the_rest_flat() -> None:
 
     assert summary_line(trends_of(samples_with(0.0), 10.0)) == "verdict: memory (MiB) flat; delays (ms) flat"
     leaking = summary_line(trends_of(samples_with(2.5), 10.0))  # 2.5 MiB every 10 s
-    assert leaking == "verdict: memory (MiB) avatar-host GROWS +15.00/min; delays (ms) flat"
+    assert (
+        leaking == "verdict: memory (MiB) avatar-host GROWS +15.00/min, second half GROWS; delays (ms) flat"
+    )
+
+
+def test_a_step_of_memory_grows_over_the_run_but_not_in_its_second_half() -> None:
+    """A buffer that filled once during a stall (a high-water mark) is not a leak: it stops."""
+    samples = []
+    for index in range(20):
+        usage = {name: ProcessUsage(100.0 + (8.0 if index >= 5 else 0.0), 50.0, 0.0, 4) for name in SAMPLED}
+        samples.append(Sample(10.0 * index, index, usage, 0.0))
+    trends = trends_of(samples, settle_s=0.0)
+    assert trends.memory_mib["sim-host"].verdict == GROWS
+    assert trends.memory_late_mib["sim-host"].verdict == FLAT
+    assert trends.memory_late_mib["sim-host"].samples == 10  # from 95 s on: 100 s ... 190 s
+
+
+def test_a_sample_reads_back_from_its_json_with_nulls_as_nan() -> None:
+    usage = {"sim-host": ProcessUsage(100.0, 50.0, 3.0, 12)}
+    delays = {"vehicle/pose": {"p50_ms": 0.3, "p99_ms": 2.0, "max_ms": 3.0, "count": 5, "lost": 0}}
+    sample = Sample(10.0, 123, usage, 4.5, {"sim-host": 40.0}, delays, rejected=2)
+    data = json.loads(json.dumps(sample.as_json()))
+    assert Sample.from_json(data) == sample
+    data["delays"]["vehicle/pose"]["p50_ms"] = None  # as --json writes a figure with no samples
+    data["processes"]["sim-host"]["cpu_percent"] = None
+    again = Sample.from_json(data)
+    assert math.isnan(float(again.delays["vehicle/pose"]["p50_ms"])) and again.cpu_percent == {}
+
+
+def test_the_notes_tell_the_vehicles_mode_changes_and_rejected_commands() -> None:
+    probe = {"mode_changes": [[1_000_000_000, "armed", "none"], [3_500_000_000, "flying", "hold"]]}
+    changes = mode_changes(probe, start_unix_ns=500_000_000)
+    assert changes == [ModeChange(0.5, "armed", "none"), ModeChange(3.0, "flying", "hold")]
+    samples = [Sample(10.0 * i, i, {}, 0.0, rejected=500 if i >= 2 else 0) for i in range(4)]
+    notes = run_notes(samples, changes)
+    assert notes[:2] == ["vehicle at t 0.5 s: mode armed", "vehicle at t 3.0 s: mode flying, failsafe hold"]
+    assert notes[2].startswith("warning: the sim rejected 1000 commands, in 2 windows from t 20 s")
+    assert run_notes(samples[:2], []) == []
