@@ -153,6 +153,8 @@ class Probe:
             "rows": self.rows,
             "positions_m": self.positions_m,
             "rejected_rows": self.rejected_rows,
+            "commands": self.command_rows,  # [seq, stamp_ns] per command key, for commands_lost
+            "accepted": self.accepted_rows,
             "mode_changes": self.mode_changes,
             "sources": self.sources,
             "reflected_sources": self.reflected_sources,

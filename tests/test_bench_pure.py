@@ -13,7 +13,7 @@ from conftest import wait_until
 from operator_host.mission import load_mission
 from schemas import KeySpace, VehiclePose
 from schemas.bus import Bus
-from teleop_bench.analysis import Clocks, Receipts, Window, end_to_end
+from teleop_bench.analysis import Clocks, Receipts, Window, commands_lost, end_to_end
 from teleop_bench.clock import Exchange, estimate_offset, measure_offset
 from teleop_bench.run import mission_toml
 from teleop_bench.stats import delay_stats
@@ -42,6 +42,18 @@ def test_end_to_end_is_the_sum_of_its_three_parts() -> None:
     assert lost == 0
     assert parts["total"].tolist() == [1_400, 6_500]  # first state reflecting seq 7, then seq 8
     assert (parts["operator_to_sim"] + parts["in_sim"] + parts["sim_to_avatar"]).tolist() == [1_400, 6_500]
+
+
+def test_commands_lost_counts_what_the_operator_sent_long_enough_ago_and_the_sim_never_took() -> None:
+    ms = 1_000_000
+    published = [[seq, seq * 20 * ms] for seq in range(10)]  # seq 0..9, every 20 ms
+    probe = {
+        "commands": {"cmd/setpoint": published, "cmd/arm": []},
+        # At 200 ms the sim had taken in 7 setpoints; all ten were sent 20 ms or more before.
+        "accepted": [[100 * ms, 5, 0], [200 * ms, 7, 0]],
+    }
+    assert commands_lost(probe, "cmd/setpoint", Clocks()) == 3
+    assert commands_lost(probe, "cmd/arm", Clocks()) == 0
 
 
 def test_delay_stats_are_ordered_and_empty_sets_have_no_figures() -> None:
