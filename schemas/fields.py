@@ -140,9 +140,17 @@ class Vector:
         return f"array of {self.length} float64 in [{self.low}, {self.high}]"
 
 
+# A normalised quaternion's norm is 1 within a few ulps (~1e-16), never as far as this.
+_UNIT_WITHIN_ROUNDING = 1e-12
+
+
 @dataclass(frozen=True, slots=True)
 class UnitQuaternion:
-    """[x, y, z, w] with norm 1 within tolerance; returned normalised."""
+    """[x, y, z, w] with norm 1 within tolerance; returned normalised.
+
+    One already unit within rounding is returned as sent: dividing it by its norm (1 ± 1 ulp) would
+    change it, and a message decoded, re-encoded and decoded again (a relay, a recording) would differ.
+    """
 
     tolerance: float = 1e-3
 
@@ -151,6 +159,8 @@ class UnitQuaternion:
         norm = math.sqrt(sum(c * c for c in xyzw))
         if abs(norm - 1.0) > self.tolerance:
             raise FieldError(path, f"quaternion norm {norm:.6f} is not 1 (tolerance {self.tolerance})")
+        if abs(norm - 1.0) <= _UNIT_WITHIN_ROUNDING:
+            return xyzw
         return tuple(c / norm for c in xyzw)
 
     def describe(self) -> str:

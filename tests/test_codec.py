@@ -172,3 +172,11 @@ def test_protocol_document_example_decodes() -> None:
     envelope = decode(Setpoint, bytes.fromhex("".join(hex_block.split())), "cmd/setpoint")
     assert envelope.body == Setpoint((1.0, 0.5, 1.5), (0.0, 0.0, 0.0), 0.5)
     assert envelope.header == Header(1042, 1765530000123456789, "operator-host-ground1", 1)
+
+
+def test_a_decoded_quaternion_decodes_again_to_the_same_value() -> None:
+    """Found by fuzzing: dividing a normalised quaternion by its norm (1 ± 1 ulp) changed it again."""
+    payload = wire_map(VehiclePose) | {"orientation_xyzw": [0.0, 0.0, 0.7076909216745482, 0.7076909216745482]}
+    first = decode(VehiclePose, msgpack.packb(payload), VehiclePose.KEY)
+    assert first.body.orientation_xyzw == (0.0, 0.0, 0.7071067811865475, 0.7071067811865475)
+    assert decode(VehiclePose, encode(first.body, first.header), VehiclePose.KEY) == first
