@@ -32,6 +32,12 @@ def encode(body: Message, header: Header) -> bytes:
     return packed
 
 
+def _no_extension_types(code: int, data: bytes) -> object:
+    # max_ext_len=0 stops every ext value with data; this stops the empty ones, which msgpack would
+    # return as an ExtType, a (code, data) tuple the validators would take for an array.
+    raise ValueError(f"extension type {code}: the protocol uses none")
+
+
 def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
     """Decode and validate; raise MessageError naming `key` and the field on any defect."""
     if len(payload) > MAX_PAYLOAD_BYTES:
@@ -46,6 +52,7 @@ def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
             max_str_len=MAX_PAYLOAD_BYTES,
             max_bin_len=MAX_PAYLOAD_BYTES,
             max_ext_len=0,
+            ext_hook=_no_extension_types,
         )
     except (ValueError, TypeError, msgpack.UnpackException) as error:
         raise MessageError(key, "<payload>", f"not a msgpack message ({error})") from None

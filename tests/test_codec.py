@@ -11,6 +11,7 @@ from samples import SAMPLES
 from schemas import (
     MAX_PAYLOAD_BYTES,
     MESSAGE_TYPES,
+    ArmJoints,
     Header,
     MessageError,
     Setpoint,
@@ -180,3 +181,11 @@ def test_a_decoded_quaternion_decodes_again_to_the_same_value() -> None:
     first = decode(VehiclePose, msgpack.packb(payload), VehiclePose.KEY)
     assert first.body.orientation_xyzw == (0.0, 0.0, 0.7071067811865475, 0.7071067811865475)
     assert decode(VehiclePose, encode(first.body, first.header), VehiclePose.KEY) == first
+
+
+@pytest.mark.parametrize("data", [b"", b"\x01"], ids=["empty", "one byte"])
+def test_extension_types_are_rejected(data: bytes) -> None:
+    """Found by fuzzing: an empty ext value got through as a (code, data) tuple, i.e. an array."""
+    payload = wire_map(ArmJoints) | {"finger_positions_m": msgpack.ExtType(5, data)}
+    error = rejection(ArmJoints, msgpack.packb(payload))
+    assert error.field == "<payload>" and "ext" in error.reason
