@@ -54,12 +54,16 @@ def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
             max_ext_len=0,
             ext_hook=_no_extension_types,
         )
+    except msgpack.StackError:
+        raise MessageError(key, "<payload>", "not a msgpack message (nested too deep to decode)") from None
     except (ValueError, TypeError, msgpack.UnpackException) as error:
         raise MessageError(key, "<payload>", f"not a msgpack message ({error})") from None
     if not isinstance(raw, dict):
         raise MessageError(key, "<payload>", f"expected a map, got {type(raw).__name__}")
     try:
-        header = check_struct(Header, raw.get("header"), "header")
+        if "header" not in raw:
+            raise FieldError("header", "missing")
+        header = check_struct(Header, raw["header"], "header")
         assert isinstance(header, Header)
         if header.version != SCHEMA_VERSION:
             raise FieldError(

@@ -96,7 +96,8 @@ def test_missing_field_names_the_field() -> None:
 def test_missing_header_is_rejected() -> None:
     payload = wire_map(Setpoint)
     del payload["header"]
-    assert rejection(Setpoint, payload).field == "header"
+    error = rejection(Setpoint, payload)
+    assert (error.field, error.reason) == ("header", "missing")
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
@@ -189,3 +190,8 @@ def test_extension_types_are_rejected(data: bytes) -> None:
     payload = wire_map(ArmJoints) | {"finger_positions_m": msgpack.ExtType(5, data)}
     error = rejection(ArmJoints, msgpack.packb(payload))
     assert error.field == "<payload>" and "ext" in error.reason
+
+
+def test_nesting_deeper_than_msgpack_decodes_is_rejected_with_a_reason() -> None:
+    error = rejection(Setpoint, b"\x91" * 10_000 + b"\xc0")
+    assert error.field == "<payload>" and "nested too deep" in error.reason
