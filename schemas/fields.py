@@ -39,10 +39,20 @@ def _type_name(value: object) -> str:
     return "nil" if value is None else type(value).__name__
 
 
+def _integer_text(value: int) -> str:
+    # msgpack carries at most 64 bits, but TOML missions are checked too and their integers have no
+    # limit; str() of one past 4,300 digits raises ValueError.
+    return str(value) if value.bit_length() <= 64 else f"an integer of {value.bit_length()} bits"
+
+
 def _number(value: object, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise FieldError(path, f"expected a number, got {_type_name(value)}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:
+        assert isinstance(value, int)
+        raise FieldError(path, f"{_integer_text(value)} does not fit a float64") from None
     if not math.isfinite(number):
         raise FieldError(path, f"must be finite, got {number}")
     return number
@@ -72,7 +82,7 @@ class Int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise FieldError(path, f"expected an integer, got {_type_name(value)}")
         if not self.low <= value <= self.high:
-            raise FieldError(path, f"{value} is outside [{self.low}, {self.high}]")
+            raise FieldError(path, f"{_integer_text(value)} is outside [{self.low}, {self.high}]")
         return value
 
     def describe(self) -> str:

@@ -19,7 +19,7 @@ from schemas import (
     decode,
     encode,
 )
-from schemas.fields import to_wire
+from schemas.fields import FieldError, check_struct, to_wire
 
 HEADER = Header(seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=1)
 
@@ -195,3 +195,17 @@ def test_extension_types_are_rejected(data: bytes) -> None:
 def test_nesting_deeper_than_msgpack_decodes_is_rejected_with_a_reason() -> None:
     error = rejection(Setpoint, b"\x91" * 10_000 + b"\xc0")
     assert error.field == "<payload>" and "nested too deep" in error.reason
+
+
+@pytest.mark.parametrize("digits", [309, 400, 5000], ids=lambda d: f"10**{d}")
+def test_integers_too_large_for_any_field_are_field_errors(digits: int) -> None:
+    """Found by fuzzing: float() raised OverflowError and str() ValueError past 4,300 digits. msgpack
+    carries at most 64 bits, but the validators also check TOML missions, whose integers have no limit."""
+    setpoint = to_wire(SAMPLES[Setpoint]) | {"yaw_rad": 10**digits}
+    with pytest.raises(FieldError) as caught:
+        check_struct(Setpoint, setpoint, "")
+    assert caught.value.path == "yaw_rad" and "float64" in caught.value.reason
+    header = to_wire(HEADER) | {"seq": -(10**digits)}
+    with pytest.raises(FieldError) as caught:
+        check_struct(Header, header, "header")
+    assert caught.value.path == "header.seq" and "outside" in caught.value.reason
