@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import gc
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
@@ -32,6 +35,24 @@ def encode(body: Message, header: Header) -> bytes:
     return packed
 
 
+@contextmanager
+def _collection_paused() -> Iterator[None]:
+    """No garbage collection while a payload is unpacked and checked (msgpack's own advice).
+
+    64 KiB of msgpack can hold 60,000 nested or empty arrays; allocating them made CPython run
+    collections of the whole process meanwhile: 40-70 ms a payload with a host's heap, not 4.
+    Whatever decode unpacks is freed before collection resumes (by reference counting: it holds no
+    cycles), so there is nothing for it to catch up on.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 def _no_extension_types(code: int, data: bytes) -> object:
     # max_ext_len=0 stops every ext value with data; this stops the empty ones, which msgpack would
     # return as an ExtType, a (code, data) tuple the validators would take for an array.
@@ -42,6 +63,16 @@ def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
     """Decode and validate; raise MessageError naming `key` and the field on any defect."""
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise MessageError(key, "<payload>", f"{len(payload)} bytes, at most {MAX_PAYLOAD_BYTES}")
+    with _collection_paused():
+        outcome = _decode(message_type, payload, key)
+    if isinstance(outcome, MessageError):
+        raise outcome
+    return outcome
+
+
+def _decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M] | MessageError:
+    """decode's work. It returns its error rather than raise it: a traceback would keep the unpacked
+    objects alive, and collected, after collection resumes."""
     try:
         raw = msgpack.unpackb(
             payload,
@@ -55,11 +86,11 @@ def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
             ext_hook=_no_extension_types,
         )
     except msgpack.StackError:
-        raise MessageError(key, "<payload>", "not a msgpack message (nested too deep to decode)") from None
+        return MessageError(key, "<payload>", "not a msgpack message (nested too deep to decode)")
     except (ValueError, TypeError, msgpack.UnpackException) as error:
-        raise MessageError(key, "<payload>", f"not a msgpack message ({error})") from None
+        return MessageError(key, "<payload>", f"not a msgpack message ({error})")
     if not isinstance(raw, dict):
-        raise MessageError(key, "<payload>", f"expected a map, got {type(raw).__name__}")
+        return MessageError(key, "<payload>", f"expected a map, got {type(raw).__name__}")
     try:
         if "header" not in raw:
             raise FieldError("header", "missing")
@@ -72,6 +103,6 @@ def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
             )
         body = check_struct(message_type, raw, "")
     except FieldError as error:
-        raise MessageError(key, error.path, error.reason) from None
+        return MessageError(key, error.path, error.reason)
     assert isinstance(body, message_type)
     return Envelope(header, body)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from typing import Any
 
 import msgpack
@@ -209,3 +210,26 @@ def test_integers_too_large_for_any_field_are_field_errors(digits: int) -> None:
     with pytest.raises(FieldError) as caught:
         check_struct(Header, header, "header")
     assert caught.value.path == "header.seq" and "outside" in caught.value.reason
+
+
+def test_decoding_thousands_of_arrays_runs_no_garbage_collection() -> None:
+    """Found by fuzzing: 64 KiB of nested arrays (60,000 lists) made CPython run collections of the
+    whole process while decoding, 40-100 ms a payload with a host's heap instead of about 5."""
+    nested: list[object] = []
+    for _ in range(499):
+        nested = [nested]
+    payload = msgpack.packb(wire_map(Setpoint) | {"yaw_rad": [nested] * 120})
+    collections: list[int] = []
+
+    def on_collection(phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            collections.append(info["generation"])
+
+    gc.collect()
+    gc.callbacks.append(on_collection)
+    try:
+        with pytest.raises(MessageError) as caught:
+            decode(Setpoint, payload, Setpoint.KEY)
+    finally:
+        gc.callbacks.remove(on_collection)
+    assert caught.value.field == "yaw_rad" and collections == []
