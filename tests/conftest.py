@@ -1,11 +1,14 @@
-"""Shared fixtures: loopback Zenoh sessions with scouting off, and the deploy/ launch helpers."""
+"""Shared fixtures: loopback Zenoh sessions with scouting off, the deploy/ launch helpers, and the
+hypothesis profiles."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 
 import pytest
 import zenoh
+from hypothesis import HealthCheck, settings
 
 from deploy.launch import free_tcp_port
 from schemas.cli import ZenohOptions, zenoh_config
@@ -23,6 +26,18 @@ def loopback_options(port: int, listen: bool, namespace: str = "") -> ZenohOptio
         "test",
         "INFO",
     )
+
+
+# CI (CI=true) runs the same examples every time and keeps no example database, so a property
+# cannot fail on one run and pass on the next; elsewhere each run tries new examples and replays
+# the failures it saved in .hypothesis/. No deadline and no speed health check: the machine is
+# shared, and the fuzz tests bound decode times themselves. HYPOTHESIS_PROFILE=thorough tries
+# ten times as many examples (a few minutes).
+_PROFILE = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("ci", _PROFILE, derandomize=True, database=None, print_blob=True)
+settings.register_profile("dev", _PROFILE)
+settings.register_profile("thorough", _PROFILE, max_examples=3000)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
 
 
 @pytest.fixture
