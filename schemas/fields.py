@@ -39,10 +39,20 @@ def _type_name(value: object) -> str:
     return "nil" if value is None else type(value).__name__
 
 
+def _integer_text(value: int) -> str:
+    # msgpack carries at most 64 bits, but TOML missions are checked too and their integers have no
+    # limit; str() of one past 4,300 digits raises ValueError.
+    return str(value) if value.bit_length() <= 64 else f"an integer of {value.bit_length()} bits"
+
+
 def _number(value: object, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise FieldError(path, f"expected a number, got {_type_name(value)}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:
+        assert isinstance(value, int)
+        raise FieldError(path, f"{_integer_text(value)} does not fit a float64") from None
     if not math.isfinite(number):
         raise FieldError(path, f"must be finite, got {number}")
     return number
@@ -72,7 +82,7 @@ class Int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise FieldError(path, f"expected an integer, got {_type_name(value)}")
         if not self.low <= value <= self.high:
-            raise FieldError(path, f"{value} is outside [{self.low}, {self.high}]")
+            raise FieldError(path, f"{_integer_text(value)} is outside [{self.low}, {self.high}]")
         return value
 
     def describe(self) -> str:
@@ -140,9 +150,17 @@ class Vector:
         return f"array of {self.length} float64 in [{self.low}, {self.high}]"
 
 
+# A normalised quaternion's norm is 1 within a few ulps (~1e-16), never as far as this.
+_UNIT_WITHIN_ROUNDING = 1e-12
+
+
 @dataclass(frozen=True, slots=True)
 class UnitQuaternion:
-    """[x, y, z, w] with norm 1 within tolerance; returned normalised."""
+    """[x, y, z, w] with norm 1 within tolerance; returned normalised.
+
+    One already unit within rounding is returned as sent: dividing it by its norm (1 ± 1 ulp) would
+    change it, and a message decoded, re-encoded and decoded again (a relay, a recording) would differ.
+    """
 
     tolerance: float = 1e-3
 
@@ -151,6 +169,8 @@ class UnitQuaternion:
         norm = math.sqrt(sum(c * c for c in xyzw))
         if abs(norm - 1.0) > self.tolerance:
             raise FieldError(path, f"quaternion norm {norm:.6f} is not 1 (tolerance {self.tolerance})")
+        if abs(norm - 1.0) <= _UNIT_WITHIN_ROUNDING:
+            return xyzw
         return tuple(c / norm for c in xyzw)
 
     def describe(self) -> str:

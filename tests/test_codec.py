@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from typing import Any
 
 import msgpack
@@ -11,6 +12,7 @@ from samples import SAMPLES
 from schemas import (
     MAX_PAYLOAD_BYTES,
     MESSAGE_TYPES,
+    ArmJoints,
     Header,
     MessageError,
     Setpoint,
@@ -18,7 +20,7 @@ from schemas import (
     decode,
     encode,
 )
-from schemas.fields import to_wire
+from schemas.fields import FieldError, check_struct, to_wire
 
 HEADER = Header(seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=1)
 
@@ -95,7 +97,8 @@ def test_missing_field_names_the_field() -> None:
 def test_missing_header_is_rejected() -> None:
     payload = wire_map(Setpoint)
     del payload["header"]
-    assert rejection(Setpoint, payload).field == "header"
+    error = rejection(Setpoint, payload)
+    assert (error.field, error.reason) == ("header", "missing")
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
@@ -172,3 +175,61 @@ def test_protocol_document_example_decodes() -> None:
     envelope = decode(Setpoint, bytes.fromhex("".join(hex_block.split())), "cmd/setpoint")
     assert envelope.body == Setpoint((1.0, 0.5, 1.5), (0.0, 0.0, 0.0), 0.5)
     assert envelope.header == Header(1042, 1765530000123456789, "operator-host-ground1", 1)
+
+
+def test_a_decoded_quaternion_decodes_again_to_the_same_value() -> None:
+    """Found by fuzzing: dividing a normalised quaternion by its norm (1 ± 1 ulp) changed it again."""
+    payload = wire_map(VehiclePose) | {"orientation_xyzw": [0.0, 0.0, 0.7076909216745482, 0.7076909216745482]}
+    first = decode(VehiclePose, msgpack.packb(payload), VehiclePose.KEY)
+    assert first.body.orientation_xyzw == (0.0, 0.0, 0.7071067811865475, 0.7071067811865475)
+    assert decode(VehiclePose, encode(first.body, first.header), VehiclePose.KEY) == first
+
+
+@pytest.mark.parametrize("data", [b"", b"\x01"], ids=["empty", "one byte"])
+def test_extension_types_are_rejected(data: bytes) -> None:
+    """Found by fuzzing: an empty ext value got through as a (code, data) tuple, i.e. an array."""
+    payload = wire_map(ArmJoints) | {"finger_positions_m": msgpack.ExtType(5, data)}
+    error = rejection(ArmJoints, msgpack.packb(payload))
+    assert error.field == "<payload>" and "ext" in error.reason
+
+
+def test_nesting_deeper_than_msgpack_decodes_is_rejected_with_a_reason() -> None:
+    error = rejection(Setpoint, b"\x91" * 10_000 + b"\xc0")
+    assert error.field == "<payload>" and "nested too deep" in error.reason
+
+
+@pytest.mark.parametrize("digits", [309, 400, 5000], ids=lambda d: f"10**{d}")
+def test_integers_too_large_for_any_field_are_field_errors(digits: int) -> None:
+    """Found by fuzzing: float() raised OverflowError and str() ValueError past 4,300 digits. msgpack
+    carries at most 64 bits, but the validators also check TOML missions, whose integers have no limit."""
+    setpoint = to_wire(SAMPLES[Setpoint]) | {"yaw_rad": 10**digits}
+    with pytest.raises(FieldError) as caught:
+        check_struct(Setpoint, setpoint, "")
+    assert caught.value.path == "yaw_rad" and "float64" in caught.value.reason
+    header = to_wire(HEADER) | {"seq": -(10**digits)}
+    with pytest.raises(FieldError) as caught:
+        check_struct(Header, header, "header")
+    assert caught.value.path == "header.seq" and "outside" in caught.value.reason
+
+
+def test_decoding_thousands_of_arrays_runs_no_garbage_collection() -> None:
+    """Found by fuzzing: 64 KiB of nested arrays (60,000 lists) made CPython run collections of the
+    whole process while decoding, 40-100 ms a payload with a host's heap instead of about 5."""
+    nested: list[object] = []
+    for _ in range(499):
+        nested = [nested]
+    payload = msgpack.packb(wire_map(Setpoint) | {"yaw_rad": [nested] * 120})
+    collections: list[int] = []
+
+    def on_collection(phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            collections.append(info["generation"])
+
+    gc.collect()
+    gc.callbacks.append(on_collection)
+    try:
+        with pytest.raises(MessageError) as caught:
+            decode(Setpoint, payload, Setpoint.KEY)
+    finally:
+        gc.callbacks.remove(on_collection)
+    assert caught.value.field == "yaw_rad" and collections == []
