@@ -8,6 +8,7 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 
 import rerun as rr
@@ -20,6 +21,7 @@ from avatar_host.world import log_objects, log_world
 from schemas import (
     ArmCommand,
     ArmJoints,
+    Header,
     RobotModel,
     Setpoint,
     VehiclePose,
@@ -43,6 +45,10 @@ TRAIL_PERIOD_S = 0.2
 QUERY_TRIES = 5
 QUERY_RETRY_S = 0.2
 STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY, WorldObjects.KEY)
+# Rerun's batcher hands what was logged to the sinks this often; the file sink writes it at once
+# (no buffering of its own), so a recording whose avatar is killed holds all but the last ~0.2 s.
+# Each flush starts a new chunk per entity: a shorter period means a bigger file, not a slower loop.
+RECORDING_FLUSH_PERIOD_S = 0.2
 log = logging.getLogger("avatar_host")
 
 
@@ -58,7 +64,8 @@ def open_recording(
     save: Path | None, spawn: bool, viewer_urls: Sequence[str], serve_web_port: int | None
 ) -> rr.RecordingStream:
     """A recording stream with every sink asked for (live viewers and a file at once)."""
-    rec = rr.RecordingStream(APPLICATION_ID)
+    batching = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=RECORDING_FLUSH_PERIOD_S))
+    rec = rr.RecordingStream(APPLICATION_ID, batcher_config=batching)
     sinks: list[rr.FileSink | rr.GrpcSink | rr.GrpcServerSink] = []
     if spawn:
         rr.spawn(connect=False)
@@ -167,19 +174,24 @@ class AvatarHost:
         self._periodic(time.monotonic())
         return handled
 
-    def _done(self, key: str, received_ns: int, delay_ns: int) -> None:
-        self.delays[key].add(delay_ns)
-        self.processing.add(time.time_ns() - received_ns)
+    def _begin(self, key: str, header: Header) -> None:
+        scene.at_message(self.rec, key, header.stamp_ns, header.seq)
+
+    def _done(self, key: str, message: Received[M]) -> None:
+        """The message's last row (its delay), then the end of its seq; counted."""
+        self.rec.log(scene.delay_entity(key), rr.Scalars([message.delay_ns * 1e-6]))
+        scene.end_message(self.rec, key)
+        self.delays[key].add(message.delay_ns)
+        self.processing.add(time.time_ns() - message.received_ns)
         self.counted[key] += 1
 
     def _log_poses(self) -> int:
         messages = self.poses.drain()
         for message in messages:
-            scene.at_stamp(self.rec, message.header.stamp_ns)
+            self._begin(VehiclePose.KEY, message.header)
             log_base(self.rec, message.body, self.root_frame)
             scene.log_pose_plots(self.rec, message.body)
-            self.rec.log(scene.delay_entity(VehiclePose.KEY), rr.Scalars([message.delay_ns * 1e-6]))
-            self._done(VehiclePose.KEY, message.received_ns, message.delay_ns)
+            self._done(VehiclePose.KEY, message)
         if messages:
             self.last_pose = messages[-1].body
             self.last_pose_ns = messages[-1].received_ns
@@ -188,51 +200,52 @@ class AvatarHost:
     def _log_joints(self) -> int:
         messages = self.joints.drain()
         for message in messages:
-            scene.at_stamp(self.rec, message.header.stamp_ns)
+            self._begin(ArmJoints.KEY, message.header)
             if self.robot is not None:
                 self.robot.log_joints(message.body)
             scene.log_joint_plots(self.rec, message.body)
-            self.rec.log(scene.delay_entity(ArmJoints.KEY), rr.Scalars([message.delay_ns * 1e-6]))
-            self._done(ArmJoints.KEY, message.received_ns, message.delay_ns)
+            self._done(ArmJoints.KEY, message)
         return len(messages)
 
     def _log_status(self) -> int:
         messages = self.status.drain()
         for message in messages:
-            status = message.body
-            scene.at_stamp(self.rec, message.header.stamp_ns)
-            if status.mode != self.vehicle_mode:
-                self.event(f"vehicle mode: {self.vehicle_mode or '?'} → {status.mode}")
-                self.vehicle_mode = status.mode
-            if status.failsafe != self.failsafe:
-                self.event(f"failsafe: {self.failsafe} → {status.failsafe}", "WARN")
-                self.failsafe = status.failsafe
-            rejected = sum(status.rejected.values())
-            if rejected > self.rejected:
-                self.event(
-                    f"vehicle rejected {rejected - self.rejected} command(s): {status.last_rejection}", "WARN"
-                )
-            self.rejected = rejected
-            self.rec.log(scene.delay_entity(VehicleStatus.KEY), rr.Scalars([message.delay_ns * 1e-6]))
-            self._done(VehicleStatus.KEY, message.received_ns, message.delay_ns)
+            self._begin(VehicleStatus.KEY, message.header)
+            self._done(VehicleStatus.KEY, message)  # before the events, which are logged at their own time
+            self._status_events(message.body)
         return len(messages)
+
+    def _status_events(self, status: VehicleStatus) -> None:
+        if status.mode != self.vehicle_mode:
+            self.event(f"vehicle mode: {self.vehicle_mode or '?'} → {status.mode}")
+            self.vehicle_mode = status.mode
+        if status.failsafe != self.failsafe:
+            self.event(f"failsafe: {self.failsafe} → {status.failsafe}", "WARN")
+            self.failsafe = status.failsafe
+        rejected = sum(status.rejected.values())
+        if rejected > self.rejected:
+            self.event(
+                f"vehicle rejected {rejected - self.rejected} command(s): {status.last_rejection}", "WARN"
+            )
+        self.rejected = rejected
 
     def _log_objects(self) -> int:
         messages = self.objects.drain()
         for message in messages:
-            scene.at_stamp(self.rec, message.header.stamp_ns)
+            self._begin(WorldObjects.KEY, message.header)
             log_objects(self.rec, message.body)
-            self.rec.log(scene.delay_entity(WorldObjects.KEY), rr.Scalars([message.delay_ns * 1e-6]))
-            self._done(WorldObjects.KEY, message.received_ns, message.delay_ns)
+            self._done(WorldObjects.KEY, message)
         return len(messages)
 
     def _log_commands(self) -> None:
         for setpoint in self.setpoints.drain():
-            scene.at_stamp(self.rec, setpoint.header.stamp_ns)
+            self._begin(Setpoint.KEY, setpoint.header)
             scene.log_setpoint(self.rec, setpoint.body)
+            scene.end_message(self.rec, Setpoint.KEY)
         for command in self.arm_commands.drain():
-            scene.at_stamp(self.rec, command.header.stamp_ns)
+            self._begin(ArmCommand.KEY, command.header)
             scene.log_arm_command(self.rec, command.body)
+            scene.end_message(self.rec, ArmCommand.KEY)
 
     def _periodic(self, now: float) -> None:
         now_ns = time.time_ns()

@@ -1,6 +1,7 @@
 """What the avatar logs besides the robot and world: plots, setpoint, trail, freshness, events.
 
-Every state message is logged at its publisher's stamp on the `stamp` timeline.
+Every state message is logged at its publisher's stamp on the `stamp` timeline and at its header
+seq on its key's `seq/<key>` timeline (see `at_message`).
 """
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ import math
 import numpy as np
 import rerun as rr
 
-from avatar_host.recording import STAMP_TIMELINE
+from avatar_host.recording import STAMP_TIMELINE, seq_timeline
+from avatar_host.recording import delay_entity as delay_entity
 from schemas import ArmCommand, ArmJoints, Setpoint, VehiclePose
 
 POSITION_PLOT = "plots/position_m"
@@ -28,10 +30,6 @@ CAMERA_IMAGE_FRAME = "onboard_camera"
 JOINT_NAMES = ("arm_yaw", "arm_pitch", "wrist")
 
 
-def delay_entity(key: str) -> str:
-    return f"delay_ms/{key}"
-
-
 def rate_entity(key: str) -> str:
     return f"rate_hz/{key}"
 
@@ -42,6 +40,17 @@ def gaps_entity(key: str) -> str:
 
 def at_stamp(rec: rr.RecordingStream, stamp_ns: int) -> None:
     rec.set_time(STAMP_TIMELINE, timestamp=np.datetime64(stamp_ns, "ns"))
+
+
+def at_message(rec: rr.RecordingStream, key: str, stamp_ns: int, seq: int) -> None:
+    """Log the next rows as one message of `key`: at its stamp and at its seq on `seq/<key>`.
+    Call end_message after its last row, so other rows do not carry that seq (≈ 3 µs in all)."""
+    at_stamp(rec, stamp_ns)
+    rec.set_time(seq_timeline(key), sequence=seq)
+
+
+def end_message(rec: rr.RecordingStream, key: str) -> None:
+    rec.disable_timeline(seq_timeline(key))
 
 
 def log_series_styles(rec: rr.RecordingStream) -> None:
