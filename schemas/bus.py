@@ -260,10 +260,14 @@ class Bus:
         return rang
 
     def publisher(self, message_type: type[M]) -> Publisher[M]:
+        """Not express: Zenoh batches what waits in its transmit queue, so the queue's 16 batches hold
+        thousands of messages rather than 16. When the sender's Zenoh threads get no CPU for a while
+        (a busy machine) while its loop keeps publishing, express messages were dropped after 16;
+        batched ones wait. An idle link still sends each message at once (same latency, measured)."""
         zenoh_publisher = self.session.declare_publisher(
             self.keys.full(message_type.KEY),
             congestion_control=zenoh.CongestionControl.DROP,
-            express=True,
+            express=False,
         )
         return Publisher(zenoh_publisher, message_type, self.host_id)
 

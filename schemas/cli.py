@@ -103,9 +103,10 @@ def options_from(args: argparse.Namespace) -> ZenohOptions:
 
 
 # Zenoh's default transmit queue holds 2 batches per priority and drops a message after waiting 1 ms
-# for room; with express (unbatched) messages a receiver that stalls for a few ms (GIL, a busy
-# machine) then loses state messages. A deeper queue and a longer wait keep the stream lossless
-# through such stalls without blocking the sender. A frozen peer is noticed after the lease (Zenoh's
+# for room; a receiver that stalls for a few ms (GIL, a busy machine) or a sender whose Zenoh threads
+# get no CPU for a while then loses state messages. A deeper queue (16 batches, Zenoh's maximum, each
+# holding many messages since the bus does not publish express) and a longer wait keep the streams
+# lossless through such stalls without blocking the sender. A frozen peer is noticed after the lease (Zenoh's
 # default is 10 s; 1 s lets the others act as for a lost link within about a second). The shipped
 # config files carry the same values.
 TX_DEFAULTS_JSON5 = {
