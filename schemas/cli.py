@@ -103,15 +103,16 @@ def options_from(args: argparse.Namespace) -> ZenohOptions:
 
 
 # Zenoh's default transmit queue holds 2 batches per priority and drops a message after waiting 1 ms
-# for room; with express (unbatched) messages a receiver that stalls for a few ms (GIL, a busy
-# machine) then loses state messages. A deeper queue and a longer wait keep the stream lossless
-# through such stalls without blocking the sender (once a message has been dropped, the next ones
-# are dropped at once until the queue drains, so a frozen receiver costs the sender one 20 ms wait).
-# A frozen peer is noticed after the lease (Zenoh's default is 10 s; 1 s lets the others act as for
-# a lost link within about a second). A lost link to a --connect endpoint is retried at once, then
-# after 1, 2 and 4 s and every 4 s (Zenoh's default), so a restarted vehicle could wait 4 s for its
-# operator; retrying after 0.1, 0.2, 0.4 s and then every 0.5 s brings it back within about half a
-# second. The shipped config files carry the same values.
+# for room; a receiver that stalls for a few ms (GIL, a busy machine) or a sender whose Zenoh threads
+# get no CPU for a while then loses state messages. A deeper queue (16 batches, Zenoh's maximum, each
+# holding many messages since the bus does not publish express) and a longer wait keep the streams
+# lossless through such stalls without blocking the sender (once a message has been dropped, the
+# next ones are dropped at once until the queue drains, so a frozen receiver costs the sender one
+# 20 ms wait). A frozen peer is noticed after the lease (Zenoh's default is 10 s; 1 s lets the others
+# act as for a lost link within about a second). A lost link to a --connect endpoint is retried at
+# once, then after 1, 2 and 4 s and every 4 s (Zenoh's default), so a restarted vehicle could wait
+# 4 s for its operator; retrying after 0.1, 0.2, 0.4 s and then every 0.5 s brings it back within
+# about half a second. The shipped config files carry the same values.
 LINK_DEFAULTS_JSON5 = {
     "transport/link/tx/lease": "1000",
     "transport/link/tx/queue/size/data": "16",
