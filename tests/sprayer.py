@@ -160,9 +160,11 @@ def payloads(message_type: type[Message], rng: random.Random) -> Iterator[bytes]
 
 
 def fuzz(session: zenoh.Session, keys: list[str], count: int, rate_hz: float, seed: int) -> dict[str, object]:
-    """`count` payloads spread over `keys` round robin, at rate_hz, straight onto Zenoh."""
+    """`count` payloads spread over `keys` round robin, at rate_hz, straight onto Zenoh. They are
+    made before the first is sent, so the spraying itself costs the machine almost nothing."""
     rng = random.Random(seed)
     streams = {key: payloads(FUZZ_TYPES[key], rng) for key in keys}
+    batch = [(key, next(streams[key])) for key in (keys[index % len(keys)] for index in range(count))]
     # Blocking rather than dropping when the receivers' queues are full: every payload arrives, so
     # each receiver's count must match what was sent exactly.
     publishers = {
@@ -170,9 +172,8 @@ def fuzz(session: zenoh.Session, keys: list[str], count: int, rate_hz: float, se
     }
     sent = dict.fromkeys(keys, 0)
     start = time.monotonic()
-    for index in range(count):
-        key = keys[index % len(keys)]
-        publishers[key].put(next(streams[key]))
+    for index, (key, payload) in enumerate(batch):
+        publishers[key].put(payload)
         sent[key] += 1
         delay_s = start + (index + 1) / rate_hz - time.monotonic()
         if delay_s > 0:

@@ -1,6 +1,6 @@
 """Live fuzzing: 10,000 malformed payloads on every key the sim and avatar subscribe to, mid-mission.
 
-The pick-and-place mission is flown twice through the three real hosts: once clean, once while a
+A mission is flown twice through the three real hosts: once clean, once while a
 raw Zenoh client (tests/sprayer.py, no project code on its send path) sprays garbage. The sprayed
 flight must match the clean one, every bad payload must be counted by each host it reached, and
 the sim's loop must not run late because of it.
@@ -23,13 +23,46 @@ from avatar_host.recording import read_transforms
 from avatar_host.robot import BASE_ENTITY
 from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host, wait_for_hosts
 
-MISSION = Path(__file__).resolve().parent.parent / "operator_host" / "missions" / "pick_and_place.toml"
+# Each waypoint is reached and settled before the next, so the path does not depend on when, to
+# the millisecond, the operator switched setpoints (a switch in mid-flight cuts the corner a few mm
+# differently from run to run): what is left to differ is what the spray did.
+MISSION_TOML = """
+name = "fuzzed"
+[[step]]
+at_s = 0.0
+mode = "arm"
+arm = { joint_positions_rad = [0.0, 0.0, 0.0], gripper_closed = false }
+[[step]]
+at_s = 0.5
+mode = "takeoff"
+[[step]]
+at_s = 4.0
+setpoint = { position_enu_m = [1.0, 0.0, 1.5], yaw_rad = 0.0 }
+arm = { joint_positions_rad = [0.5, 0.4, 0.8], gripper_closed = false }
+[[step]]
+at_s = 9.0
+setpoint = { position_enu_m = [1.0, 1.0, 1.2], yaw_rad = 0.5 }
+arm = { joint_positions_rad = [0.5, 0.4, 0.8], gripper_closed = true }
+[[step]]
+at_s = 14.0
+setpoint = { position_enu_m = [0.0, 1.0, 1.5], yaw_rad = 0.0 }
+arm = { joint_positions_rad = [0.0, 0.0, 0.0], gripper_closed = false }
+[[step]]
+at_s = 19.0
+setpoint = { position_enu_m = [0.0, 0.0, 1.0], yaw_rad = 0.0 }
+[[step]]
+at_s = 24.0
+mode = "land"
+[[step]]
+at_s = 30.0
+end = true
+"""
 SPRAYER = Path(__file__).resolve().parent / "sprayer.py"
 SIM_KEYS = ("cmd/setpoint", "cmd/arm", "cmd/mode")
 AVATAR_KEYS = ("vehicle/pose", "arm/joints", "vehicle/status", "world/objects", "cmd/setpoint", "cmd/arm")
 SPRAYED_KEYS = sorted(set(SIM_KEYS + AVATAR_KEYS))
 PAYLOADS = 10_000
-SPRAY_RATE_HZ = 400.0  # 25 s of the 33 s mission
+SPRAY_RATE_HZ = 400.0  # 25 s of the 30 s mission
 
 
 @dataclass
@@ -54,7 +87,9 @@ def _fly(out: Path, spray: bool) -> Run:
     sprayer = None
     try:
         assert wait_for_hosts(port, ["sim-host", "avatar-host"], 30.0), sim.log_text() + avatar.log_text()
-        operator = start_host("operator-host", [*loopback_flags(port, False), "--mission", str(MISSION)], out)
+        mission = out / "fuzzed.toml"
+        mission.write_text(MISSION_TOML)
+        operator = start_host("operator-host", [*loopback_flags(port, False), "--mission", str(mission)], out)
         hosts.insert(0, operator)
         if spray:
             spray_flags = ["--count", str(PAYLOADS), "--rate-hz", str(SPRAY_RATE_HZ), "--keys", *SPRAYED_KEYS]
@@ -81,16 +116,30 @@ def _fly(out: Path, spray: bool) -> Run:
 
 
 def path_distance_m(a_m: NDArray[np.float64], b_m: NDArray[np.float64]) -> float:
-    """The Hausdorff distance between two paths sampled as points: the worst nearest-point gap."""
+    """The Hausdorff distance between two paths as polylines: the worst gap from a point of one to
+    the nearest segment of the other (to points alone, 200 Hz samples of a 1.5 m/s climb would be
+    up to 4 mm apart even on the same line)."""
 
-    def directed(x_m: NDArray[np.float64], y_m: NDArray[np.float64]) -> float:
+    def directed(points_m: NDArray[np.float64], line_m: NDArray[np.float64]) -> float:
+        starts, steps = line_m[:-1], np.diff(line_m, axis=0)
+        lengths_sq = np.maximum(np.sum(steps**2, axis=1), 1e-18)
         worst = 0.0
-        for chunk in np.array_split(x_m, max(1, len(x_m) // 500)):
-            gaps = np.linalg.norm(chunk[:, None, :] - y_m[None, :, :], axis=2).min(axis=1)
+        for chunk in np.array_split(points_m, max(1, len(points_m) // 200)):
+            offsets = chunk[:, None, :] - starts[None, :, :]
+            along = np.clip(np.sum(offsets * steps[None], axis=2) / lengths_sq, 0.0, 1.0)
+            gaps = np.linalg.norm(offsets - along[:, :, None] * steps[None], axis=2).min(axis=1)
             worst = max(worst, float(gaps.max()))
         return worst
 
     return max(directed(a_m, b_m), directed(b_m, a_m))
+
+
+def test_path_distance_measures_the_gap_between_lines_not_between_samples() -> None:
+    line_m = np.column_stack((np.zeros(11), np.zeros(11), np.linspace(0.0, 1.0, 11)))  # every 10 cm
+    halfway_m = (line_m[:-1] + line_m[1:]) / 2
+    shifted_m = np.vstack((line_m[:1], halfway_m, line_m[-1:]))  # the same line, sampled in between
+    assert path_distance_m(line_m, shifted_m) < 1e-9
+    assert abs(path_distance_m(line_m, line_m + np.array([0.003, 0.0, 0.0])) - 0.003) < 1e-9
 
 
 @pytest.fixture(scope="module")

@@ -43,6 +43,7 @@ HOLD_WITHIN_S = 1.1  # hold within 1.1 s of the last setpoint (PX4's COM_OF_LOSS
 MAX_COMMAND_AGE_S = 0.5  # sim-host --max-command-age-s: older commands are refused as stale
 TICK_GRACE_S = 0.2  # a command already on its way when the vehicle went away (the loop ticks at 50 Hz)
 STARTUP_S = 40.0  # a host's start on a busy 2-core machine
+PRESENCE_SKEW_NS = 200_000_000  # how much earlier than this watcher another host may see a token
 A_ENU_M = (0.0, 0.0, 1.5)
 B_ENU_M = (1.0, 0.0, 1.5)
 B_AT_S = 6.0
@@ -177,6 +178,13 @@ class Watch:
         """The headers of the commands that arrived between the two times."""
         return [c.header for c in self.commands() if after_ns < c.received_ns < before_ns]
 
+    def assert_nothing_sent_before_the_vehicle(self, sim_started_ns: int, online_ns: int) -> None:
+        """No command before the sim process started, and none stamped well before this watcher saw
+        its token (the operator may see the token a little earlier: presence and data travel apart)."""
+        assert self.commands_received(0, sim_started_ns) == [], "commands sent before any vehicle"
+        early = [h for h in self.commands_received(0, online_ns) if h.stamp_ns < online_ns - PRESENCE_SKEW_NS]
+        assert early == [], f"commands sent before the vehicle was online: {early}"
+
     def commands_without_vehicle(self, lost_ns: int, said_ns: int, back_ns: int) -> int:
         """Commands sent while no vehicle was online (lost at lost_ns, back at back_ns): received
         later than a tick's grace after the loss, or stamped after the operator said it stopped."""
@@ -271,9 +279,10 @@ def test_a_restarted_sim_gets_commands_and_is_drawn_again_within_2_s(rig: Rig) -
     avatar = rig.avatar(rig.log_dir / "avatar.rrd")
     operator = rig.mission_operator()
     first_log_ns(operator, "no vehicle online yet: sending no commands", 0, STARTUP_S)
+    sim_started_ns = time.time_ns()
     sim = rig.sim("sim-1")
     first_online_ns = rig.watch.wait_presence("sim-host", True, 0, STARTUP_S)
-    assert rig.watch.commands_received(0, first_online_ns) == [], "commands sent before any vehicle"
+    rig.watch.assert_nothing_sent_before_the_vehicle(sim_started_ns, first_online_ns)
     wait_streaming(rig)
     first_log_ns(avatar, WORLD_RECEIVED, 0, STARTUP_S)
 
@@ -407,10 +416,11 @@ def test_live_input_sends_nothing_without_a_vehicle_and_says_so_once(rig: Rig) -
     write_replay_trace(trace, 120.0)
     operator = rig.operator(["--input", "replay", "--trace", str(trace)])
     first_log_ns(operator, "no vehicle online yet: sending no commands", 0, STARTUP_S)
+    sim_started_ns = time.time_ns()
     sim = rig.sim("sim-1")
     online_ns = rig.watch.wait_presence("sim-host", True, 0, STARTUP_S)
     flying = rig.watch.wait_status(online_ns, lambda s: s.offboard, STARTUP_S, "offboard (streaming motion)")
-    assert rig.watch.commands_received(0, online_ns) == [], "commands sent before any vehicle"
+    rig.watch.assert_nothing_sent_before_the_vehicle(sim_started_ns, online_ns)
 
     lost_ns = time.time_ns()
     sim.process.send_signal(signal.SIGKILL)
