@@ -15,9 +15,8 @@ import pytest
 import zenoh
 from conftest import loopback_options, wait_until
 from PIL import Image
-from rerun.chunk import RrdReader
 
-from avatar_host.recording import read_scalars, read_transforms
+from avatar_host.recording import read_scalars, read_transforms, stream_chunks
 from avatar_host.robot import BASE_ENTITY, joint_entity
 from avatar_host.scene import JOINTS_PLOT, delay_entity
 from avatar_host.screenshot import screenshots
@@ -96,7 +95,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
 
 
 def _entities(recording: Path) -> set[str]:
-    return {chunk.entity_path for chunk in RrdReader(recording).stream().to_chunks()}
+    return {chunk.entity_path for chunk in stream_chunks(recording)}
 
 
 def test_recording_holds_the_urdf_links_and_the_static_world(flight: Flight) -> None:
@@ -218,7 +217,7 @@ def test_avatar_redraws_model_and_world_after_the_sim_restarts(tmp_path: Path) -
 
 def _event_texts(recording: Path) -> tuple[int, list[str]]:
     texts: list[str] = []
-    for chunk in RrdReader(recording).stream().filter(content="/events").to_chunks():
+    for chunk in stream_chunks(recording, "/events"):
         batch = chunk.to_record_batch()
         if "TextLog:text" in batch.schema.names:
             texts.extend(str(row[0]) for row in batch.column("TextLog:text").to_pylist())

@@ -159,7 +159,7 @@ def test_sprayed_flight_follows_the_clean_flight_within_a_centimetre(runs: tuple
         for name, run in (("clean", clean), ("sprayed", sprayed))
     )  # a sim that cannot keep real time (a loaded machine) flies the same commands differently
     assert distance_m < 0.01, f"paths differ by up to {distance_m * 100:.2f} cm; {timing}"
-    print(f"clean vs sprayed path: at most {distance_m * 1000:.1f} mm apart")
+    print(f"clean vs sprayed path: at most {distance_m * 1000:.3f} mm apart")
 
 
 def test_every_sprayed_payload_is_counted_by_each_host_it_reached(runs: tuple[Run, Run]) -> None:

@@ -24,9 +24,8 @@ import numpy as np
 import pytest
 import zenoh
 from conftest import loopback_options, wait_until
-from rerun.chunk import RrdReader
 
-from avatar_host.recording import read_events, read_scalars, read_transforms
+from avatar_host.recording import read_events, read_scalars, read_transforms, stream_chunks
 from avatar_host.robot import BASE_ENTITY
 from avatar_host.scene import delay_entity
 from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host
@@ -376,7 +375,7 @@ def test_a_restarted_avatar_rebuilds_the_scene_in_its_new_recording(rig: Rig) ->
     assert wait_until(lambda: rig.watch.poses_after(world_ns) >= 200, 10.0)  # a second of poses since
     assert avatar.stop() == 0, avatar.log_text()
 
-    entities = {chunk.entity_path for chunk in RrdReader(recording).stream().to_chunks()}
+    entities = {chunk.entity_path for chunk in stream_chunks(recording)}
     for link in URDF_LINKS:
         prefix = f"/robot/aerial_manipulator/visual_geometries/{link}"
         assert any(e.startswith(prefix) for e in entities), f"URDF link {link} missing from the new recording"
