@@ -319,6 +319,7 @@ class AvatarHost:
                 "accepted": counts.accepted,
                 "rejected": counts.rejected,
                 "gaps": counts.gaps,
+                "overflowed": counts.overflowed,
             }
         summary["keys"] = keys
         log.info("%s", format_summary("avatar processing (receive → logged)", self.processing.summary_ms()))

@@ -173,7 +173,7 @@ def test_every_sprayed_payload_is_counted_by_each_host_it_reached(runs: tuple[Ru
     for key in AVATAR_KEYS:
         figures = sprayed.avatar["keys"][key]
         assert figures["rejected"] == sent[key], f"avatar {key}: sent {sent[key]}, counted {figures}"
-    for key in ("vehicle/pose", "arm/joints", "vehicle/status", "world/objects"):
+    for key in AVATAR_KEYS:
         assert sprayed.avatar["keys"][key]["overflowed"] == 0, sprayed.avatar["keys"][key]
     print("rejected: sim " + ", ".join(f"{k} {sprayed.sim['keys'][k]['invalid']}" for k in SIM_KEYS))
 
