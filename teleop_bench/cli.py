@@ -9,7 +9,7 @@ import os
 import platform
 import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -244,6 +244,23 @@ class SoakProgress:
         self.latest = soak.progress_text(sample)
 
 
+def _guarded(reporter: Reporter, run: Callable[[], RawRun]) -> RawRun | int:
+    """The run's result, or the exit code after saying why it stopped (every process it started is
+    stopped and any namespace removed by then)."""
+    try:
+        raw = run()
+    except (BenchError, netns.NamespaceError) as error:
+        reporter.done()
+        print(f"teleop-bench: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        reporter.done()
+        print("teleop-bench: interrupted; every process stopped (and any namespace removed)", file=sys.stderr)
+        return 130
+    reporter.done()
+    return raw
+
+
 def soak_main(args: argparse.Namespace) -> int:
     """teleop-bench soak: the local run, sampled every --sample-s, then the sample table and trends
     (or, with --report, those of a soak saved earlier with --json)."""
@@ -265,17 +282,9 @@ def soak_main(args: argparse.Namespace) -> int:
         args.out,
         spill_every_s=args.sample_s,
     )
-    try:
-        raw = run_started(setup, two_hosts=False, progress=progress, watch=sampler)
-    except BenchError as error:
-        reporter.done()
-        print(f"teleop-bench: {error}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        reporter.done()
-        print("teleop-bench: interrupted; every process stopped", file=sys.stderr)
-        return 130
-    reporter.done()
+    raw = _guarded(reporter, lambda: run_started(setup, two_hosts=False, progress=progress, watch=sampler))
+    if isinstance(raw, int):
+        return raw
     samples = sampler.samples
     soak.fill_delays(samples, raw.probe, raw.receipts, raw.floor)
     result = figures(raw.probe, raw.receipts, raw.floor, Clocks(), args.warmup)
@@ -333,41 +342,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         plot.check_available()
     signal.signal(signal.SIGTERM, _terminate)
     reporter = Reporter(args.duration)
-    try:
-        if args.bench_mode == "attach":
-            raw = run_attached(
-                network_flags(args),
-                args.namespace,
-                args.duration,
-                args.floor_rate_hz,
-                args.load,
-                args.out,
-                reporter,
-            )
-            clocks = attach_clocks(raw.probe)
-        else:
-            setup = StartedSetup(
-                args.duration,
-                args.physics_rate_hz,
-                args.state_rate_hz,
-                args.command_rate_hz,
-                args.floor_rate_hz,
-                args.load,
-                getattr(args, "link_delay_ms", 0.0),
-                args.out,
-                getattr(args, "layout", "peer"),
-            )
-            raw = run_started(setup, two_hosts=args.bench_mode == "two-hosts", progress=reporter)
-            clocks = Clocks()
-    except (BenchError, netns.NamespaceError) as error:
-        reporter.done()
-        print(f"teleop-bench: {error}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        reporter.done()
-        print("teleop-bench: interrupted; every process stopped and namespace removed", file=sys.stderr)
-        return 130
-    reporter.done()
+    if args.bench_mode == "attach":
+        flags = network_flags(args)
+        raw = _guarded(
+            reporter,
+            lambda: run_attached(
+                flags, args.namespace, args.duration, args.floor_rate_hz, args.load, args.out, reporter
+            ),
+        )
+    else:
+        setup = StartedSetup(
+            args.duration,
+            args.physics_rate_hz,
+            args.state_rate_hz,
+            args.command_rate_hz,
+            args.floor_rate_hz,
+            args.load,
+            getattr(args, "link_delay_ms", 0.0),
+            args.out,
+            getattr(args, "layout", "peer"),
+        )
+        raw = _guarded(
+            reporter, lambda: run_started(setup, two_hosts=args.bench_mode == "two-hosts", progress=reporter)
+        )
+    if isinstance(raw, int):
+        return raw
+    clocks = attach_clocks(raw.probe) if args.bench_mode == "attach" else Clocks()
     receiver = "teleop-bench" if args.bench_mode == "attach" else "avatar"
     result = figures(raw.probe, raw.receipts, raw.floor, clocks, args.warmup, receiver)
     report = {
