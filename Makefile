@@ -4,9 +4,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test check clean system-deps screenshot webxr-deps
+.PHONY: setup demo test check clean system-deps screenshot web-deps node-deps
 
-setup: $(STAMP)
+setup: $(STAMP) web-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,22 +14,28 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+demo: setup
 	$(BIN)/aerial-avatar-demo
 
-test: $(STAMP) system-deps webxr-deps
+test: setup system-deps
 	$(BIN)/python -m pytest
 
-# The WebXR page test's npm packages (IWER, playwright-core; test-only), from the lock file.
-# Playwright never downloads a browser here: the test drives Debian's /usr/bin/chromium.
-WEBXR_TEST := tests/webxr
-webxr-deps:
+# The pilot's page's npm packages (three.js, urdf-loader, msgpack, the controller models; and, for
+# the tests and the headset benchmark, IWER and playwright-core), pinned by package-lock.json and
+# served by operator-host from node_modules. Playwright never downloads a browser: the tests drive
+# Debian's /usr/bin/chromium. Without npm (and not root) operator-host serves its status page only.
+web-deps: node-deps
 	@if command -v npm >/dev/null 2>&1; then \
-	  if [ ! -f $(WEBXR_TEST)/node_modules/.package-lock.json ] || \
-	     [ $(WEBXR_TEST)/package-lock.json -nt $(WEBXR_TEST)/node_modules/.package-lock.json ]; then \
-	    cd $(WEBXR_TEST) && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error; \
+	  if [ ! -f node_modules/.package-lock.json ] || [ package-lock.json -nt node_modules/.package-lock.json ]; then \
+	    PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error; \
 	  fi; \
-	else echo "note: npm is missing: the WebXR page test will skip"; fi
+	else echo "note: npm is missing: the headset page falls back to its status view, the WebXR tests skip"; fi
+
+# Node.js and npm from Debian when missing (as root; otherwise web-deps says what is missing).
+node-deps:
+	@if ! command -v npm >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends nodejs npm; \
+	fi
 
 # Screenshots of the demo's recording, rendered by a headless Rerun viewer (software Vulkan).
 screenshot: $(STAMP) system-deps
@@ -57,4 +63,4 @@ system-deps:
 	fi
 
 clean:
-	rm -rf $(VENV) $(WEBXR_TEST)/node_modules demo-output netns-output .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) node_modules demo-output netns-output .pytest_cache .mypy_cache .ruff_cache

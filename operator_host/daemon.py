@@ -12,6 +12,7 @@ from operator_host.link import MAX_LAG_S, CommandLink, run_when_vehicle_online
 from operator_host.mapping import Mapper
 from operator_host.mission import Mission, MissionError, load_mission
 from operator_host.options import add_input_arguments, make_source, mapping_config
+from operator_host.relay import StateRelay
 from operator_host.sources import TraceError, TraceRecorder
 from operator_host.teleop import Clock, Teleop
 from schemas import VehicleStatus
@@ -151,7 +152,7 @@ def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
     clock = Clock()
     try:
         config = mapping_config(args)
-        source = make_source(args, clock)
+        source = make_source(args, clock, config)
     except (ValueError, TraceError) as error:
         log.error("%s", error)
         return 2
@@ -169,10 +170,15 @@ def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
         with open_session(options) as session:
             bus = Bus(session, keyspace(options), ROLE, options.host_id)
             teleop = Teleop(bus, source, Mapper(config), args.rate_hz, clock, recorder)
+            relay = StateRelay(bus, source.show_state) if source.draws_state else None
             bus.announce()
+            if relay is not None:
+                relay.start()
             try:
                 return run_when_vehicle_online(teleop, stop, args.wait_for_vehicle_s, teleop.run)
             finally:
+                if relay is not None:
+                    relay.close()
                 bus.close()
     finally:
         source.close()

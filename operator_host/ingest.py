@@ -1,5 +1,10 @@
 """The gate every WebSocket message passes: size, rate, JSON, controller model. Pure (no I/O).
 
+The page sends three kinds of JSON text message: `{"type": "hello", "agent": ...}` once,
+`{"type": "controllers", "left": HAND, "right": HAND, "received": N}` every headset frame, and
+`{"type": "view", "received": N}` every frame of a flat view. `received` (optional) counts the
+state batches the page has taken in, so operator-host never has more than a few in flight.
+
 Nothing a browser sends can crash the operator or move the vehicle: a message that is too large,
 arrives faster than the flood limit, is not JSON or does not validate is rejected whole, counted
 by kind and logged (the first few, then every 100th), and the previous good state stays in use,
@@ -18,6 +23,19 @@ from operator_host.controller import ControllerState, InputError, parse_controll
 log = logging.getLogger(__name__)
 _LOG_FIRST = 10
 _LOG_EVERY = 100
+MAX_RECEIVED = 2**53  # what a JavaScript number counts exactly
+PAGE_MESSAGES = ("controllers", "view", "hello")
+
+
+@dataclass(frozen=True, slots=True)
+class PageMessage:
+    """A valid message from the page: its kind, the controller state it carries (controllers only),
+    how many state batches it has received (None if it did not say), the browser's name (hello)."""
+
+    kind: str
+    state: ControllerState | None = None
+    received_batches: int | None = None
+    agent: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,11 +90,8 @@ class InputGate:
         """A flood limit for one client connection."""
         return TokenBucket(self.limits.max_messages_per_s, self.limits.burst_messages)
 
-    def offer(
-        self, data: str | bytes, now_s: float, bucket: TokenBucket
-    ) -> ControllerState | dict[str, object] | None:
-        """A controller state (stamped now_s), another valid message (a dict, e.g. a hello), or
-        None when rejected."""
+    def offer(self, data: str | bytes, now_s: float, bucket: TokenBucket) -> PageMessage | None:
+        """The valid message (a controller state is stamped now_s), or None when rejected."""
         if not bucket.take(now_s):
             self.reject("flood", f"more than {self.limits.max_messages_per_s:.0f} messages/s")
             return None
@@ -95,19 +110,18 @@ class InputGate:
             self.reject("invalid", "a message must be a JSON object")
             return None
         kind = message.get("type")
-        if kind == "hello":
-            self.stats.accepted += 1
-            return message
-        if kind != "controllers":
-            self.reject("invalid", f"unknown message type {kind!r}, expected 'controllers' or 'hello'")
+        if kind not in PAGE_MESSAGES:
+            expected = ", ".join(PAGE_MESSAGES)
+            self.reject("invalid", f"unknown message type {kind!r}, expected one of {expected}")
             return None
         try:
-            state = parse_controller_state(message, t_s=now_s)
+            received = _received(message.get("received"))
+            state = parse_controller_state(message, t_s=now_s) if kind == "controllers" else None
         except InputError as error:
             self.reject("invalid", str(error))
             return None
         self.stats.accepted += 1
-        return state
+        return PageMessage(kind, state, received, str(message.get("agent", ""))[:200])
 
     def reject(self, kind: str, reason: str) -> None:
         """Count and log a rejection."""
@@ -118,3 +132,11 @@ class InputGate:
         if stats.rejected <= _LOG_FIRST or stats.rejected % _LOG_EVERY == 0:
             log.warning("rejected WebSocket message #%d: %s", stats.rejected, stats.last_rejection)
         return None
+
+
+def _received(raw: object) -> int | None:
+    if raw is None:
+        return None
+    if isinstance(raw, bool) or not isinstance(raw, int) or not 0 <= raw <= MAX_RECEIVED:
+        raise InputError(f"received: must be an integer in [0, {MAX_RECEIVED}], got {raw!r}")
+    return raw

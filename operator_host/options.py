@@ -61,6 +61,14 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
         "--certificate", type=Path, default=None, metavar="PEM", help="TLS certificate for --https"
     )
     web.add_argument("--private-key", type=Path, default=None, metavar="PEM", help="its private key")
+    web.add_argument(
+        "--web-modules",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="node_modules holding three.js and urdf-loader for the page's avatar "
+        "(default: ./node_modules, else the source checkout's, as `make setup` installs them)",
+    )
     parser.add_argument("--gamepad-index", type=int, default=0, help="which gamepad (default: %(default)s)")
     mapping = parser.add_argument_group("mapping")
     mapping.add_argument(
@@ -121,7 +129,18 @@ def mapping_config(args: argparse.Namespace) -> MappingConfig:
     )
 
 
-def make_source(args: argparse.Namespace, clock: Callable[[], float]) -> InputSource:
+def page_settings(mapping: MappingConfig) -> dict[str, object]:
+    """What the headset page needs of the mapping to draw its aids (where forward is, the fence)."""
+    limits = mapping.limits
+    return {
+        "pilot_heading_rad": mapping.pilot_heading_rad,
+        "translation_scale": mapping.translation_scale,
+        "geofence_min_enu_m": list(limits.geofence_min_enu_m),
+        "geofence_max_enu_m": list(limits.geofence_max_enu_m),
+    }
+
+
+def make_source(args: argparse.Namespace, clock: Callable[[], float], mapping: MappingConfig) -> InputSource:
     """The chosen live or replayed source (not connected yet); ValueError names what is missing."""
     if args.input == "replay":
         if args.trace is None:
@@ -134,7 +153,15 @@ def make_source(args: argparse.Namespace, clock: Callable[[], float]) -> InputSo
 
         if (args.certificate is None) != (args.private_key is None):
             raise ValueError("--certificate and --private-key go together")
-        config = WebConfig(args.web_host, args.web_port, args.https, args.certificate, args.private_key)
+        config = WebConfig(
+            args.web_host,
+            args.web_port,
+            args.https,
+            args.certificate,
+            args.private_key,
+            modules=args.web_modules,
+            page_settings=page_settings(mapping),
+        )
         return WebXRSource(config, clock)
     if args.input == "gamepad":
         from operator_host.gamepad import GamepadSource

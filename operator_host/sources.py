@@ -48,6 +48,7 @@ class InputSource(ABC):
 
     name = "input"
     tracks_poses = True  # poses come from a tracker (a frozen one means tracking is lost)
+    draws_state = False  # shows the robot and its world (the headset page): give it show_state()
 
     @abstractmethod
     def connect(self) -> None:
@@ -62,6 +63,10 @@ class InputSource(ABC):
 
     def feedback(self, feedback: Feedback) -> None:  # noqa: B027 - optional for sources, by design
         """Show the pilot the vehicle's state (sources without a display ignore it)."""
+
+    def show_state(self, key: str, payload: bytes) -> None:  # noqa: B027 - optional, by design
+        """A validated state, model or world message (its msgpack payload) for sources that draw;
+        called from the relay's thread."""
 
     def finished(self, now_s: float) -> bool:
         """True when the source has nothing more to give (the end of a replay)."""
@@ -146,6 +151,10 @@ class ReplaySource(InputSource):
 
     def close(self) -> None:
         pass
+
+    def show_state(self, key: str, payload: bytes) -> None:
+        """A validated state, model or world message (its msgpack payload) for sources that draw;
+        called from the relay's thread."""
 
     def finished(self, now_s: float) -> bool:
         return now_s >= self.end_s

@@ -1,9 +1,22 @@
-"""`--input webxr`: serves the WebXR page and a WebSocket the headset streams both controllers on.
+"""`--input webxr`: serves the pilot's page, which streams both controllers over a WebSocket and
+draws the avatar (the robot in its world) in the headset and in a flat browser tab.
 
 HTTP on localhost (a secure context already), HTTPS with a self-signed certificate for a LAN.
 aiohttp runs in one background thread with its own event loop; the operator's loop reads the
-newest controller state with read() and hands back what to show with feedback(), which is sent to
-every page at 10 Hz: {"type": "status", "vehicle_online", "mode", "failsafe", "position_enu_m", ...}.
+newest controller state with read() and hands back what to show with feedback().
+
+Page → operator: JSON text, validated by operator_host/ingest.py. Operator → page: binary msgpack
+frames, each a map `{"n": batch number, "sent_ns": operator wall clock, "frames": {key: message}}`
+holding the newest message of each key that changed since the previous batch: the sim's state
+(`vehicle/pose`, `arm/joints`, `world/objects`, `vehicle/status`) as it came off the bus, the
+model and world (`vehicle/model`, `world/description`), and the operator's own `operator/status`
+(10 Hz). The page says how many batches it has received in every message it sends; no more than
+WINDOW_BATCHES are ever in flight, and what changes meanwhile replaces what waits, so a page that
+falls behind gets the newest state, never a queue of old ones.
+
+The page's libraries (three.js, urdf-loader, @msgpack/msgpack, the controller models) are served
+from the node_modules that `make setup` installs (npm ci); without them the page shows its status
+view only, and operator-host says so at start-up.
 """
 
 from __future__ import annotations
@@ -14,21 +27,49 @@ import dataclasses
 import logging
 import ssl
 import threading
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+import msgpack
 from aiohttp import WSMsgType, web
 
 from operator_host.controller import ControllerState
-from operator_host.ingest import GateLimits, InputGate, TokenBucket
+from operator_host.ingest import GateLimits, InputGate, PageMessage, TokenBucket
 from operator_host.sources import Feedback, InputSource
 from operator_host.tls import default_directory, ensure_self_signed, local_names
 
-STATUS_PERIOD_S = 0.1
-WEB_FILES = {"/": ("index.html", "text/html"), "/app.js": ("app.js", "text/javascript")}
+OPERATOR_STATUS_KEY = "operator/status"
+WINDOW_BATCHES = 32  # state batches in flight to one page, unacknowledged (≈ 70 ms of state)
+WEB_FILES = {
+    "/": ("index.html", "text/html"),
+    "/app.js": ("app.js", "text/javascript"),
+    "/avatar.js": ("avatar.js", "text/javascript"),
+    "/hud.js": ("hud.js", "text/javascript"),
+}
+# URL prefix → folder under node_modules: only these are served.
+WEB_MODULES = {
+    "/vendor/three/build": "three/build",
+    "/vendor/three/examples/jsm": "three/examples/jsm",
+    "/vendor/urdf-loader": "urdf-loader/src",
+    "/vendor/msgpack": "@msgpack/msgpack/dist.esm",
+    "/vendor/input-profiles": "@webxr-input-profiles/assets/dist/profiles",
+}
+REQUIRED_MODULE_FILES = ("three/build/three.module.js", "urdf-loader/src/URDFLoader.js",
+                         "@msgpack/msgpack/dist.esm/index.mjs")
+INSTALL_HINT = "run `make setup` in the repository (npm ci), or pass --web-modules DIR"
 log = logging.getLogger(__name__)
+
+
+def find_web_modules() -> Path | None:
+    """The node_modules holding the page's libraries: the working directory's, else the one beside
+    the installed package (a source checkout)."""
+    for folder in (Path.cwd() / "node_modules", Path(__file__).resolve().parents[1] / "node_modules"):
+        if all((folder / name).is_file() for name in REQUIRED_MODULE_FILES):
+            return folder
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,22 +79,56 @@ class WebConfig:
     https: bool = False
     certificate: Path | None = None  # with https: your own; default: a self-signed one, made once
     private_key: Path | None = None
-    tls_directory: Path = dataclasses.field(default_factory=default_directory)
-    gate: GateLimits = dataclasses.field(default_factory=GateLimits)
+    tls_directory: Path = field(default_factory=default_directory)
+    gate: GateLimits = field(default_factory=GateLimits)
+    modules: Path | None = None  # node_modules with three.js and urdf-loader; None: find_web_modules()
+    page_settings: dict[str, object] = field(default_factory=dict)  # sent in operator/status
+
+
+@dataclass(slots=True, eq=False)
+class _Page:
+    """One connected page: what waits to be sent to it, and how many batches it has received."""
+
+    socket: web.WebSocketResponse
+    pending: dict[str, bytes]
+    wake: asyncio.Event = field(default_factory=asyncio.Event)
+    sent: int = 0
+    received: int = 0
+
+    def take(self, received: int | None) -> None:
+        if received is not None:
+            self.received = max(self.received, min(received, self.sent))
+            if self.pending:
+                self.wake.set()
+
+
+def encode_batch(number: int, frames: dict[str, bytes]) -> bytes:
+    """One operator → page frame; each message's msgpack bytes are spliced in as they are."""
+    packer = msgpack.Packer(use_bin_type=True)
+
+    def pack(value: object) -> bytes:
+        return bytes(packer.pack(value))
+
+    head = bytes(packer.pack_map_header(3)) + pack("n") + pack(number)
+    head += pack("sent_ns") + pack(time.time_ns())
+    body = b"".join(pack(key) + payload for key, payload in frames.items())
+    return head + pack("frames") + bytes(packer.pack_map_header(len(frames))) + body
 
 
 class WebXRSource(InputSource):
     name = "webxr"
+    draws_state = True
 
     def __init__(self, config: WebConfig, clock: Callable[[], float]) -> None:
         self.config = config
         self.clock = clock
         self.gate = InputGate(config.gate)
         self.url = ""
+        self.modules = config.modules or find_web_modules()
         self._lock = threading.Lock()
         self._state: ControllerState | None = None
-        self._status: dict[str, object] = {"type": "status", "vehicle_online": False}
-        self._clients: set[web.WebSocketResponse] = set()
+        self._latest: dict[str, bytes] = {}  # loop thread only: what a page joining now is sent
+        self._pages: set[_Page] = set()
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -70,6 +145,9 @@ class WebXRSource(InputSource):
                 f"cannot serve the WebXR page on {self.config.host}:{self.config.port}: {self._error}"
             )
         log.info("WebXR page: open %s in the headset's browser, then Enter VR", self.url)
+        if self.modules is None:
+            log.warning("the page's 3D avatar needs three.js and urdf-loader, not found: %s; "
+                        "until then the page shows its status view only", INSTALL_HINT)
         if self.config.host in ("0.0.0.0", "::"):
             port = self.url.rsplit(":", 1)[1]
             others = [n for n in local_names("") if n not in ("localhost", "127.0.0.1", "::1")]
@@ -85,9 +163,19 @@ class WebXRSource(InputSource):
             return self._state
 
     def feedback(self, feedback: Feedback) -> None:
-        status = {"type": "status", **dataclasses.asdict(feedback), "input": self.gate.stats.as_json()}
-        with self._lock:
-            self._status = status
+        status = {
+            **dataclasses.asdict(feedback),
+            "input": self.gate.stats.as_json(),
+            "settings": self.config.page_settings,
+        }
+        self.show_state(OPERATOR_STATUS_KEY, msgpack.packb(status, use_bin_type=True))
+
+    def show_state(self, key: str, payload: bytes) -> None:
+        """Hand a message (msgpack map) to every page; any thread. Only the newest per key is kept."""
+        loop = self._loop
+        if loop is not None:
+            with contextlib.suppress(RuntimeError):  # the loop has closed: nobody to show it to
+                loop.call_soon_threadsafe(self._put, key, payload)
 
     def close(self) -> None:
         if self._loop is not None and self._stop is not None:
@@ -95,6 +183,12 @@ class WebXRSource(InputSource):
         if self._thread is not None:
             self._thread.join(5.0)
             self._thread = None
+
+    def _put(self, key: str, payload: bytes) -> None:
+        self._latest[key] = payload
+        for page in self._pages:
+            page.pending[key] = payload
+            page.wake.set()
 
     def _ssl_context(self) -> ssl.SSLContext:
         config = self.config
@@ -114,14 +208,21 @@ class WebXRSource(InputSource):
             self._started.set()
             log.error("WebXR server stopped: %s", error)
 
-    async def _serve(self, ssl_context: ssl.SSLContext | None) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
+    def _app(self) -> web.Application:
         app = web.Application()
         app.router.add_get("/ws", self._websocket)
         for route in WEB_FILES:
             app.router.add_get(route, self._file)
-        runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        if self.modules is not None:
+            for prefix, folder in WEB_MODULES.items():
+                if (self.modules / folder).is_dir():
+                    app.router.add_static(prefix, self.modules / folder, follow_symlinks=False)
+        return app
+
+    async def _serve(self, ssl_context: ssl.SSLContext | None) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        runner = web.AppRunner(self._app(), access_log=None, handle_signals=False)
         await runner.setup()
         site = web.TCPSite(runner, self.config.host, self.config.port, ssl_context=ssl_context)
         try:
@@ -136,11 +237,9 @@ class WebXRSource(InputSource):
         host = "localhost" if self.config.host in ("127.0.0.1", "::1") else self.config.host
         self.url = f"{scheme}://{host}:{port}/"
         self._started.set()
-        broadcaster = asyncio.create_task(self._broadcast())
         await self._stop.wait()
-        broadcaster.cancel()
-        for client in list(self._clients):
-            await client.close()
+        for page in list(self._pages):
+            await page.socket.close()
         await runner.cleanup()
 
     async def _file(self, request: web.Request) -> web.Response:
@@ -148,38 +247,47 @@ class WebXRSource(InputSource):
         body = (resources.files("operator_host") / "web" / name).read_bytes()
         return web.Response(body=body, content_type=content_type, headers={"Cache-Control": "no-store"})
 
-    async def _broadcast(self) -> None:
-        while True:
-            await asyncio.sleep(STATUS_PERIOD_S)
-            with self._lock:
-                status = self._status
-            for client in list(self._clients):
-                if not client.closed:
-                    with contextlib.suppress(ConnectionError):
-                        await client.send_json(status)
+    async def _send(self, page: _Page) -> None:
+        """Send what waits whenever something new came and fewer than WINDOW_BATCHES are in flight."""
+        while not page.socket.closed:
+            await page.wake.wait()
+            page.wake.clear()
+            if not page.pending or page.sent - page.received >= WINDOW_BATCHES:
+                continue  # an acknowledgement (take) wakes this again
+            frames, page.pending = page.pending, {}
+            page.sent += 1
+            with contextlib.suppress(ConnectionError):
+                await page.socket.send_bytes(encode_batch(page.sent, frames))
 
     async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
         socket = web.WebSocketResponse(max_msg_size=1 << 20, heartbeat=10.0)
         await socket.prepare(request)
-        self._clients.add(socket)
+        page = _Page(socket, dict(self._latest))
+        page.wake.set()
+        self._pages.add(page)
+        sender = asyncio.create_task(self._send(page))
         peer = request.remote or "?"
-        log.info("WebXR page connected from %s (%d open)", peer, len(self._clients))
+        log.info("WebXR page connected from %s (%d open)", peer, len(self._pages))
         bucket = self.gate.bucket()
         try:
             async for message in socket:
                 if message.type in (WSMsgType.TEXT, WSMsgType.BINARY):
-                    self._ingest(message.data, bucket)
+                    offered = self._ingest(message.data, bucket)
+                    if offered is not None:
+                        page.take(offered.received_batches)
                 elif message.type == WSMsgType.ERROR:
                     self.gate.reject("too_large", f"connection dropped: {socket.exception()}")
         finally:
-            self._clients.discard(socket)
-            log.info("WebXR page from %s disconnected (%d open)", peer, len(self._clients))
+            sender.cancel()
+            self._pages.discard(page)
+            log.info("WebXR page from %s disconnected (%d open)", peer, len(self._pages))
         return socket
 
-    def _ingest(self, data: str | bytes, bucket: TokenBucket) -> None:
-        result = self.gate.offer(data, self.clock(), bucket)
-        if isinstance(result, ControllerState):
+    def _ingest(self, data: str | bytes, bucket: TokenBucket) -> PageMessage | None:
+        offered = self.gate.offer(data, self.clock(), bucket)
+        if offered is not None and offered.state is not None:
             with self._lock:
-                self._state = result
-        elif isinstance(result, dict):
-            log.info("WebXR page says hello: %s", str(result.get("agent", ""))[:200])
+                self._state = offered.state
+        elif offered is not None and offered.kind == "hello":
+            log.info("WebXR page says hello: %s", offered.agent)
+        return offered

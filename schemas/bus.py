@@ -39,11 +39,13 @@ def _is_matched(publisher: zenoh.Publisher) -> bool:
 
 @dataclass(frozen=True, slots=True)
 class Received(Generic[M]):
-    """A validated message with the receiver's wall-clock time when it was taken from the bus."""
+    """A validated message with the receiver's wall-clock time when it was taken from the bus, and
+    its payload as it came (to forward it without encoding it again)."""
 
     header: Header
     body: M
     received_ns: int
+    payload: bytes = b""
 
     @property
     def delay_ns(self) -> int:
@@ -165,7 +167,7 @@ class Inbox(Generic[M]):
             self.stats.gaps += header.seq - last_seq - 1
         self.stats.last_seq_by_source[header.source] = header.seq
         self.stats.accepted += 1
-        return Received(header, envelope.body, received_ns)
+        return Received(header, envelope.body, received_ns, payload)
 
     def _reject(self, reason: str) -> None:
         self.stats.rejected += 1
@@ -311,12 +313,13 @@ class Bus:
             if reply.ok is None:
                 log.warning("query %s: error reply %s", key, reply.err)
                 continue
+            payload = reply.ok.payload.to_bytes()
             try:
-                envelope = decode(message_type, reply.ok.payload.to_bytes(), message_type.KEY)
+                envelope = decode(message_type, payload, message_type.KEY)
             except MessageError as error:
                 log.warning("query %s: rejected reply: %s", key, error)
                 continue
-            return Received(envelope.header, envelope.body, time.time_ns())
+            return Received(envelope.header, envelope.body, time.time_ns(), payload)
         return None
 
     def close(self) -> None:

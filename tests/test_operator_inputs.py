@@ -16,7 +16,7 @@ from deploy.launch import free_tcp_port, loopback_flags, start_host
 from operator_host.controller import ControllerState, HandState, InputError, parse_controller_state
 from operator_host.frames import yaw_quaternion_tracking
 from operator_host.gamepad import GamepadLayout, PadSnapshot, apply_gamepad
-from operator_host.ingest import GateLimits, InputGate
+from operator_host.ingest import GateLimits, InputGate, PageMessage
 from operator_host.keyboard import KeyboardRig, split_keys
 from operator_host.mapping import Mapper, MappingConfig, VehicleView
 from operator_host.sources import ReplaySource, TraceError, TraceRecorder, load_trace
@@ -53,16 +53,26 @@ def test_controller_json_rejects_absurd_values_naming_the_field_and_treats_nan_a
 def test_gate_counts_each_kind_of_bad_message_and_limits_a_flood() -> None:
     gate = InputGate(GateLimits(max_messages_per_s=100.0, burst_messages=10.0))
     bucket = gate.bucket()
-    valid = json.dumps({"type": "controllers", "left": None, "right": None})
-    assert isinstance(gate.offer(valid, 0.0, bucket), ControllerState)
-    for bad in ["{", "[1]", json.dumps({"type": "nope"}), "x" * 20_000]:
+    valid = json.dumps({"type": "controllers", "left": None, "right": None, "received": 3})
+    offered = gate.offer(valid, 0.0, bucket)
+    assert offered is not None and isinstance(offered.state, ControllerState)
+    assert offered.received_batches == 3
+    bad_acks = [{"type": "view", "received": -1}, {"type": "view", "received": True}]
+    for bad in ["{", "[1]", json.dumps({"type": "nope"}), "x" * 20_000, *map(json.dumps, bad_acks)]:
         assert gate.offer(bad, 0.0, bucket) is None
+    assert "received: must be an integer" in gate.stats.last_rejection
     assert gate.offer(b"\x00", 0.0, bucket) is None
-    accepted = sum(isinstance(gate.offer(valid, 0.0, bucket), ControllerState) for _ in range(100))
-    assert accepted == 4  # the burst of 10 less the 6 above; the rest is a flood
-    assert isinstance(gate.offer(valid, 0.1, bucket), ControllerState)  # refilled at 100/s
+
+    def state(offered: PageMessage | None) -> bool:
+        return offered is not None and isinstance(offered.state, ControllerState)
+
+    accepted = sum(state(gate.offer(valid, 0.0, bucket)) for _ in range(100))
+    assert accepted == 2  # the burst of 10 less the 8 above; the rest is a flood
+    assert state(gate.offer(valid, 0.1, bucket))  # refilled at 100/s
+    view = gate.offer(json.dumps({"type": "view", "received": 9}), 0.1, bucket)
+    assert view is not None and view.kind == "view" and view.state is None and view.received_batches == 9
     kinds = gate.stats.rejected_by_kind
-    assert kinds == {"not_json": 1, "invalid": 2, "too_large": 1, "binary": 1, "flood": 96}
+    assert kinds == {"not_json": 1, "invalid": 4, "too_large": 1, "binary": 1, "flood": 98}
 
 
 def _recorded_trace(path: Path) -> None:
