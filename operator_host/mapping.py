@@ -110,6 +110,14 @@ class Mapper:
         self._engaged = {"right_grip": False, "left_grip": False, "left_trigger": False}
         self._previous_buttons: dict[str, tuple[bool, ...]] = {"left": (), "right": ()}
         self._tracking = {"left": _Tracking(), "right": _Tracking()}
+        # Per hand, for the pilot: "ok", "no input", "stale", "not tracked" or "frozen".
+        self.tracking = {"left": "no input", "right": "no input"}
+
+    @property
+    def latch_position_m(self) -> tuple[float, ...] | None:
+        """Where the right controller was when the clutch engaged (tracking frame), None if released."""
+        latch = self._fly_latch
+        return None if latch is None else tuple(float(v) for v in latch.position_m)
 
     def update(
         self, state: ControllerState | None, now_s: float, dt_s: float, vehicle: VehicleView
@@ -125,6 +133,8 @@ class Mapper:
             left_ok = self._usable("left", left, state.t_s)
         else:
             right_ok = left_ok = False
+        if not fresh:
+            self.tracking = dict.fromkeys(self.tracking, "stale" if state is not None else "no input")
         self._fly(right, right_ok, dt_s, events)
         self._drive_arm(left, left_ok, right, dt_s, events)
         setpoint = None
@@ -140,8 +150,11 @@ class Mapper:
 
     def _usable(self, name: str, hand: HandState | None, t_s: float) -> bool:
         if hand is None or not hand.tracked:
+            self.tracking[name] = "no input" if hand is None else "not tracked"
             return False
-        return not self._tracking[name].frozen(hand, t_s, self.config.frozen_pose_s)
+        frozen = self._tracking[name].frozen(hand, t_s, self.config.frozen_pose_s)
+        self.tracking[name] = "frozen" if frozen else "ok"
+        return not frozen
 
     def _gate_streaming(self, vehicle: VehicleView, events: list[str]) -> None:
         if vehicle.accepts_setpoints and not self.streaming:
@@ -179,7 +192,7 @@ class Mapper:
             if held:  # still gripping, but the hand is lost: stop where the published setpoint is
                 self.target_enu_m = self.shaped.position_enu_m.copy()
                 self.target_yaw_rad = self.shaped.yaw_rad
-                events.append("right controller tracking lost: holding")
+                events.append(f"right controller tracking lost ({self.tracking['right']}): holding")
             else:
                 events.append("clutch released: holding")
             self._fly_latch = None

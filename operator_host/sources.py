@@ -41,6 +41,10 @@ class Feedback:
     streaming: bool
     clutched: bool
     gripper_closed: bool
+    setpoint_enu_m: tuple[float, ...] | None = None  # the setpoint streamed now, world ENU
+    setpoint_yaw_rad: float = 0.0
+    latch_tracking_m: tuple[float, ...] | None = None  # where the clutch engaged, tracking frame
+    tracking: dict[str, str] | None = None  # per hand: ok, no input, stale, not tracked, frozen
 
 
 class InputSource(ABC):
@@ -64,7 +68,7 @@ class InputSource(ABC):
     def feedback(self, feedback: Feedback) -> None:  # noqa: B027 - optional for sources, by design
         """Show the pilot the vehicle's state (sources without a display ignore it)."""
 
-    def show_state(self, key: str, payload: bytes) -> None:  # noqa: B027 - optional, by design
+    def show_state(self, key: str, payload: bytes | str) -> None:  # noqa: B027 - optional, by design
         """A validated state, model or world message (its msgpack payload) for sources that draw;
         called from the relay's thread."""
 
@@ -151,10 +155,6 @@ class ReplaySource(InputSource):
 
     def close(self) -> None:
         pass
-
-    def show_state(self, key: str, payload: bytes) -> None:
-        """A validated state, model or world message (its msgpack payload) for sources that draw;
-        called from the relay's thread."""
 
     def finished(self, now_s: float) -> bool:
         return now_s >= self.end_s

@@ -129,6 +129,10 @@ class Teleop(CommandLink):
             streaming=commands.setpoint is not None and online,
             clutched=commands.clutched,
             gripper_closed=commands.arm.gripper_closed,
+            setpoint_enu_m=commands.setpoint.position_enu_m if commands.setpoint is not None else None,
+            setpoint_yaw_rad=commands.setpoint.yaw_rad if commands.setpoint is not None else 0.0,
+            latch_tracking_m=self.mapper.latch_position_m,
+            tracking=dict(self.mapper.tracking),
         )
 
     def _watch(self) -> bool:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import json
 import logging
 import ssl
 import threading
@@ -90,7 +91,7 @@ class _Page:
     """One connected page: what waits to be sent to it, and how many batches it has received."""
 
     socket: web.WebSocketResponse
-    pending: dict[str, bytes]
+    pending: dict[str, bytes | str]  # bytes: a msgpack message; str: a JSON text frame (status view)
     wake: asyncio.Event = field(default_factory=asyncio.Event)
     sent: int = 0
     received: int = 0
@@ -117,7 +118,6 @@ def encode_batch(number: int, frames: dict[str, bytes]) -> bytes:
 
 class WebXRSource(InputSource):
     name = "webxr"
-    draws_state = True
 
     def __init__(self, config: WebConfig, clock: Callable[[], float]) -> None:
         self.config = config
@@ -125,9 +125,10 @@ class WebXRSource(InputSource):
         self.gate = InputGate(config.gate)
         self.url = ""
         self.modules = config.modules or find_web_modules()
+        self.draws_state = self.modules is not None
         self._lock = threading.Lock()
         self._state: ControllerState | None = None
-        self._latest: dict[str, bytes] = {}  # loop thread only: what a page joining now is sent
+        self._latest: dict[str, bytes | str] = {}  # loop thread only: what a page joining now is sent
         self._pages: set[_Page] = set()
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -168,9 +169,12 @@ class WebXRSource(InputSource):
             "input": self.gate.stats.as_json(),
             "settings": self.config.page_settings,
         }
-        self.show_state(OPERATOR_STATUS_KEY, msgpack.packb(status, use_bin_type=True))
+        if self.draws_state:
+            self.show_state(OPERATOR_STATUS_KEY, msgpack.packb(status, use_bin_type=True))
+        else:  # the status view only: JSON text, which the page reads without its libraries
+            self.show_state(OPERATOR_STATUS_KEY, json.dumps({"type": "status", **status}))
 
-    def show_state(self, key: str, payload: bytes) -> None:
+    def show_state(self, key: str, payload: bytes | str) -> None:
         """Hand a message (msgpack map) to every page; any thread. Only the newest per key is kept."""
         loop = self._loop
         if loop is not None:
@@ -184,7 +188,7 @@ class WebXRSource(InputSource):
             self._thread.join(5.0)
             self._thread = None
 
-    def _put(self, key: str, payload: bytes) -> None:
+    def _put(self, key: str, payload: bytes | str) -> None:
         self._latest[key] = payload
         for page in self._pages:
             page.pending[key] = payload
@@ -254,10 +258,15 @@ class WebXRSource(InputSource):
             page.wake.clear()
             if not page.pending or page.sent - page.received >= WINDOW_BATCHES:
                 continue  # an acknowledgement (take) wakes this again
-            frames, page.pending = page.pending, {}
-            page.sent += 1
+            waiting, page.pending = page.pending, {}
+            frames = {key: payload for key, payload in waiting.items() if isinstance(payload, bytes)}
             with contextlib.suppress(ConnectionError):
-                await page.socket.send_bytes(encode_batch(page.sent, frames))
+                for text in (payload for payload in waiting.values() if isinstance(payload, str)):
+                    page.sent += 1
+                    await page.socket.send_str(text)
+                if frames:
+                    page.sent += 1
+                    await page.socket.send_bytes(encode_batch(page.sent, frames))
 
     async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
         socket = web.WebSocketResponse(max_msg_size=1 << 20, heartbeat=10.0)

@@ -20,6 +20,7 @@ from deploy import certs, pingpong
 from deploy.launch import free_tcp_port, start_host
 from deploy.layouts import CONFIG_DIR, INSTALLED_TLS_DIR, LAYOUTS
 from deploy.router import READY_MESSAGE
+from schemas import ArmJoints, RobotModel, VehiclePose, VehicleStatus, WorldDescription, WorldObjects
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMD_DIR = ROOT / "deploy" / "systemd"
@@ -117,6 +118,27 @@ def test_policy_the_avatar_only_subscribes_queries_and_announces_itself() -> Non
         )
     assert _allowed("avatar", "query", "ingress", "world/objects")
     assert _allowed("avatar", "reply", "egress", "world/objects")
+
+
+def test_policy_the_operator_reads_exactly_what_the_pilot_s_page_draws() -> None:
+    streams = [t.KEY for t in (VehiclePose, ArmJoints, WorldObjects, VehicleStatus)]
+    queries = [t.KEY for t in (RobotModel, WorldDescription)]
+    for key in streams:
+        assert _allowed("operator", "declare_subscriber", "ingress", key), key
+        assert _allowed("operator", "put", "egress", key), key
+        assert not _allowed("operator", "query", "ingress", key), key
+    for key in queries:
+        assert _allowed("operator", "query", "ingress", key), key
+        assert _allowed("operator", "reply", "egress", key), key
+        assert not _allowed("operator", "declare_subscriber", "ingress", key), key
+    for key in ("vehicle/other", "arm/other", "world/other"):  # anything the page does not draw
+        for message, flow in [("declare_subscriber", "ingress"), ("query", "ingress"), ("put", "egress")]:
+            assert not _allowed("operator", message, flow, key), (key, message)
+    for key in (*streams, *queries):  # and it sees no one's interest in state, nor serves it
+        for message in ("declare_subscriber", "declare_queryable", "query"):
+            assert not _allowed("operator", message, "egress", key), (key, message)
+    assert not _allowed("operator", "declare_subscriber", "ingress", "cmd/setpoint")  # sends, not reads
+    assert _allowed("operator", "declare_subscriber", "egress", "cmd/setpoint")  # sees the sim take them
 
 
 @pytest.mark.parametrize("role", ["sim-host", "operator-host", "avatar-host"])

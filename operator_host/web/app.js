@@ -1,14 +1,37 @@
-// The pilot's page: streams both WebXR controllers to operator-host over a WebSocket at the
-// headset's frame rate, and shows the link and the vehicle state the operator sends back.
-// Message format: operator_host/controller.py. Pose frame: local-floor (y up, forward -z).
-"use strict";
+// The pilot's page: the link to operator-host, the controllers streamed to it, the status shown.
+// The 3D avatar (avatar.js) draws the robot in its world; without its libraries the page falls
+// back to a status view (in the headset: one colour, green streaming, amber online, red down).
+//
+// Page → operator (JSON text; operator_host/ingest.py validates it): {"type": "controllers",
+// "left", "right", "received"} every headset frame, {"type": "view", "received"} every flat frame.
+// `received` counts the frames taken in, so operator-host keeps only a few in flight.
+// Operator → page: binary msgpack {n, sent_ns, frames: {key: message}} (operator_host/webxr.py),
+// or JSON text {"type": "status", ...} when operator-host has no avatar libraries.
+// Controller poses: the target-ray space (where the controller points: forward −z), local-floor.
 
-const page = {
+const STALE_MS = 500; // no operator or vehicle status for this long: the banner says STALE
+const CLOCK_WINDOW = 256; // batches over which the page ↔ operator clock offset is estimated
+
+export const page = {
   socket: null,
-  status: null,
+  decode: null, // @msgpack/msgpack's decode, once loaded
+  avatar: null,
+  status: null, // operator/status: the operator's feedback (mode, clutch, setpoint, ...)
+  vehicleStatus: null,
+  received: 0, // frames received from operator-host (acknowledged in every message sent)
   sent: 0,
+  lastStatusMs: -Infinity,
+  lastVehicleStatusMs: -Infinity,
+  offsets: [], // page clock − operator clock + transport, ms, per batch (the minimum is the offset)
+  offsetMs: 0,
+  banner: "",
   session: null,
 };
+window.page = page;
+
+export function wallMs() {
+  return performance.timeOrigin + performance.now();
+}
 
 function show(id, text, cls) {
   const cell = document.getElementById(id);
@@ -19,6 +42,7 @@ function show(id, text, cls) {
 function connect() {
   const scheme = location.protocol === "https:" ? "wss" : "ws";
   const socket = new WebSocket(`${scheme}://${location.host}/ws`);
+  socket.binaryType = "arraybuffer";
   socket.onopen = () => {
     show("link", "connected", "ok");
     socket.send(JSON.stringify({ type: "hello", agent: navigator.userAgent }));
@@ -28,15 +52,32 @@ function connect() {
     page.socket = null;
     setTimeout(connect, 1000);
   };
-  socket.onmessage = (event) => {
-    const status = JSON.parse(event.data);
-    if (status.type === "status") render(status);
-  };
+  socket.onmessage = (event) => receive(event.data);
   page.socket = socket;
 }
 
-function render(status) {
+function receive(data) {
+  const arrivedMs = wallMs();
+  page.received += 1;
+  if (typeof data === "string") { // operator-host without the avatar's libraries
+    const status = JSON.parse(data);
+    if (status.type === "status") onOperatorStatus(status, arrivedMs);
+    return;
+  }
+  const batch = page.decode(new Uint8Array(data));
+  page.offsets.push(arrivedMs - batch.sent_ns / 1e6);
+  if (page.offsets.length > CLOCK_WINDOW) page.offsets.shift();
+  page.offsetMs = Math.min(...page.offsets);
+  for (const [key, message] of Object.entries(batch.frames)) {
+    if (key === "operator/status") onOperatorStatus(message, arrivedMs);
+    else if (key === "vehicle/status") { page.vehicleStatus = message; page.lastVehicleStatusMs = arrivedMs; }
+    if (page.avatar) page.avatar.receive(key, message);
+  }
+}
+
+function onOperatorStatus(status, arrivedMs) {
   page.status = status;
+  page.lastStatusMs = arrivedMs;
   show("vehicle", status.vehicle_online ? "online" : "offline", status.vehicle_online ? "ok" : "bad");
   show("mode", status.mode || "–");
   show("failsafe", status.failsafe || "–", status.failsafe && status.failsafe !== "none" ? "bad" : "ok");
@@ -44,13 +85,34 @@ function render(status) {
   show("position", p ? p.map((v) => v.toFixed(2)).join(", ") : "–");
   show("streaming", status.streaming ? "streaming" : (status.setpoints_blocked || "not streaming"),
        status.streaming ? "ok" : "warn");
-  show("clutch", status.clutched ? "engaged" : "released");
+  show("clutch", clutchText(status), status.clutched ? "ok" : undefined);
   show("gripper", status.gripper_closed ? "closed" : "open");
-  show("rejected", String(status.input ? status.input.rejected : 0));
+  const vehicleRejected = page.vehicleStatus
+    ? Object.values(page.vehicleStatus.rejected).reduce((a, b) => a + b, 0) : 0;
+  show("rejected", `${vehicleRejected} / ${status.input ? status.input.rejected : 0}`);
+}
+
+export function clutchText(status) {
+  if (!status) return "–";
+  const right = status.tracking ? status.tracking.right : "ok";
+  if (status.clutched) return "engaged";
+  if (right === "frozen") return "dropped: right controller still for 1 s (tracking frozen)";
+  if (right !== "ok" && right !== "no input") return `dropped: right controller ${right}`;
+  return "released";
+}
+
+// What the banner says now: LINK LOST (no WebSocket, or no vehicle), STALE (no operator or vehicle
+// status for STALE_MS: the operator or the vehicle is frozen), or "" when all is live.
+export function bannerText(nowMs) {
+  if (!page.socket || page.socket.readyState !== WebSocket.OPEN) return "LINK LOST";
+  if (nowMs - page.lastStatusMs > STALE_MS) return "STALE";
+  if (!page.status || !page.status.vehicle_online) return "LINK LOST";
+  if (page.decode && nowMs - page.lastVehicleStatusMs > STALE_MS) return "STALE";
+  return "";
 }
 
 function hand(source, frame, space) {
-  const pose = frame.getPose(source.gripSpace || source.targetRaySpace, space);
+  const pose = frame.getPose(source.targetRaySpace, space);
   const gamepad = source.gamepad;
   // No pose: not tracked. (pose.emulatedPosition is not used: emulators set it on every pose;
   // a controller that keeps reporting one frozen pose is caught by operator-host instead.)
@@ -68,34 +130,57 @@ function hand(source, frame, space) {
   };
 }
 
-function onFrame(time, frame) {
-  const session = frame.session;
-  session.requestAnimationFrame(onFrame);
-  const message = { type: "controllers", left: null, right: null };
-  for (const source of session.inputSources) {
-    if (source.gamepad && (source.handedness === "left" || source.handedness === "right")) {
-      message[source.handedness] = hand(source, frame, page.space);
-    }
-  }
+function send(message) {
   if (page.socket && page.socket.readyState === WebSocket.OPEN) {
-    page.lastMessage = message;
     page.socket.send(JSON.stringify(message));
-    page.sent += 1;
-    if (page.sent % 30 === 0) show("sent", String(page.sent));
+    return true;
   }
-  // In the headset the whole view is the link state: green streaming, amber online, red down.
+  return false;
+}
+
+// Once per drawn frame (headset or flat): stream the controllers (or acknowledge), show staleness.
+export function tick(frame, space) {
+  const nowMs = wallMs();
+  if (frame && space) {
+    const message = { type: "controllers", left: null, right: null, received: page.received };
+    for (const source of frame.session.inputSources) {
+      if (source.gamepad && (source.handedness === "left" || source.handedness === "right")) {
+        message[source.handedness] = hand(source, frame, space);
+      }
+    }
+    if (send(message)) {
+      page.sent += 1;
+      if (page.sent % 30 === 0) show("sent", String(page.sent));
+    }
+  } else {
+    send({ type: "view", received: page.received });
+  }
+  const banner = bannerText(nowMs);
+  if (banner !== page.banner) {
+    page.banner = banner;
+    const element = document.getElementById("banner");
+    element.textContent = banner;
+    element.style.display = banner ? "block" : "none";
+  }
+  return nowMs;
+}
+
+// The headset without the avatar's libraries: the whole view is the link state.
+function fallbackFrame(time, frame) {
+  const session = frame.session;
+  session.requestAnimationFrame(fallbackFrame);
+  tick(frame, page.space);
   const gl = page.gl;
   const status = page.status;
-  const colour = !page.socket ? [0.5, 0, 0] : status && status.streaming ? [0, 0.35, 0]
-    : status && status.vehicle_online ? [0.45, 0.3, 0] : [0.5, 0, 0];
+  const colour = page.banner === "LINK LOST" ? [0.5, 0, 0] : status && status.streaming ? [0, 0.35, 0]
+    : [0.45, 0.3, 0];
   gl.bindFramebuffer(gl.FRAMEBUFFER, session.renderState.baseLayer.framebuffer);
   gl.clearColor(colour[0], colour[1], colour[2], 1);
   gl.clear(gl.COLOR_BUFFER_BIT);
 }
 
-async function enterVR() {
-  const session = await navigator.xr.requestSession("immersive-vr", { optionalFeatures: ["local-floor"] });
-  const gl = document.getElementById("canvas").getContext("webgl", { xrCompatible: true });
+async function fallbackEnterVR(session) {
+  const gl = document.createElement("canvas").getContext("webgl", { xrCompatible: true });
   page.gl = gl;
   session.updateRenderState({ baseLayer: new XRWebGLLayer(session, gl) }); // no frames without it
   try {
@@ -103,13 +188,37 @@ async function enterVR() {
   } catch (error) {
     page.space = await session.requestReferenceSpace("local");
   }
+  session.requestAnimationFrame(fallbackFrame);
+}
+
+async function enterVR() {
+  const session = await navigator.xr.requestSession("immersive-vr", { optionalFeatures: ["local-floor"] });
   session.addEventListener("end", () => { page.session = null; show("xr-note", "VR session ended"); });
+  if (page.avatar) await page.avatar.enterVR(session);
+  else await fallbackEnterVR(session);
   page.session = session;
   show("xr-note", "in VR: streaming controllers");
-  session.requestAnimationFrame(onFrame);
+}
+
+async function loadAvatar() {
+  try {
+    const [{ decode }, { createAvatar }] = await Promise.all([import("@msgpack/msgpack"), import("./avatar.js")]);
+    page.decode = decode;
+    page.avatar = createAvatar(document.getElementById("view"), page);
+    const button = document.getElementById("next-view");
+    const next = () => { button.textContent = `View: ${page.avatar.nextView()}`; };
+    button.onclick = next;
+    window.addEventListener("keydown", (event) => { if (event.key === "v" || event.key === "V") next(); });
+  } catch (error) {
+    page.avatarError = String(error);
+    document.getElementById("next-view").style.display = "none";
+    show("xr-note", `no 3D view (${error}): status only; run make setup where operator-host runs`);
+    setInterval(() => { if (!page.session) tick(null, null); }, 100);
+  }
 }
 
 async function setUp() {
+  await loadAvatar();
   connect();
   const button = document.getElementById("enter");
   if (!navigator.xr) {
