@@ -2,8 +2,8 @@
 
 The page sends three kinds of JSON text message: `{"type": "hello", "agent": ...}` once,
 `{"type": "controllers", "left": HAND, "right": HAND, "received": N}` every headset frame, and
-`{"type": "view", "received": N}` every frame of a flat view. `received` (optional) counts the
-state batches the page has taken in, so operator-host never has more than a few in flight.
+`{"type": "ack", "received": N}` every frame of a flat view and between frames. `received`
+(optional) counts the frames the page has taken in, so operator-host keeps only a few in flight.
 
 Nothing a browser sends can crash the operator or move the vehicle: a message that is too large,
 arrives faster than the flood limit, is not JSON or does not validate is rejected whole, counted
@@ -24,7 +24,7 @@ log = logging.getLogger(__name__)
 _LOG_FIRST = 10
 _LOG_EVERY = 100
 MAX_RECEIVED = 2**53  # what a JavaScript number counts exactly
-PAGE_MESSAGES = ("controllers", "view", "hello")
+PAGE_MESSAGES = ("controllers", "ack", "hello")
 
 
 @dataclass(frozen=True, slots=True)

@@ -40,33 +40,73 @@ def clamp_to_fence(position_enu_m: Array, limits: Limits) -> Array:
 
 @dataclass(slots=True)
 class ShapedSetpoint:
-    """The published setpoint: position, velocity (its feed-forward) and yaw."""
+    """The published setpoint: position, velocity (its feed-forward) and yaw.
+
+    A moving target is followed at its own pace: its velocity (its change over the last period,
+    within the speed limit) is fed forward, and only the gap left over is closed at a speed from
+    which the setpoint can still stop on it, so steady tracking has no lag. A still target (a
+    jump, a release of the clutch) is approached as before: it stops on it without overshoot.
+    """
 
     position_enu_m: Array = field(default_factory=lambda: np.zeros(3))
     velocity_enu_mps: Array = field(default_factory=lambda: np.zeros(3))
     yaw_rad: float = 0.0
+    previous_target_enu_m: Array | None = None  # the fenced target of the last step
 
     def reset(self, position_enu_m: Array, yaw_rad: float, limits: Limits) -> None:
         self.position_enu_m = clamp_to_fence(np.asarray(position_enu_m, dtype=float), limits)
         self.velocity_enu_mps = np.zeros(3)
         self.yaw_rad = wrap_angle(yaw_rad)
+        self.previous_target_enu_m = None
 
     def step_towards(self, target_enu_m: Array, target_yaw_rad: float, dt_s: float, limits: Limits) -> None:
         """Advance one period towards the (fenced) target within the speed and acceleration limits."""
-        target = clamp_to_fence(target_enu_m, limits)
-        offset = target - self.position_enu_m
-        distance = float(np.linalg.norm(offset))
-        # The fastest speed from which we can still stop at the target, capped by the speed limit.
-        stoppable = math.sqrt(2.0 * limits.max_acceleration_mps2 * distance)
-        speed = min(limits.max_speed_mps, stoppable, distance / dt_s)
-        wanted = offset / distance * speed if distance > 1e-9 else np.zeros(3)
-        change = wanted - self.velocity_enu_mps
-        max_change = limits.max_acceleration_mps2 * dt_s
-        change_norm = float(np.linalg.norm(change))
-        if change_norm > max_change:
-            change *= max_change / change_norm
+        target = clamp_to_fence(np.asarray(target_enu_m, dtype=float), limits)
+        accel = limits.max_acceleration_mps2
+        target_velocity = self._target_velocity_mps(target, dt_s, limits)
+        self.previous_target_enu_m = target
+        # Keep the target's pace, and close the gap left over as if the target kept it too ...
+        gap = target - target_velocity * dt_s - self.position_enu_m
+        wanted = target_velocity + _closing_mps(gap, dt_s, limits)
+        # ... but never so fast that braking as hard as we may would not stop us where the target
+        # would stop, braking as hard: on a target that stops dead, the overshoot is only its own
+        # braking distance, and a still target is reached without any.
+        target_stop = target + target_velocity * float(np.linalg.norm(target_velocity)) / (2.0 * accel)
+        stoppable = _stoppable_mps(float(np.linalg.norm(target_stop - self.position_enu_m)), accel, dt_s)
+        wanted = _capped(wanted, min(limits.max_speed_mps, stoppable))
+        change = _capped(wanted - self.velocity_enu_mps, accel * dt_s)
         self.velocity_enu_mps = self.velocity_enu_mps + change
         self.position_enu_m = clamp_to_fence(self.position_enu_m + self.velocity_enu_mps * dt_s, limits)
         yaw_step = wrap_angle(target_yaw_rad - self.yaw_rad)
         max_yaw_step = limits.max_yaw_rate_rps * dt_s
         self.yaw_rad = wrap_angle(self.yaw_rad + max(-max_yaw_step, min(max_yaw_step, yaw_step)))
+
+    def _target_velocity_mps(self, target_enu_m: Array, dt_s: float, limits: Limits) -> Array:
+        """The target's change over the last period as a velocity; none for a change faster than the
+        speed limit: that is a jump (a keyboard step, a hold), approached from a standstill."""
+        if self.previous_target_enu_m is None:
+            return np.zeros(3)
+        velocity = (target_enu_m - self.previous_target_enu_m) / dt_s
+        return velocity if float(np.linalg.norm(velocity)) <= limits.max_speed_mps else np.zeros(3)
+
+
+def _closing_mps(gap_enu_m: Array, dt_s: float, limits: Limits) -> Array:
+    """The velocity that closes `gap` as fast as the limits allow while still stopping on it."""
+    distance = float(np.linalg.norm(gap_enu_m))
+    if distance <= 1e-9:
+        return np.zeros(3)
+    speed = min(limits.max_speed_mps, _stoppable_mps(distance, limits.max_acceleration_mps2, dt_s))
+    return gap_enu_m * (speed / distance)
+
+
+def _stoppable_mps(distance_m: float, max_acceleration_mps2: float, dt_s: float) -> float:
+    """The fastest speed for one more period, after which braking at the limit still stops
+    within `distance_m`: v dt + v^2 / 2a = distance."""
+    braking_per_period = max_acceleration_mps2 * dt_s
+    return -braking_per_period + math.sqrt(braking_per_period**2 + 2.0 * max_acceleration_mps2 * distance_m)
+
+
+def _capped(vector: Array, max_norm: float) -> Array:
+    """`vector`, shortened to `max_norm` if it is longer."""
+    length = float(np.linalg.norm(vector))
+    return vector * (max_norm / length) if length > max_norm else vector

@@ -112,6 +112,7 @@ class Mapper:
         self._tracking = {"left": _Tracking(), "right": _Tracking()}
         # Per hand, for the pilot: "ok", "no input", "stale", "not tracked" or "frozen".
         self.tracking = {"left": "no input", "right": "no input"}
+        self.clutch_note = ""  # why the clutch let go without the pilot releasing it, until it engages
 
     @property
     def latch_position_m(self) -> tuple[float, ...] | None:
@@ -192,6 +193,7 @@ class Mapper:
             if held:  # still gripping, but the hand is lost: stop where the published setpoint is
                 self.target_enu_m = self.shaped.position_enu_m.copy()
                 self.target_yaw_rad = self.shaped.yaw_rad
+                self.clutch_note = f"dropped: right controller {self.tracking['right']}"
                 events.append(f"right controller tracking lost ({self.tracking['right']}): holding")
             else:
                 events.append("clutch released: holding")
@@ -199,6 +201,7 @@ class Mapper:
         if held and tracked and self._fly_latch is None:
             assert right is not None
             self._fly_latch = self._latch(right, self.target_enu_m, self.target_yaw_rad)
+            self.clutch_note = ""
             events.append("clutch engaged")
         latch = self._fly_latch
         if latch is None:

@@ -45,6 +45,7 @@ class Feedback:
     setpoint_yaw_rad: float = 0.0
     latch_tracking_m: tuple[float, ...] | None = None  # where the clutch engaged, tracking frame
     tracking: dict[str, str] | None = None  # per hand: ok, no input, stale, not tracked, frozen
+    clutch_note: str = ""  # why the clutch let go by itself (tracking lost), '' otherwise
 
 
 class InputSource(ABC):

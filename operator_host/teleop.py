@@ -133,6 +133,7 @@ class Teleop(CommandLink):
             setpoint_yaw_rad=commands.setpoint.yaw_rad if commands.setpoint is not None else 0.0,
             latch_tracking_m=self.mapper.latch_position_m,
             tracking=dict(self.mapper.tracking),
+            clutch_note=self.mapper.clutch_note,
         )
 
     def _watch(self) -> bool:

@@ -14,6 +14,7 @@ from sim_host import arm, rotors, safety
 from sim_host.allocation import Allocator
 from sim_host.control import Applied, BaseState, ControllerState, Gains, Target, control
 from sim_host.physics import ARM_JOINTS, JointReadings, ObjectState, PhysicsWorld, default_urdf
+from sim_host.reference import ReferenceConfig, Stream, extrapolated, with_acceleration
 from sim_host.rotation import Vec, yaw_of
 from sim_host.vehicle import Airframe
 from sim_host.world import World, default_world_path, load_world
@@ -32,6 +33,7 @@ class CoreConfig:
     arm_gains: arm.ArmGains = field(default_factory=arm.ArmGains)
     safety: safety.SafetyConfig = field(default_factory=safety.SafetyConfig)
     airframe: Airframe = field(default_factory=Airframe)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
 
 class SimCore:
@@ -57,6 +59,7 @@ class SimCore:
         self.arm_target_rad = np.zeros(3)
         self.arm_target_rate_rad_s = np.zeros(3)
         self.gripper_closed = False
+        self.stream = Stream()
         self._settle()
         self.ground_height_m = float(self.state.position_enu_m[2])
         self.flight = safety.initial_state(self.vehicle())
@@ -92,8 +95,25 @@ class SimCore:
         reason = safety.check_setpoint(target, self.config.safety)
         if reason is not None:
             return reason
+        target, stream = with_acceleration(target, self.sim_time_s, self.stream, self.config.reference)
         self.flight, reason = safety.on_setpoint(self.flight, target, self.sim_time_s, self.config.safety)
+        if reason is None:
+            self.stream = stream
         return reason
+
+    def tracked_target(self) -> Target:
+        """What the controller tracks now: the flight's target, moved on from its setpoint when
+        flying on the stream."""
+        flight, config = self.flight, self.config
+        if not flight.offboard:
+            return flight.target
+        return extrapolated(
+            flight.target,
+            self.sim_time_s - flight.last_setpoint_s,
+            config.reference,
+            np.array(config.safety.geofence_min_enu_m),
+            np.array(config.safety.geofence_max_enu_m),
+        )
 
     def arm_command(self, joint_targets_rad: Vec, gripper_closed: bool) -> str | None:
         reason = safety.check_joint_targets(joint_targets_rad, self.physics.arm_limits_rad, ARM_JOINTS)
@@ -117,7 +137,7 @@ class SimCore:
         if motors_on:
             command, self.controller = control(
                 state,
-                self.flight.target,
+                self.tracked_target(),
                 self.controller,
                 self.applied,
                 self.physics.mass_kg,

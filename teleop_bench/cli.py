@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from schemas.cli import add_common_arguments
-from teleop_bench import netns, soak
+from teleop_bench import headset_bench, netns, soak
 from teleop_bench.analysis import Clocks, Figures, figures
 from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
 from teleop_bench.stats import format_table, progress_bar
@@ -33,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
         "two-hosts", help="sim in one network namespace, operator + avatar in another (root)"
     )
     attach = modes.add_parser("attach", help="measure hosts already running elsewhere (starts nothing)")
+    headset_bench.add_arguments(
+        modes.add_parser("headset", help="state age at draw and frame time on the pilot's page (Chromium)")
+    )
     soak_mode = modes.add_parser(
         "soak",
         help="a long local run: memory, CPU and delays of every host sampled as it goes, and their trends",
@@ -328,6 +331,8 @@ def print_soak_report(report: dict[str, Any], settle_s: float) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.bench_mode == "headset":
+        return headset_bench.main(args)
     if args.bench_mode == "soak":
         return soak_main(args)
     if args.bench_mode == "two-hosts":

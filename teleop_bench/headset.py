@@ -7,6 +7,7 @@ Needs node, Debian's chromium and the npm packages `make setup` installs (iwer, 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -102,10 +103,8 @@ class Headset:
 
     def close(self) -> None:
         if self.process.poll() is None:
-            try:
+            with contextlib.suppress(HeadsetError, queue.Empty):
                 self._call({"op": "close"}, 30.0)
-            except (HeadsetError, queue.Empty):
-                pass
             try:
                 self.process.wait(10.0)
             except subprocess.TimeoutExpired:

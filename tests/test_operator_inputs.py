@@ -57,7 +57,7 @@ def test_gate_counts_each_kind_of_bad_message_and_limits_a_flood() -> None:
     offered = gate.offer(valid, 0.0, bucket)
     assert offered is not None and isinstance(offered.state, ControllerState)
     assert offered.received_batches == 3
-    bad_acks = [{"type": "view", "received": -1}, {"type": "view", "received": True}]
+    bad_acks = [{"type": "ack", "received": -1}, {"type": "ack", "received": True}]
     for bad in ["{", "[1]", json.dumps({"type": "nope"}), "x" * 20_000, *map(json.dumps, bad_acks)]:
         assert gate.offer(bad, 0.0, bucket) is None
     assert "received: must be an integer" in gate.stats.last_rejection
@@ -69,8 +69,8 @@ def test_gate_counts_each_kind_of_bad_message_and_limits_a_flood() -> None:
     accepted = sum(state(gate.offer(valid, 0.0, bucket)) for _ in range(100))
     assert accepted == 2  # the burst of 10 less the 8 above; the rest is a flood
     assert state(gate.offer(valid, 0.1, bucket))  # refilled at 100/s
-    view = gate.offer(json.dumps({"type": "view", "received": 9}), 0.1, bucket)
-    assert view is not None and view.kind == "view" and view.state is None and view.received_batches == 9
+    view = gate.offer(json.dumps({"type": "ack", "received": 9}), 0.1, bucket)
+    assert view is not None and view.kind == "ack" and view.state is None and view.received_batches == 9
     kinds = gate.stats.rejected_by_kind
     assert kinds == {"not_json": 1, "invalid": 4, "too_large": 1, "binary": 1, "flood": 98}
 

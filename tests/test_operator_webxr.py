@@ -1,120 +1,65 @@
 """--input webxr against sim-host: the page in real headless Chromium with an emulated Quest (IWER)
-flies the vehicle 0.5 m forward; bad WebSocket input is rejected, counted, and streaming goes on."""
+flies the vehicle 0.5 m forward; bad WebSocket input is rejected, counted, and streaming goes on; a
+page that falls behind gets the newest state only; without its libraries the page shows its status."""
 
 from __future__ import annotations
 
 import asyncio
 import json
-import os
-import shutil
 import ssl
-import subprocess
 import time
 import urllib.request
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import aiohttp
+import msgpack
 import numpy as np
 import pytest
 from conftest import wait_until
-from vehicle_watch import VehicleWatch
+from pilot_page import Flight, flight, open_headset, press, skip_without_browser, take_off
 
-from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host
-
-WEBXR_DIR = Path(__file__).resolve().parent / "webxr"
-CHROMIUM = Path(os.environ.get("CHROMIUM", "/usr/bin/chromium"))
-
-
-@dataclass
-class Flight:
-    sim: HostProcess
-    operator: HostProcess
-    watch: VehicleWatch
-    url: str
+from operator_host.webxr import WINDOW_BATCHES
+from teleop_bench.headset import Headset
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
-    """sim-host and operator-host --input webxr on loopback, and a client watching the vehicle."""
-    logs = tmp_path_factory.mktemp("webxr")
-    port, web_port = free_tcp_port(), free_tcp_port()
-    sim = start_host("sim-host", loopback_flags(port, listen=True), logs)
-    operator = start_host(
-        "operator-host",
-        [*loopback_flags(port, listen=False), "--input", "webxr", "--web-port", str(web_port)],
-        logs,
-    )
-    watch = VehicleWatch(port)
-    try:
-        assert operator.wait_for_log("WebXR page: open", 30.0), operator.log_text()
-        assert wait_until(watch.update, 30.0), sim.log_text()
-        yield Flight(sim, operator, watch, f"http://localhost:{web_port}/")
-    finally:
-        watch.close()
-        for host in (operator, sim):
-            assert host.stop() == 0, host.log_text()
-        assert "Traceback" not in operator.log_text(), operator.log_text()
-
-
-def _browser_missing() -> str | None:
-    if shutil.which("node") is None:
-        return "node is not installed (make system-deps installs it as root)"
-    if not CHROMIUM.exists():
-        return f"{CHROMIUM} is missing (make system-deps installs Debian's chromium as root)"
-    if not (WEBXR_DIR / "node_modules" / "iwer" / "build" / "iwer.min.js").exists():
-        return "tests/webxr/node_modules is missing: run `make test` (npm ci in tests/webxr)"
-    return None
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
+    with flight(tmp_path_factory.mktemp("webxr")) as running:
+        yield running
 
 
 def test_emulated_headset_moving_the_right_controller_half_a_metre_forward_flies_the_vehicle_there(
-    flight: Flight,
+    live: Flight,
 ) -> None:
-    missing = _browser_missing()
-    if missing:
-        pytest.skip(missing)
-    driver = subprocess.Popen(
-        ["node", str(WEBXR_DIR / "fly_forward.mjs"), flight.url, "0.5"],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=WEBXR_DIR,
-    )
-    events: dict[str, dict[str, object]] = {}
-    try:
-        assert driver.stdout is not None
-        for line in driver.stdout:
-            flight.watch.update()
-            event = json.loads(line)
-            events[event["event"]] = event
-            if event["event"] == "driven":
-                break
-        assert "arrived" in events, (
-            events,
-            driver.stderr.read() if driver.stderr else "",
-            flight.operator.log_text(),
-        )
-        # Let the vehicle settle on the setpoint, then compare with where it was at the latch.
-        clutched_ns = int(float(str(events["clutched"]["time_ms"])) * 1e6)
-        start = flight.watch.position_at(clutched_ns)
+    skip_without_browser()
+    with open_headset(live.url) as headset:
+        take_off(headset)
+        press(headset, "right", "squeeze", True)
+        headset.wait("page.status.clutched")
+        clutched = headset.eval("page.status")
+        clutched_ns = time.time_ns()
+        steps = 25  # forward is -z in WebXR; move like a hand does, over about a second
+        for _ in range(steps):
+            headset.eval(f"__device.controllers.right.position.z -= {0.5 / steps}")
+            time.sleep(0.04)
+        x0 = clutched["position_enu_m"][0]
+        headset.wait(f"Math.abs(page.status.position_enu_m[0] - {x0 + 0.5}) < 0.05", 60.0)
+        start = live.watch.position_at(clutched_ns) if live.watch.update() else None
+        assert start is not None
 
         def settled() -> bool:
-            flight.watch.update()
-            recent = [p for stamp, p in flight.watch.poses if stamp > time.time_ns() - 500_000_000]
+            live.watch.update()
+            recent = [p for stamp, p in live.watch.poses if stamp > time.time_ns() - 500_000_000]
             return len(recent) > 10 and float(np.ptp(np.array(recent)[:, 0])) < 0.01
 
         assert wait_until(settled, 15.0)
-        moved = flight.watch.position - start
-    finally:
-        if driver.stdin is not None:
-            driver.stdin.close()
-        driver.wait(30)
+        moved = live.watch.position - start
+        press(headset, "right", "squeeze", False)
     assert moved[0] == pytest.approx(0.5, abs=0.05), moved  # forward = east for a pilot facing east
     assert abs(moved[1]) < 0.03 and abs(moved[2]) < 0.05, moved
-    assert flight.watch.status is not None and flight.watch.status.offboard
-    assert "clutch engaged" in flight.operator.log_text()
+    assert live.watch.status is not None and live.watch.status.offboard
+    assert "clutch engaged" in live.operator.log_text()
 
 
 async def _send_garbage(url: str) -> dict[str, object]:
@@ -137,6 +82,7 @@ async def _send_garbage(url: str) -> dict[str, object]:
         {**valid, "right": {**valid["right"], "orientation_xyzw": [0, 0, 0, 3]}},
         {**valid, "right": {**valid["right"], "buttons": ["yes"]}},
         {"type": "controllers", "left": "hand"},
+        {"type": "ack", "received": -5},
         [1, 2, 3],
     ]
     async with aiohttp.ClientSession() as session, session.ws_connect(url.replace("http", "ws") + "ws") as ws:
@@ -152,20 +98,24 @@ async def _send_garbage(url: str) -> dict[str, object]:
             await ws.send_str(json.dumps(valid))
         status: dict[str, object] = {}
         deadline = time.monotonic() + 10.0
+        received = 0
         while time.monotonic() < deadline:
-            received = json.loads((await ws.receive(timeout=5.0)).data)
-            if received.get("type") == "status":
-                status = received
+            batch = msgpack.unpackb((await ws.receive(timeout=5.0)).data)
+            received += 1
+            await ws.send_str(json.dumps({"type": "ack", "received": received}))
+            if "operator/status" in batch["frames"]:
+                status = batch["frames"]["operator/status"]
                 if status["input"]["rejected_by_kind"].get("flood", 0) > 0:
                     break
         return status
 
 
-def test_bad_websocket_input_is_rejected_counted_and_streaming_holds(flight: Flight) -> None:
+def test_bad_websocket_input_is_rejected_counted_and_streaming_holds(live: Flight) -> None:
+    flight = live
     status = asyncio.run(_send_garbage(flight.url))
     counts = status["input"]["rejected_by_kind"]
     assert counts["not_json"] >= 1 and counts["too_large"] >= 1 and counts["binary"] >= 1
-    assert counts["invalid"] >= 6
+    assert counts["invalid"] >= 7
     assert counts["flood"] > 1000
     assert flight.operator.process.poll() is None
     assert "rejected WebSocket message" in flight.operator.log_text()
@@ -206,3 +156,49 @@ def test_https_serves_the_page_with_a_self_signed_certificate_made_once(tmp_path
             made = (tmp_path / "webxr.pem").read_bytes()
     assert (tmp_path / "webxr.pem").read_bytes() == made  # reused, not made again
     assert (tmp_path / "webxr-key.pem").stat().st_mode & 0o077 == 0
+
+
+async def _stall_then_read(url: str, stall_s: float) -> tuple[int, float, float]:
+    """Connect, read nothing for stall_s, then read what came without acknowledging it; returns how
+    many frames came, how old the newest pose in them was (s), and, after one acknowledgement, how
+    old the next pose is (s)."""
+    async with aiohttp.ClientSession() as session, session.ws_connect(url.replace("http", "ws") + "ws") as ws:
+        await asyncio.sleep(stall_s)
+        frames, newest_stamp_ns = 0, 0
+        while True:
+            try:
+                message = await ws.receive(timeout=1.0)
+            except TimeoutError:
+                break
+            frames += 1
+            pose = msgpack.unpackb(message.data)["frames"].get("vehicle/pose")
+            newest_stamp_ns = pose["header"]["stamp_ns"] if pose else newest_stamp_ns
+        stale_s = (time.time_ns() - newest_stamp_ns) / 1e9
+        await ws.send_str(json.dumps({"type": "ack", "received": frames}))
+        while True:
+            pose = msgpack.unpackb((await ws.receive(timeout=5.0)).data)["frames"].get("vehicle/pose")
+            if pose:
+                return frames, stale_s, (time.time_ns() - pose["header"]["stamp_ns"]) / 1e9
+
+
+def test_a_page_that_falls_behind_gets_only_the_newest_state(live: Flight) -> None:
+    """A page that reads nothing for 3 s (a frozen tab) has at most 32 frames waiting for it, not
+    3 s of them (≈ 1,000); once it acknowledges them, it gets the state of now."""
+    frames, stale_s, next_age_s = asyncio.run(_stall_then_read(live.url, 3.0))
+    assert frames <= WINDOW_BATCHES
+    assert stale_s > 2.0  # what waited is from before the stall ...
+    assert next_age_s < 0.5  # ... and the next frame is the newest state, not the queue behind it
+
+
+def test_without_its_libraries_the_page_shows_the_status_view_and_says_how_to_install_them(
+    tmp_path: Path,
+) -> None:
+    skip_without_browser()
+    with flight(tmp_path, "--web-modules", str(tmp_path / "empty")) as running:
+        assert "run `make setup`" in running.operator.log_text()
+        with Headset(running.url, xr=True, size=(640, 360)) as headset:
+            headset.wait("page.status && page.status.vehicle_online && page.avatarError")
+            assert headset.eval("window.__avatar === undefined")
+            assert headset.eval("document.getElementById('mode').textContent") == "disarmed"
+            headset.enter_vr()  # the headset view is the link state's colour
+            headset.wait("page.sent > 10")

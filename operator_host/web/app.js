@@ -3,14 +3,17 @@
 // back to a status view (in the headset: one colour, green streaming, amber online, red down).
 //
 // Page → operator (JSON text; operator_host/ingest.py validates it): {"type": "controllers",
-// "left", "right", "received"} every headset frame, {"type": "view", "received"} every flat frame.
-// `received` counts the frames taken in, so operator-host keeps only a few in flight.
+// "left", "right", "received"} every headset frame, {"type": "ack", "received"} every flat frame and
+// between frames every ACK_EVERY_MS while frames come in. `received` counts the frames taken in, so
+// operator-host keeps only a few in flight: a page whose main thread stalls gets no queue of old state.
 // Operator → page: binary msgpack {n, sent_ns, frames: {key: message}} (operator_host/webxr.py),
 // or JSON text {"type": "status", ...} when operator-host has no avatar libraries.
 // Controller poses: the target-ray space (where the controller points: forward −z), local-floor.
 
-const STALE_MS = 500; // no operator or vehicle status for this long: the banner says STALE
+const STALE_MS = 400; // no operator or vehicle status for this long: the banner says STALE
+const BANNER_CHECK_MS = 50; // the banner is checked this often besides every frame (slow renderers)
 const CLOCK_WINDOW = 256; // batches over which the page ↔ operator clock offset is estimated
+const ACK_EVERY_MS = 20; // between frames, acknowledge what came at least this often
 
 export const page = {
   socket: null,
@@ -19,12 +22,14 @@ export const page = {
   status: null, // operator/status: the operator's feedback (mode, clutch, setpoint, ...)
   vehicleStatus: null,
   received: 0, // frames received from operator-host (acknowledged in every message sent)
+  lastAckMs: -Infinity,
   sent: 0,
   lastStatusMs: -Infinity,
   lastVehicleStatusMs: -Infinity,
   offsets: [], // page clock − operator clock + transport, ms, per batch (the minimum is the offset)
   offsetMs: 0,
   banner: "",
+  bannerSinceMs: 0,
   session: null,
 };
 window.page = page;
@@ -71,8 +76,13 @@ function receive(data) {
   for (const [key, message] of Object.entries(batch.frames)) {
     if (key === "operator/status") onOperatorStatus(message, arrivedMs);
     else if (key === "vehicle/status") { page.vehicleStatus = message; page.lastVehicleStatusMs = arrivedMs; }
-    if (page.avatar) page.avatar.receive(key, message);
+    if (page.avatar) page.avatar.receive(key, message, arrivedMs);
   }
+  if (arrivedMs - page.lastAckMs > ACK_EVERY_MS) acknowledge(arrivedMs);
+}
+
+function acknowledge(nowMs) {
+  if (send({ type: "ack", received: page.received })) page.lastAckMs = nowMs;
 }
 
 function onOperatorStatus(status, arrivedMs) {
@@ -94,11 +104,8 @@ function onOperatorStatus(status, arrivedMs) {
 
 export function clutchText(status) {
   if (!status) return "–";
-  const right = status.tracking ? status.tracking.right : "ok";
   if (status.clutched) return "engaged";
-  if (right === "frozen") return "dropped: right controller still for 1 s (tracking frozen)";
-  if (right !== "ok" && right !== "no input") return `dropped: right controller ${right}`;
-  return "released";
+  return status.clutch_note || "released";
 }
 
 // What the banner says now: LINK LOST (no WebSocket, or no vehicle), STALE (no operator or vehicle
@@ -150,19 +157,24 @@ export function tick(frame, space) {
     }
     if (send(message)) {
       page.sent += 1;
+      page.lastAckMs = nowMs;
       if (page.sent % 30 === 0) show("sent", String(page.sent));
     }
   } else {
-    send({ type: "view", received: page.received });
+    acknowledge(nowMs);
   }
-  const banner = bannerText(nowMs);
-  if (banner !== page.banner) {
-    page.banner = banner;
-    const element = document.getElementById("banner");
-    element.textContent = banner;
-    element.style.display = banner ? "block" : "none";
-  }
+  updateBanner(nowMs);
   return nowMs;
+}
+
+function updateBanner(nowMs) {
+  const banner = bannerText(nowMs);
+  if (banner === page.banner) return;
+  page.banner = banner;
+  page.bannerSinceMs = nowMs;
+  const element = document.getElementById("banner");
+  element.textContent = banner;
+  element.style.display = banner ? "block" : "none";
 }
 
 // The headset without the avatar's libraries: the whole view is the link state.
@@ -215,6 +227,7 @@ async function loadAvatar() {
     show("xr-note", `no 3D view (${error}): status only; run make setup where operator-host runs`);
     setInterval(() => { if (!page.session) tick(null, null); }, 100);
   }
+  setInterval(() => updateBanner(wallMs()), BANNER_CHECK_MS);
 }
 
 async function setUp() {

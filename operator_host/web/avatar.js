@@ -84,7 +84,7 @@ class Avatar {
     this.robot = null;
     this.ghost = null;
     this.objects = new Map();
-    this.stats = { agesMs: [], frameMs: [], lastFrameMs: null, drawn: 0 };
+    this.stats = { agesMs: [], frameMs: [], arrivalMs: [], lastFrameMs: null, drawn: 0 };
     this.drawnWith = null;
     this.haptics = [];
     this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
@@ -92,6 +92,9 @@ class Avatar {
     this.renderer.setSize(window.innerWidth, window.innerHeight, false);
     this.renderer.xr.enabled = true;
     this.renderer.xr.setReferenceSpaceType("local-floor");
+    // ?xr-scale=0.5: fewer pixels per eye, for a device (or a software renderer) short of fill rate.
+    const xrScale = Number(new URLSearchParams(location.search).get("xr-scale"));
+    if (xrScale > 0 && xrScale <= 1) this.renderer.xr.setFramebufferScaleFactor(xrScale);
     this.scene = new THREE.Scene();
     this.scene.background = new THREE.Color(SKY);
     this.camera = new THREE.PerspectiveCamera(60, window.innerWidth / window.innerHeight, 0.02, 500);
@@ -119,10 +122,10 @@ class Avatar {
     const sun = new THREE.DirectionalLight(0xffffff, 1.8);
     sun.position.set(3, 10, 4);
     this.scene.add(sun);
-    const ground = new THREE.Mesh(new THREE.PlaneGeometry(200, 200), new THREE.MeshLambertMaterial({ color: 0x7a8c68 }));
+    const ground = new THREE.Mesh(new THREE.PlaneGeometry(200, 200), new THREE.MeshBasicMaterial({ color: 0x7a8c68 }));
     ground.position.z = -0.002;
     this.stage.add(ground);
-    const grid = new THREE.GridHelper(100, 100, 0x334433, 0x5d6e52); // 1 m squares
+    const grid = new THREE.GridHelper(100, 100, 0x2b3a2b, 0x56664c); // 1 m squares
     grid.rotation.x = Math.PI / 2; // three's xz plane → ENU xy
     this.stage.add(grid);
   }
@@ -212,8 +215,9 @@ class Avatar {
     this.renderer.setSize(window.innerWidth, window.innerHeight, false);
   }
 
-  receive(key, message) {
+  receive(key, message, arrivedMs) {
     this.latest[key] = message;
+    if (key === "vehicle/pose") this.stats.arrivalMs.push(arrivedMs - message.header.stamp_ns / 1e6 - this.page.offsetMs);
     if (key === "vehicle/model") this.buildRobot(message);
     else if (key === "world/description") this.buildWorld(message);
   }
@@ -269,7 +273,7 @@ class Avatar {
     this.drawState(nowMs);
     this.drawAids();
     this.hud.draw(this.hudLines(), this.page.banner);
-    this.drawBanner();
+    this.drawBanner(Boolean(xrFrame));
     if (this.view === "onboard" && this.robot) this.renderOnboard();
     this.renderer.render(this.scene, this.camera);
     if (this.captureRequest && xrFrame) this.capture(xrFrame);
@@ -278,7 +282,9 @@ class Avatar {
   }
 
   trimStats() {
-    for (const list of [this.stats.agesMs, this.stats.frameMs]) if (list.length > 20000) list.splice(0, 10000);
+    for (const list of [this.stats.agesMs, this.stats.frameMs, this.stats.arrivalMs]) {
+      if (list.length > 20000) list.splice(0, 10000);
+    }
   }
 
   placeStage(inXR) {
@@ -339,8 +345,8 @@ class Avatar {
       }
     }
     this.stats.agesMs.push(ageMs);
-    this.drawnWith = { pose_seq: pose.header.seq, joints_seq: joints ? joints.header.seq : null,
-                       extrapolated_s: dtS, age_ms: ageMs };
+    this.drawnWith = { pose, joints, extrapolated_s: dtS, age_ms: ageMs, frame_ms: nowMs };
+    if (this.stats.drawn % 10 === 0) document.getElementById("age").textContent = `${ageMs.toFixed(1)} ms`;
   }
 
   drawAids() {
@@ -395,6 +401,7 @@ class Avatar {
       ["failsafe", status ? status.failsafe || "–" : "–"],
       ["setpoints", status ? (status.streaming ? "streaming" : status.setpoints_blocked || "not streaming") : "–"],
       ["clutch", clutchText(status)],
+      ["hands", status && status.tracking ? `L ${status.tracking.left}, R ${status.tracking.right}` : "–"],
       ["gripper", status ? (status.gripper_closed ? "closed" : "open") : "–"],
       ["state age", age],
       ["rejected", `${vehicleRejected} vehicle / ${status && status.input ? status.input.rejected : 0} page`],
@@ -402,9 +409,9 @@ class Avatar {
     ];
   }
 
-  drawBanner() {
+  drawBanner(inXR) {
     const text = this.page.banner;
-    this.bannerMesh.visible = Boolean(text);
+    this.bannerMesh.visible = Boolean(text) && inXR; // the flat view has its own, on the page
     if (text === this.bannerDrawn) return;
     this.bannerDrawn = text;
     const context = this.bannerCanvas.getContext("2d");

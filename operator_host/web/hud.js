@@ -9,7 +9,7 @@ export class Hud {
   constructor() {
     this.canvas = document.createElement("canvas");
     this.canvas.width = WIDTH_PX;
-    this.canvas.height = ROW_PX * 10 + 16;
+    this.canvas.height = ROW_PX * 11 + 16;
     this.texture = new THREE.CanvasTexture(this.canvas);
     const aspect = this.canvas.height / this.canvas.width;
     this.mesh = new THREE.Mesh(
@@ -30,13 +30,13 @@ export class Hud {
     context.clearRect(0, 0, this.canvas.width, this.canvas.height);
     context.fillStyle = banner ? "rgba(150, 0, 0, 0.85)" : "rgba(10, 14, 20, 0.8)";
     context.fillRect(0, 0, this.canvas.width, this.canvas.height);
-    context.font = "28px sans-serif";
+    context.font = "26px sans-serif";
     context.textBaseline = "top";
     lines.forEach(([label, value], row) => {
       context.fillStyle = "#9fb3c8";
       context.fillText(label, 16, 12 + row * ROW_PX);
       context.fillStyle = "#ffffff";
-      context.fillText(String(value).slice(0, 30), 170, 12 + row * ROW_PX);
+      context.fillText(String(value).slice(0, 30), 150, 12 + row * ROW_PX);
     });
     this.texture.needsUpdate = true;
   }

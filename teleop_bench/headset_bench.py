@@ -1,0 +1,142 @@
+"""`teleop-bench headset`: how old the state is when the pilot's page draws it, and the page's frame
+time, in headless Chromium with an emulated Quest 3 (IWER) and in a flat tab.
+
+It starts sim-host and operator-host --input webxr on loopback, opens the page, takes off with the
+emulated controller's A button, and (with --circle) flies the vehicle on a circle with the clutch
+while it measures. Per frame the page records *state age at draw*: the drawn vehicle/pose's
+publish stamp → the frame (the page's clock, set against operator-host's by the minimum of
+arrival - send over the last 256 frames), and the frame time; per pose, its age on arrival.
+Headless Chromium renders with SwiftShader (software), so frame times here say little about a
+headset's GPU; the ages say how much the page and the link add.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from deploy.launch import free_tcp_port, loopback_flags, start_host
+from teleop_bench.headset import Headset, missing_browser_parts
+from teleop_bench.stats import delay_stats
+
+PAGE_SIZE = (640, 360)
+FRAME_GOAL_MS = 1000.0 / 90.0 + 5.0  # one 90 Hz frame + 5 ms
+CIRCLE_RADIUS_M = 0.2
+CIRCLE_PERIOD_S = 8.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--duration", type=float, default=10.0, metavar="S", help="measure S seconds (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--view",
+        choices=("xr", "flat", "both"),
+        default="both",
+        help="the emulated headset, a flat tab, or one after the other (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--circle", action="store_true", help="fly a 0.2 m circle with the clutch while measuring (else: hover)"
+    )
+    parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+
+
+@contextmanager
+def _hosts(logs: Path) -> Iterator[str]:
+    port, web_port = free_tcp_port(), free_tcp_port()
+    sim = start_host("sim-host", loopback_flags(port, listen=True), logs)
+    flags = [*loopback_flags(port, listen=False), "--input", "webxr", "--web-port", str(web_port)]
+    operator = start_host("operator-host", flags, logs)
+    try:
+        if not operator.wait_for_log("WebXR page: open", 30.0):
+            raise RuntimeError(f"operator-host did not serve the page:\n{operator.log_text()[-2000:]}")
+        yield f"http://localhost:{web_port}/"
+    finally:
+        operator.stop()
+        sim.stop()
+
+
+def _fly(headset: Headset, circle: bool) -> None:
+    """Take off with A; with `circle`, hold the clutch (the circle's moves come from _circle_step)."""
+    headset.eval("__device.controllers.right.position.set(0.2, 1.2, -0.3)")
+    headset.wait("page.status && page.status.vehicle_online && __avatar.robot", 60.0)
+    headset.eval("__device.controllers.right.updateButtonValue('a-button', 1)")
+    headset.wait("['takeoff', 'flying'].includes(page.status.mode)", 60.0)
+    headset.eval("__device.controllers.right.updateButtonValue('a-button', 0)")
+    headset.wait("page.status.streaming && page.status.mode === 'flying'", 60.0)
+    if circle:
+        headset.eval("__device.controllers.right.updateButtonValue('squeeze', 1)")
+        headset.wait("page.status.clutched")
+
+
+def _measure(headset: Headset, duration_s: float, circle: bool, xr: bool) -> dict[str, Any]:
+    headset.eval("__avatar.stats.agesMs = []; __avatar.stats.frameMs = []; __avatar.stats.arrivalMs = []")
+    start = time.monotonic()
+    while (elapsed := time.monotonic() - start) < duration_s:
+        if circle and xr:  # the hand on a circle in the horizontal plane, from the latch point
+            angle = 2 * math.pi * elapsed / CIRCLE_PERIOD_S
+            x = 0.2 + CIRCLE_RADIUS_M * (math.cos(angle) - 1.0)
+            z = -0.3 + CIRCLE_RADIUS_M * math.sin(angle)
+            headset.eval(f"__device.controllers.right.position.set({x}, 1.2, {z})")
+        time.sleep(0.02)
+    stats: dict[str, list[float]] = headset.eval(
+        "({ ages: __avatar.stats.agesMs, frames: __avatar.stats.frameMs, "
+        "arrivals: __avatar.stats.arrivalMs })"
+    )
+    return {
+        "published_to_page_ms": delay_stats(stats["arrivals"]),
+        "published_to_drawn_ms": delay_stats(stats["ages"]),
+        "frame_ms": delay_stats(stats["frames"]),
+    }
+
+
+def _run_view(url: str, view: str, duration_s: float, circle: bool) -> dict[str, Any]:
+    xr = view == "xr"
+    with Headset(url + ("?xr-scale=0.5" if xr else ""), xr=xr, size=PAGE_SIZE) as headset:
+        if xr:
+            headset.enter_vr()
+            _fly(headset, circle)
+        else:
+            headset.wait("window.__avatar && __avatar.robot && __avatar.drawnWith", 60.0)
+        return _measure(headset, duration_s, circle, xr)
+
+
+def _print(view: str, figures: dict[str, Any]) -> None:
+    print(f"\n{'emulated Quest 3 (IWER)' if view == 'xr' else 'flat tab'}, {PAGE_SIZE[0]}x{PAGE_SIZE[1]}:")
+    print(f"  {'':28} {'p50 ms':>8} {'p90 ms':>8} {'p99 ms':>8} {'max ms':>8} {'count':>7}")
+    names = {
+        "published_to_page_ms": "vehicle/pose published→page",
+        "published_to_drawn_ms": "state published→drawn",
+        "frame_ms": "frame time",
+    }
+    for key, name in names.items():
+        s = figures[key]
+        columns = " ".join(f"{s[column]:8.2f}" for column in ("p50_ms", "p90_ms", "p99_ms", "max_ms"))
+        print(f"  {name:28} {columns} {s['count']:7d}")
+    p99 = figures["published_to_drawn_ms"]["p99_ms"]
+    verdict = "met" if p99 <= FRAME_GOAL_MS else "not met"
+    print(f"  goal: published→drawn p99 ≤ {FRAME_GOAL_MS:.1f} ms (one 90 Hz frame + 5 ms): {verdict}")
+
+
+def main(args: argparse.Namespace) -> int:
+    missing = missing_browser_parts()
+    if missing:
+        print(f"teleop-bench headset: {missing}")
+        return 2
+    views = ("xr", "flat") if args.view == "both" else (args.view,)
+    results: dict[str, Any] = {"page_size": list(PAGE_SIZE), "circle": args.circle, "views": {}}
+    with tempfile.TemporaryDirectory(prefix="headset-bench-") as logs, _hosts(Path(logs)) as url:
+        for view in views:
+            figures = _run_view(url, view, args.duration, args.circle)
+            results["views"][view] = figures
+            _print(view, figures)
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=2), encoding="utf-8")
+    return 0
