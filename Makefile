@@ -37,10 +37,12 @@ node-deps:
 	  apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends nodejs npm; \
 	fi
 
-# Screenshots of the demo's recording, rendered by a headless Rerun viewer (software Vulkan).
-screenshot: $(STAMP) system-deps
+# Screenshots of the demo's recording, rendered by a headless Rerun viewer (software Vulkan), and of
+# the pilot's page: a headset frame of each viewpoint (emulated Quest 3) and the flat view.
+screenshot: setup system-deps
 	test -f demo-output/demo.rrd || $(BIN)/aerial-avatar-demo
 	$(BIN)/avatar-screenshot demo-output/demo.rrd --out demo-output/screenshots --at 0.4
+	$(BIN)/teleop-bench headset --duration 2 --screenshots demo-output/screenshots
 
 check: $(STAMP)
 	$(BIN)/ruff check .

@@ -195,6 +195,9 @@ class Mapper:
                 self.target_yaw_rad = self.shaped.yaw_rad
                 self.clutch_note = f"dropped: right controller {self.tracking['right']}"
                 events.append(f"right controller tracking lost ({self.tracking['right']}): holding")
+            elif right is None:  # no fresh input: the page or the link stalled
+                self.clutch_note = f"dropped: right controller {self.tracking['right']}"
+                events.append(f"right controller input {self.tracking['right']}: clutch dropped, holding")
             else:
                 events.append("clutch released: holding")
             self._fly_latch = None

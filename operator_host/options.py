@@ -86,6 +86,14 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
         help="turn the vehicle with the thumbstick only, not with the controller's heading",
     )
     mapping.add_argument(
+        "--input-stale-s",
+        type=float,
+        default=MappingConfig().stale_after_s,
+        metavar="S",
+        help="no new controller input for S seconds: the hands are lost and the vehicle holds "
+        "(default: %(default)s)",
+    )
+    mapping.add_argument(
         "--max-speed-mps", type=float, default=1.0, help="setpoint speed limit (default: %(default)s)"
     )
     mapping.add_argument(
@@ -108,6 +116,8 @@ def mapping_config(args: argparse.Namespace) -> MappingConfig:
     """The mapping's configuration from the flags; ValueError names the bad flag."""
     if not args.scale > 0:
         raise ValueError("--scale must be positive")
+    if not args.input_stale_s > 0:
+        raise ValueError("--input-stale-s must be positive")
     if args.max_speed_mps > 5.0:
         raise ValueError("--max-speed-mps above 5 m/s: the vehicle refuses setpoints that fast")
     fence = args.geofence or [*Limits().geofence_min_enu_m, *Limits().geofence_max_enu_m]
@@ -124,6 +134,7 @@ def mapping_config(args: argparse.Namespace) -> MappingConfig:
         translation_scale=args.scale,
         pilot_heading_rad=math.radians(args.pilot_heading_deg),
         yaw_from_controller=not args.no_controller_yaw,
+        stale_after_s=args.input_stale_s,
         frozen_pose_s=1.0 if args.input == "webxr" else None,
         limits=limits,
     )

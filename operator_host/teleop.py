@@ -22,7 +22,7 @@ from schemas import VehiclePose, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import StopSignal
 
-FEEDBACK_EVERY_TICKS = 5
+FEEDBACK_EVERY_TICKS = 2  # 25 Hz at the default rate: the page notices a frozen operator quickly
 log = logging.getLogger("operator_host")
 
 

@@ -10,7 +10,7 @@ frames, each a map `{"n": batch number, "sent_ns": operator wall clock, "frames"
 holding the newest message of each key that changed since the previous batch: the sim's state
 (`vehicle/pose`, `arm/joints`, `world/objects`, `vehicle/status`) as it came off the bus, the
 model and world (`vehicle/model`, `world/description`), and the operator's own `operator/status`
-(10 Hz). The page says how many batches it has received in every message it sends; no more than
+(25 Hz). The page says how many batches it has received in every message it sends; no more than
 WINDOW_BATCHES are ever in flight, and what changes meanwhile replaces what waits, so a page that
 falls behind gets the newest state, never a queue of old ones.
 
@@ -64,11 +64,17 @@ INSTALL_HINT = "run `make setup` in the repository (npm ci), or pass --web-modul
 log = logging.getLogger(__name__)
 
 
-def find_web_modules() -> Path | None:
-    """The node_modules holding the page's libraries: the working directory's, else the one beside
-    the installed package (a source checkout)."""
+def has_web_modules(folder: Path) -> bool:
+    return all((folder / name).is_file() for name in REQUIRED_MODULE_FILES)
+
+
+def find_web_modules(given: Path | None = None) -> Path | None:
+    """The node_modules holding the page's libraries: the one given, else the working directory's,
+    else the one beside the installed package (a source checkout); None if none has them."""
+    if given is not None:
+        return given if has_web_modules(given) else None
     for folder in (Path.cwd() / "node_modules", Path(__file__).resolve().parents[1] / "node_modules"):
-        if all((folder / name).is_file() for name in REQUIRED_MODULE_FILES):
+        if has_web_modules(folder):
             return folder
     return None
 
@@ -124,7 +130,7 @@ class WebXRSource(InputSource):
         self.clock = clock
         self.gate = InputGate(config.gate)
         self.url = ""
-        self.modules = config.modules or find_web_modules()
+        self.modules = find_web_modules(config.modules)
         self.draws_state = self.modules is not None
         self._lock = threading.Lock()
         self._state: ControllerState | None = None
@@ -147,8 +153,9 @@ class WebXRSource(InputSource):
             )
         log.info("WebXR page: open %s in the headset's browser, then Enter VR", self.url)
         if self.modules is None:
-            log.warning("the page's 3D avatar needs three.js and urdf-loader, not found: %s; "
-                        "until then the page shows its status view only", INSTALL_HINT)
+            where = f" in {self.config.modules}" if self.config.modules is not None else ""
+            log.warning("the page's 3D avatar needs three.js and urdf-loader, not found%s: %s; "
+                        "until then the page shows its status view only", where, INSTALL_HINT)
         if self.config.host in ("0.0.0.0", "::"):
             port = self.url.rsplit(":", 1)[1]
             others = [n for n in local_names("") if n not in ("localhost", "127.0.0.1", "::1")]

@@ -13,6 +13,7 @@ headset's GPU; the ages say how much the page and the link add.
 from __future__ import annotations
 
 import argparse
+import base64
 import json
 import math
 import tempfile
@@ -26,7 +27,8 @@ from deploy.launch import free_tcp_port, loopback_flags, start_host
 from teleop_bench.headset import Headset, missing_browser_parts
 from teleop_bench.stats import delay_stats
 
-PAGE_SIZE = (640, 360)
+PAGE_SIZE = (640, 360)  # small: SwiftShader renders in software here
+SCREENSHOT_SIZE = (1280, 720)
 FRAME_GOAL_MS = 1000.0 / 90.0 + 5.0  # one 90 Hz frame + 5 ms
 CIRCLE_RADIUS_M = 0.2
 CIRCLE_PERIOD_S = 8.0
@@ -43,9 +45,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the emulated headset, a flat tab, or one after the other (default: %(default)s)",
     )
     parser.add_argument(
-        "--circle", action="store_true", help="fly a 0.2 m circle with the clutch while measuring (else: hover)"
+        "--circle",
+        action="store_true",
+        help="fly a 0.2 m circle with the clutch while measuring (else hover)",
     )
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+    parser.add_argument(
+        "--screenshots",
+        type=Path,
+        metavar="DIR",
+        help="also save, full size, a headset frame of each viewpoint and the flat view as PNGs in DIR",
+    )
 
 
 @contextmanager
@@ -97,15 +107,42 @@ def _measure(headset: Headset, duration_s: float, circle: bool, xr: bool) -> dic
     }
 
 
-def _run_view(url: str, view: str, duration_s: float, circle: bool) -> dict[str, Any]:
+def _save_png(data_url: str, path: Path) -> None:
+    path.write_bytes(base64.b64decode(data_url.split(",", 1)[1]))
+
+
+def _save_screenshots(headset: Headset, xr: bool, folder: Path) -> list[Path]:
+    """A headset frame of each viewpoint (left eye), or the flat view; returns the files."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if not xr:
+        return [headset.screenshot(folder / "flat-view.png")]
+    saved = []
+    for _ in range(3):  # chase, miniature, onboard, and back to chase
+        view = headset.eval("__avatar.view")
+        drawn = headset.eval("__avatar.stats.drawn")
+        headset.wait(f"__avatar.stats.drawn > {drawn + 2}")  # the view settled: panels drawn
+        capture = headset.eval("__avatar.captureXR([0, 0, 0]).then((c) => c.png)")
+        _save_png(capture, folder / f"headset-{view}.png")
+        saved.append(folder / f"headset-{view}.png")
+        headset.eval("__avatar.nextView()")
+    return saved
+
+
+def _run_view(url: str, view: str, args: argparse.Namespace) -> dict[str, Any]:
     xr = view == "xr"
-    with Headset(url + ("?xr-scale=0.5" if xr else ""), xr=xr, size=PAGE_SIZE) as headset:
+    full = args.screenshots is not None
+    query = "" if full or not xr else "?xr-scale=0.5"
+    with Headset(url + query, xr=xr, size=SCREENSHOT_SIZE if full else PAGE_SIZE) as headset:
         if xr:
             headset.enter_vr()
-            _fly(headset, circle)
+            _fly(headset, args.circle)
         else:
             headset.wait("window.__avatar && __avatar.robot && __avatar.drawnWith", 60.0)
-        return _measure(headset, duration_s, circle, xr)
+        figures = _measure(headset, args.duration, args.circle, xr)
+        if full:
+            for path in _save_screenshots(headset, xr, args.screenshots):
+                print(f"saved {path}")
+        return figures
 
 
 def _print(view: str, figures: dict[str, Any]) -> None:
@@ -134,7 +171,7 @@ def main(args: argparse.Namespace) -> int:
     results: dict[str, Any] = {"page_size": list(PAGE_SIZE), "circle": args.circle, "views": {}}
     with tempfile.TemporaryDirectory(prefix="headset-bench-") as logs, _hosts(Path(logs)) as url:
         for view in views:
-            figures = _run_view(url, view, args.duration, args.circle)
+            figures = _run_view(url, view, args)
             results["views"][view] = figures
             _print(view, figures)
     if args.json is not None:

@@ -24,8 +24,13 @@ from operator_host.frames import quaternion_matrix
 from teleop_bench.headset import Headset, missing_browser_parts
 
 Array = npt.NDArray[np.float64]
-PAGE_SIZE = (640, 360)  # small: Chromium renders with SwiftShader (software) here
-XR_QUERY = "?xr-scale=0.5"
+PAGE_SIZE = (480, 270)  # small, and no antialiasing: Chromium renders with SwiftShader (software)
+XR_QUERY = "?xr-scale=0.25&antialias=0"
+FLAT_QUERY = "?antialias=0"
+# Software rendering on a shared 2-core machine drops the page's frames (and so its controller
+# stream) to a few a second at times: the hands count as lost only after 1 s without input here
+# (0.25 s by default, for a headset at 72-120 Hz; tests/test_operator_mapping.py tests that rule).
+OPERATOR_FLAGS = ("--input-stale-s", "1.0")
 # A live tracker is never perfectly still: ±0.1 mm of noise on both controllers, so the operator's
 # frozen-pose check (tracking lost → hold) sees tracked hands until a test stops it.
 JITTER_JS = """(() => { let sign = 1; window.__jitter = setInterval(() => {
@@ -53,7 +58,7 @@ def flight(logs: Path, *operator_flags: str) -> Iterator[Flight]:
     """sim-host and operator-host --input webxr on loopback, and a client watching the vehicle."""
     port, web_port = free_tcp_port(), free_tcp_port()
     sim = start_host("sim-host", loopback_flags(port, listen=True), logs)
-    web = ["--input", "webxr", "--web-port", str(web_port), *operator_flags]
+    web = ["--input", "webxr", "--web-port", str(web_port), *OPERATOR_FLAGS, *operator_flags]
     operator = start_host("operator-host", [*loopback_flags(port, listen=False), *web], logs)
     watch = VehicleWatch(port)
     try:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pilot_page import (
+    FLAT_QUERY,
     JITTER_JS,
     PAGE_SIZE,
     Flight,
@@ -238,7 +239,7 @@ def test_wrist_roll_and_pitch_do_not_turn_the_vehicle_a_turn_about_the_vertical_
 
 def test_flat_view_draws_the_robot_where_it_is(live: tuple[Flight, Headset], tmp_path: Path) -> None:
     running, _ = live
-    with Headset(running.url, xr=False, size=PAGE_SIZE) as flat:
+    with Headset(running.url + FLAT_QUERY, xr=False, size=PAGE_SIZE) as flat:
         flat.wait("window.__avatar && __avatar.robot && __avatar.drawnWith")
         base = flat.eval("__avatar.robot.position.toArray()")
         centre = flat.eval(f"__avatar.projectFlat({json.dumps(base)})")
@@ -248,8 +249,7 @@ def test_flat_view_draws_the_robot_where_it_is(live: tuple[Flight, Headset], tmp
         hidden = png_pixels(flat.screenshot(tmp_path / "flat-hidden.png"))
         assert len(np.unique(shot.reshape(-1, 3), axis=0)) > 50
         assert robot_seen(shot, hidden, centre), "no robot where the base projects"
-        assert flat.eval("page.banner") == ""
-        assert flat.eval("document.getElementById('mode').textContent") == "flying"
+        flat.wait("page.banner === '' && document.getElementById('mode').textContent === 'flying'")
 
 
 def test_a_frozen_operator_shows_stale_within_half_a_second(live: tuple[Flight, Headset]) -> None:
@@ -260,7 +260,7 @@ def test_a_frozen_operator_shows_stale_within_half_a_second(live: tuple[Flight, 
     try:
         headset.wait("page.banner === 'STALE'", 5.0)
         shown_ms = float(headset.eval("page.bannerSinceMs"))
-        assert headset.eval("__avatar.bannerMesh.visible")
+        headset.wait("__avatar.bannerMesh.visible")  # in the headset too, from its next frame
     finally:
         os.kill(running.operator.process.pid, signal.SIGCONT)
     assert shown_ms - stopped_ms <= 500.0, shown_ms - stopped_ms

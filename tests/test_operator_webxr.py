@@ -17,7 +17,7 @@ import msgpack
 import numpy as np
 import pytest
 from conftest import wait_until
-from pilot_page import Flight, flight, open_headset, press, skip_without_browser, take_off
+from pilot_page import PAGE_SIZE, Flight, flight, open_headset, press, skip_without_browser, take_off
 
 from operator_host.webxr import WINDOW_BATCHES
 from teleop_bench.headset import Headset
@@ -100,9 +100,14 @@ async def _send_garbage(url: str) -> dict[str, object]:
         deadline = time.monotonic() + 10.0
         received = 0
         while time.monotonic() < deadline:
-            batch = msgpack.unpackb((await ws.receive(timeout=5.0)).data)
-            received += 1
+            # Acknowledge every 50 ms as a page does every frame: acknowledgements dropped as part
+            # of the flood are made good by the next ones.
             await ws.send_str(json.dumps({"type": "ack", "received": received}))
+            try:
+                batch = msgpack.unpackb((await ws.receive(timeout=0.05)).data)
+            except TimeoutError:
+                continue
+            received += 1
             if "operator/status" in batch["frames"]:
                 status = batch["frames"]["operator/status"]
                 if status["input"]["rejected_by_kind"].get("flood", 0) > 0:
@@ -196,7 +201,7 @@ def test_without_its_libraries_the_page_shows_the_status_view_and_says_how_to_in
     skip_without_browser()
     with flight(tmp_path, "--web-modules", str(tmp_path / "empty")) as running:
         assert "run `make setup`" in running.operator.log_text()
-        with Headset(running.url, xr=True, size=(640, 360)) as headset:
+        with Headset(running.url, xr=True, size=PAGE_SIZE) as headset:
             headset.wait("page.status && page.status.vehicle_online && page.avatarError")
             assert headset.eval("window.__avatar === undefined")
             assert headset.eval("document.getElementById('mode').textContent") == "disarmed"

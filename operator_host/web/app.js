@@ -231,6 +231,7 @@ async function loadAvatar() {
 }
 
 async function setUp() {
+  if (window.innerWidth < 1000) document.getElementById("details").open = false; // the view first
   await loadAvatar();
   connect();
   const button = document.getElementById("enter");

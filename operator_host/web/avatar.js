@@ -87,7 +87,8 @@ class Avatar {
     this.stats = { agesMs: [], frameMs: [], arrivalMs: [], lastFrameMs: null, drawn: 0 };
     this.drawnWith = null;
     this.haptics = [];
-    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
+    const options = new URLSearchParams(location.search);
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: options.get("antialias") !== "0" });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
     this.renderer.setSize(window.innerWidth, window.innerHeight, false);
     this.renderer.xr.enabled = true;
