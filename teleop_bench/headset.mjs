@@ -72,3 +72,4 @@ for await (const line of createInterface({ input: process.stdin })) {
   }
 }
 await browser.close();
+process.exit(0); // standard input may still be open: do not wait for it

@@ -6,13 +6,16 @@ emulated controller's A button, and (with --circle) flies the vehicle on a circl
 while it measures. Per frame the page records *state age at draw*: the drawn vehicle/pose's
 publish stamp → the frame (the page's clock, set against operator-host's by the minimum of
 arrival - send over the last 256 frames), and the frame time; per pose, its age on arrival.
-Headless Chromium renders with SwiftShader (software), so frame times here say little about a
-headset's GPU; the ages say how much the page and the link add.
+A bare WebSocket client (no browser) takes the same frames first, as the control: what operator-host
+and the link add. Headless Chromium renders with SwiftShader (software) on the CPUs the sim uses,
+so frame times here say little about a headset's GPU, and a frame that takes long also delays the
+messages the page's main thread takes in.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import base64
 import json
 import math
@@ -23,11 +26,16 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import aiohttp
+import msgpack
+
 from deploy.launch import free_tcp_port, loopback_flags, start_host
 from teleop_bench.headset import Headset, missing_browser_parts
 from teleop_bench.stats import delay_stats
 
-PAGE_SIZE = (640, 360)  # small: SwiftShader renders in software here
+PAGE_SIZE = (480, 270)  # small, no antialiasing, 1/4 of the headset's pixels: SwiftShader
+XR_QUERY = "?xr-scale=0.25&antialias=0"  # renders in software here, by the pixel
+FLAT_QUERY = "?antialias=0"
 SCREENSHOT_SIZE = (1280, 720)
 FRAME_GOAL_MS = 1000.0 / 90.0 + 5.0  # one 90 Hz frame + 5 ms
 CIRCLE_RADIUS_M = 0.2
@@ -128,10 +136,36 @@ def _save_screenshots(headset: Headset, xr: bool, folder: Path) -> list[Path]:
     return saved
 
 
+async def _socket_ages(url: str, duration_s: float) -> list[float]:
+    """The control: a bare WebSocket client taking the page's frames (no browser), acknowledging
+    every 20 ms as the page does; the age of each vehicle/pose it receives, ms."""
+    ages: list[float] = []
+    received = 0
+    end = time.monotonic() + duration_s
+    async with aiohttp.ClientSession() as session, session.ws_connect(url.replace("http", "ws") + "ws") as ws:
+        while time.monotonic() < end:
+            await ws.send_str(json.dumps({"type": "ack", "received": received}))
+            try:
+                message = await ws.receive(timeout=0.02)
+            except TimeoutError:
+                continue
+            if message.type != aiohttp.WSMsgType.BINARY:
+                break
+            received += 1
+            pose = msgpack.unpackb(message.data)["frames"].get("vehicle/pose")
+            if pose is not None:
+                ages.append((time.time_ns() - pose["header"]["stamp_ns"]) / 1e6)
+    return ages
+
+
+def _run_socket(url: str, duration_s: float) -> dict[str, Any]:
+    return {"published_to_socket_ms": delay_stats(asyncio.run(_socket_ages(url, duration_s)))}
+
+
 def _run_view(url: str, view: str, args: argparse.Namespace) -> dict[str, Any]:
     xr = view == "xr"
     full = args.screenshots is not None
-    query = "" if full or not xr else "?xr-scale=0.5"
+    query = "" if full else XR_QUERY if xr else FLAT_QUERY
     with Headset(url + query, xr=xr, size=SCREENSHOT_SIZE if full else PAGE_SIZE) as headset:
         if xr:
             headset.enter_vr()
@@ -146,17 +180,24 @@ def _run_view(url: str, view: str, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _print(view: str, figures: dict[str, Any]) -> None:
-    print(f"\n{'emulated Quest 3 (IWER)' if view == 'xr' else 'flat tab'}, {PAGE_SIZE[0]}x{PAGE_SIZE[1]}:")
+    size = f", {PAGE_SIZE[0]}x{PAGE_SIZE[1]}"
+    title = {"xr": "emulated Quest 3 (IWER)" + size, "flat": "flat tab" + size, "socket": "bare WebSocket client"}
+    print(f"\n{title[view]}:")
     print(f"  {'':28} {'p50 ms':>8} {'p90 ms':>8} {'p99 ms':>8} {'max ms':>8} {'count':>7}")
     names = {
+        "published_to_socket_ms": "vehicle/pose published→client",
         "published_to_page_ms": "vehicle/pose published→page",
         "published_to_drawn_ms": "state published→drawn",
         "frame_ms": "frame time",
     }
     for key, name in names.items():
+        if key not in figures:
+            continue
         s = figures[key]
         columns = " ".join(f"{s[column]:8.2f}" for column in ("p50_ms", "p90_ms", "p99_ms", "max_ms"))
         print(f"  {name:28} {columns} {s['count']:7d}")
+    if "published_to_drawn_ms" not in figures:
+        return
     p99 = figures["published_to_drawn_ms"]["p99_ms"]
     verdict = "met" if p99 <= FRAME_GOAL_MS else "not met"
     print(f"  goal: published→drawn p99 ≤ {FRAME_GOAL_MS:.1f} ms (one 90 Hz frame + 5 ms): {verdict}")
@@ -167,11 +208,11 @@ def main(args: argparse.Namespace) -> int:
     if missing:
         print(f"teleop-bench headset: {missing}")
         return 2
-    views = ("xr", "flat") if args.view == "both" else (args.view,)
+    views = ("socket", "xr", "flat") if args.view == "both" else ("socket", args.view)
     results: dict[str, Any] = {"page_size": list(PAGE_SIZE), "circle": args.circle, "views": {}}
     with tempfile.TemporaryDirectory(prefix="headset-bench-") as logs, _hosts(Path(logs)) as url:
         for view in views:
-            figures = _run_view(url, view, args)
+            figures = _run_socket(url, args.duration) if view == "socket" else _run_view(url, view, args)
             results["views"][view] = figures
             _print(view, figures)
     if args.json is not None:
