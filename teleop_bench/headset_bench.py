@@ -181,7 +181,8 @@ def _run_view(url: str, view: str, args: argparse.Namespace) -> dict[str, Any]:
 
 def _print(view: str, figures: dict[str, Any]) -> None:
     size = f", {PAGE_SIZE[0]}x{PAGE_SIZE[1]}"
-    title = {"xr": f"emulated Quest 3 (IWER){size}", "flat": f"flat tab{size}"}.get(view, "bare WebSocket client")
+    titles = {"xr": f"emulated Quest 3 (IWER){size}", "flat": f"flat tab{size}"}
+    title = titles.get(view, "bare WebSocket client")
     print(f"\n{title}:")
     print(f"  {'':28} {'p50 ms':>8} {'p90 ms':>8} {'p99 ms':>8} {'max ms':>8} {'count':>7}")
     names = {
