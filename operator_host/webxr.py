@@ -10,9 +10,9 @@ frames, each a map `{"n": batch number, "sent_ns": operator wall clock, "frames"
 holding the newest message of each key that changed since the previous batch: the sim's state
 (`vehicle/pose`, `arm/joints`, `world/objects`, `vehicle/status`) as it came off the bus, the
 model and world (`vehicle/model`, `world/description`), and the operator's own `operator/status`
-(25 Hz). The page says how many batches it has received in every message it sends; no more than
-WINDOW_BATCHES are ever in flight, and what changes meanwhile replaces what waits, so a page that
-falls behind gets the newest state, never a queue of old ones.
+(25 Hz). The page says how many frames it has received in every message it sends; once a frame
+sent IN_FLIGHT_S ago is still unacknowledged, nothing more is sent until it is, and what changes
+meanwhile replaces what waits, so a page that falls behind gets the newest state, never a queue.
 
 The page's libraries (three.js, urdf-loader, @msgpack/msgpack, the controller models) are served
 from the node_modules that `make setup` installs (npm ci); without them the page shows its status
@@ -29,6 +29,7 @@ import logging
 import ssl
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
@@ -43,7 +44,7 @@ from operator_host.sources import Feedback, InputSource
 from operator_host.tls import default_directory, ensure_self_signed, local_names
 
 OPERATOR_STATUS_KEY = "operator/status"
-WINDOW_BATCHES = 32  # state batches in flight to one page, unacknowledged (≈ 70 ms of state)
+IN_FLIGHT_S = 0.25  # a page that has not acknowledged a frame sent this long ago gets no more until it does
 WEB_FILES = {
     "/": ("index.html", "text/html"),
     "/app.js": ("app.js", "text/javascript"),
@@ -94,19 +95,31 @@ class WebConfig:
 
 @dataclass(slots=True, eq=False)
 class _Page:
-    """One connected page: what waits to be sent to it, and how many batches it has received."""
+    """One connected page: what waits to be sent to it, and the frames it has not acknowledged."""
 
     socket: web.WebSocketResponse
     pending: dict[str, bytes | str]  # bytes: a msgpack message; str: a JSON text frame (status view)
     wake: asyncio.Event = field(default_factory=asyncio.Event)
     sent: int = 0
-    received: int = 0
+    unacknowledged: deque[tuple[int, float]] = field(default_factory=deque)  # (number, sent at, s)
 
     def take(self, received: int | None) -> None:
-        if received is not None:
-            self.received = max(self.received, min(received, self.sent))
-            if self.pending:
-                self.wake.set()
+        """The page has received `received` frames (None: it did not say)."""
+        if received is None:
+            return
+        while self.unacknowledged and self.unacknowledged[0][0] <= received:
+            self.unacknowledged.popleft()
+        if self.pending:
+            self.wake.set()
+
+    def behind(self, now_s: float) -> bool:
+        return bool(self.unacknowledged) and now_s - self.unacknowledged[0][1] > IN_FLIGHT_S
+
+    def sending(self) -> int:
+        """The next frame's number, counted as in flight from now."""
+        self.sent += 1
+        self.unacknowledged.append((self.sent, time.monotonic()))
+        return self.sent
 
 
 def encode_batch(number: int, frames: dict[str, bytes]) -> bytes:
@@ -259,21 +272,20 @@ class WebXRSource(InputSource):
         return web.Response(body=body, content_type=content_type, headers={"Cache-Control": "no-store"})
 
     async def _send(self, page: _Page) -> None:
-        """Send what waits whenever something new came and fewer than WINDOW_BATCHES are in flight."""
+        """Send what waits whenever something new came, unless the page is behind (see IN_FLIGHT_S)."""
         while not page.socket.closed:
             await page.wake.wait()
             page.wake.clear()
-            if not page.pending or page.sent - page.received >= WINDOW_BATCHES:
+            if not page.pending or page.behind(time.monotonic()):
                 continue  # an acknowledgement (take) wakes this again
             waiting, page.pending = page.pending, {}
             frames = {key: payload for key, payload in waiting.items() if isinstance(payload, bytes)}
             with contextlib.suppress(ConnectionError):
                 for text in (payload for payload in waiting.values() if isinstance(payload, str)):
-                    page.sent += 1
+                    page.sending()
                     await page.socket.send_str(text)
                 if frames:
-                    page.sent += 1
-                    await page.socket.send_bytes(encode_batch(page.sent, frames))
+                    await page.socket.send_bytes(encode_batch(page.sending(), frames))
 
     async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
         socket = web.WebSocketResponse(max_msg_size=1 << 20, heartbeat=10.0)

@@ -19,7 +19,7 @@ import pytest
 from conftest import wait_until
 from pilot_page import PAGE_SIZE, Flight, flight, open_headset, press, skip_without_browser, take_off
 
-from operator_host.webxr import WINDOW_BATCHES
+from operator_host.webxr import IN_FLIGHT_S
 from teleop_bench.headset import Headset
 
 
@@ -187,10 +187,11 @@ async def _stall_then_read(url: str, stall_s: float) -> tuple[int, float, float]
 
 
 def test_a_page_that_falls_behind_gets_only_the_newest_state(live: Flight) -> None:
-    """A page that reads nothing for 3 s (a frozen tab) has at most 32 frames waiting for it, not
-    3 s of them (≈ 1,000); once it acknowledges them, it gets the state of now."""
+    """A page that reads nothing for 3 s (a frozen tab) has at most IN_FLIGHT_S (0.25 s) of frames
+    waiting for it, not 3 s of them (≈ 1,200 at 200 Hz pose + 200 Hz joints); once it acknowledges
+    them, it gets the state of now."""
     frames, stale_s, next_age_s = asyncio.run(_stall_then_read(live.url, 3.0))
-    assert frames <= WINDOW_BATCHES
+    assert 0 < frames <= 2 * IN_FLIGHT_S * 400
     assert stale_s > 2.0  # what waited is from before the stall ...
     assert next_age_s < 0.5  # ... and the next frame is the newest state, not the queue behind it
 

@@ -123,12 +123,14 @@ class Avatar {
     const sun = new THREE.DirectionalLight(0xffffff, 1.8);
     sun.position.set(3, 10, 4);
     this.scene.add(sun);
-    const ground = new THREE.Mesh(new THREE.PlaneGeometry(200, 200), new THREE.MeshBasicMaterial({ color: 0x7a8c68 }));
-    ground.position.z = -0.002;
-    this.stage.add(ground);
-    const grid = new THREE.GridHelper(100, 100, 0x2b3a2b, 0x56664c); // 1 m squares
+    // The ground: 200 m around the origin, or (in the miniature) just the world's own extent.
+    this.ground = new THREE.Group();
+    const plane = new THREE.Mesh(new THREE.PlaneGeometry(200, 200), new THREE.MeshBasicMaterial({ color: 0x7a8c68 }));
+    plane.position.z = -0.002;
+    const grid = new THREE.GridHelper(200, 200, 0x2b3a2b, 0x56664c); // 1 m squares
     grid.rotation.x = Math.PI / 2; // three's xz plane → ENU xy
-    this.stage.add(grid);
+    this.ground.add(plane, grid);
+    this.stage.add(this.ground);
   }
 
   addAids() {
@@ -151,7 +153,7 @@ class Avatar {
     this.fence.visible = false;
     this.stage.add(this.fence);
     this.ghostMaterial = new THREE.MeshBasicMaterial({ color: 0x40e0ff, transparent: true, opacity: 0.3, depthWrite: false });
-    this.table = new THREE.Mesh(new THREE.BoxGeometry(1.4, 0.04, 1.0), new THREE.MeshLambertMaterial({ color: 0x6b4a2b }));
+    this.table = new THREE.Mesh(new THREE.BoxGeometry(1.5, 0.04, 1.4), new THREE.MeshLambertMaterial({ color: 0x6b4a2b }));
     this.table.position.copy(TABLE_TOP).add(new THREE.Vector3(0, -0.021, 0));
     this.table.visible = false;
     this.scene.add(this.table);
@@ -202,9 +204,9 @@ class Avatar {
     this.bannerMesh.visible = false;
     this.camera.add(this.bannerMesh);
     this.onboardTarget = new THREE.WebGLRenderTarget(480, 270);
-    this.onboardPanel = new THREE.Mesh(new THREE.PlaneGeometry(0.32, 0.18),
+    this.onboardPanel = new THREE.Mesh(new THREE.PlaneGeometry(0.24, 0.135),
                                        new THREE.MeshBasicMaterial({ map: this.onboardTarget.texture }));
-    this.onboardPanel.position.set(0.12, -0.12, -0.55);
+    this.onboardPanel.position.set(0.2, -0.16, -0.6); // lower right, clear of the vehicle ahead
     this.onboardPanel.visible = false;
     this.camera.add(this.onboardPanel);
     this.onboardCamera = new THREE.PerspectiveCamera(70, 16 / 9, 0.05, 300);
@@ -293,7 +295,10 @@ class Avatar {
     const rotation = enuToTracking(settings.pilot_heading_rad || 0);
     const pose = this.latest["vehicle/pose"];
     const matrix = this.stage.matrix;
-    this.table.visible = inXR && this.view === "miniature";
+    const miniature = inXR && this.view === "miniature";
+    this.table.visible = miniature;
+    this.ground.scale.setScalar(miniature ? (this.worldSize || 20) * 1.2 / 200 : 1);
+    this.ground.position.copy(miniature && this.worldCentre ? this.worldCentre : new THREE.Vector3());
     if (!inXR) {
       matrix.copy(rotation); // the world's origin at the tracking origin, full size
       this.followWithOrbit(rotation);
