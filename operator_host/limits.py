@@ -2,7 +2,9 @@
 
 The pilot's target may jump (a re-clutch far away, a keyboard step); what is published moves
 towards it at most `max_speed_mps`, speeding up and braking at most `max_acceleration_mps2`, so
-the vehicle never sees a step, and never leaves the fence.
+the vehicle never sees a step, and never leaves the fence. A target that moves (a hand) is
+followed at its own pace, holding back only as far as a hand that stops hard needs (see
+`ShapedSetpoint`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,11 @@ class Limits:
     # Inside the sim's default fence (x, y ±50 m, z 0..30 m), with the floor above the ground.
     geofence_min_enu_m: tuple[float, float, float] = (-45.0, -45.0, 0.3)
     geofence_max_enu_m: tuple[float, float, float] = (45.0, 45.0, 25.0)
+    # A moving target that stops this many times as hard as max_acceleration_mps2 (or softer) is
+    # not overshot. At speed v the setpoint then trails it by v/2a (1 - 1/factor) s, and one that
+    # stops dead is overshot by v²/(2a factor): 1 is no lag; the larger, the closer to v/2a of lag
+    # and no overshoot. 2: 39 ms behind a hand on a 0.4 m circle in 8 s, 12 mm past a dead stop.
+    target_braking_factor: float = 2.0
 
     def __post_init__(self) -> None:
         if self.max_speed_mps <= 0 or self.max_acceleration_mps2 <= 0 or self.max_yaw_rate_rps <= 0:
@@ -32,6 +39,8 @@ class Limits:
                 f"geofence {self.geofence_min_enu_m}..{self.geofence_max_enu_m}: "
                 "every min must be below its max"
             )
+        if not self.target_braking_factor >= 1.0:
+            raise ValueError(f"target_braking_factor {self.target_braking_factor} must be at least 1")
 
 
 def clamp_to_fence(position_enu_m: Array, limits: Limits) -> Array:
@@ -42,10 +51,12 @@ def clamp_to_fence(position_enu_m: Array, limits: Limits) -> Array:
 class ShapedSetpoint:
     """The published setpoint: position, velocity (its feed-forward) and yaw.
 
-    A moving target is followed at its own pace: its velocity (its change over the last period,
-    within the speed limit) is fed forward, and only the gap left over is closed at a speed from
-    which the setpoint can still stop on it, so steady tracking has no lag. A still target (a
-    jump, a release of the clutch) is approached as before: it stops on it without overshoot.
+    The target's velocity (its change over the last period) is fed forward and only the gap left
+    over is closed, so a steadily moving target is tracked without the lag of chasing it. The
+    speed is capped so that braking at the limit from the next period on stops the setpoint where
+    the target would stop if it braked `target_braking_factor` times as hard: a still target (a
+    jump, a released clutch) is reached without overshoot, as before, and a moving one is
+    trailed only by the difference of those braking distances.
     """
 
     position_enu_m: Array = field(default_factory=lambda: np.zeros(3))
@@ -62,19 +73,19 @@ class ShapedSetpoint:
     def step_towards(self, target_enu_m: Array, target_yaw_rad: float, dt_s: float, limits: Limits) -> None:
         """Advance one period towards the (fenced) target within the speed and acceleration limits."""
         target = clamp_to_fence(np.asarray(target_enu_m, dtype=float), limits)
-        accel = limits.max_acceleration_mps2
         target_velocity = self._target_velocity_mps(target, dt_s, limits)
         self.previous_target_enu_m = target
-        # Keep the target's pace, and close the gap left over as if the target kept it too ...
+        # Keep the target's pace, and close what is left as if it kept it too ...
         gap = target - target_velocity * dt_s - self.position_enu_m
         wanted = target_velocity + _closing_mps(gap, dt_s, limits)
-        # ... but never so fast that braking as hard as we may would not stop us where the target
-        # would stop, braking as hard: on a target that stops dead, the overshoot is only its own
-        # braking distance, and a still target is reached without any.
-        target_stop = target + target_velocity * float(np.linalg.norm(target_velocity)) / (2.0 * accel)
-        stoppable = _stoppable_mps(float(np.linalg.norm(target_stop - self.position_enu_m)), accel, dt_s)
+        # ... never faster than lets us stop where the target would, braking harder than we may.
+        target_braking_mps2 = limits.max_acceleration_mps2 * limits.target_braking_factor
+        target_stop = target + target_velocity * _norm(target_velocity) / (2.0 * target_braking_mps2)
+        stoppable = _stoppable_mps(
+            _norm(target_stop - self.position_enu_m), limits.max_acceleration_mps2, dt_s
+        )
         wanted = _capped(wanted, min(limits.max_speed_mps, stoppable))
-        change = _capped(wanted - self.velocity_enu_mps, accel * dt_s)
+        change = _capped(wanted - self.velocity_enu_mps, limits.max_acceleration_mps2 * dt_s)
         self.velocity_enu_mps = self.velocity_enu_mps + change
         self.position_enu_m = clamp_to_fence(self.position_enu_m + self.velocity_enu_mps * dt_s, limits)
         yaw_step = wrap_angle(target_yaw_rad - self.yaw_rad)
@@ -83,16 +94,16 @@ class ShapedSetpoint:
 
     def _target_velocity_mps(self, target_enu_m: Array, dt_s: float, limits: Limits) -> Array:
         """The target's change over the last period as a velocity; none for a change faster than the
-        speed limit: that is a jump (a keyboard step, a hold), approached from a standstill."""
+        speed limit: that is a jump (a keyboard step, a hold), approached from where it went."""
         if self.previous_target_enu_m is None:
             return np.zeros(3)
         velocity = (target_enu_m - self.previous_target_enu_m) / dt_s
-        return velocity if float(np.linalg.norm(velocity)) <= limits.max_speed_mps else np.zeros(3)
+        return velocity if _norm(velocity) <= limits.max_speed_mps else np.zeros(3)
 
 
 def _closing_mps(gap_enu_m: Array, dt_s: float, limits: Limits) -> Array:
     """The velocity that closes `gap` as fast as the limits allow while still stopping on it."""
-    distance = float(np.linalg.norm(gap_enu_m))
+    distance = _norm(gap_enu_m)
     if distance <= 1e-9:
         return np.zeros(3)
     speed = min(limits.max_speed_mps, _stoppable_mps(distance, limits.max_acceleration_mps2, dt_s))
@@ -100,13 +111,19 @@ def _closing_mps(gap_enu_m: Array, dt_s: float, limits: Limits) -> Array:
 
 
 def _stoppable_mps(distance_m: float, max_acceleration_mps2: float, dt_s: float) -> float:
-    """The fastest speed for one more period, after which braking at the limit still stops
-    within `distance_m`: v dt + v^2 / 2a = distance."""
-    braking_per_period = max_acceleration_mps2 * dt_s
-    return -braking_per_period + math.sqrt(braking_per_period**2 + 2.0 * max_acceleration_mps2 * distance_m)
+    """The fastest speed for one more period after which braking at the limit, period by period,
+    still stops within `distance_m`: the speed v with v dt + dt (n v - a dt n (n + 1) / 2) =
+    distance, where n = floor(v / (a dt)) is how many periods of braking it takes."""
+    braking_m = max_acceleration_mps2 * dt_s * dt_s  # what a period of braking takes off the way
+    periods = math.floor((math.sqrt(1.0 + 8.0 * distance_m / braking_m) - 1.0) / 2.0)
+    return distance_m / (dt_s * (periods + 1)) + max_acceleration_mps2 * dt_s * periods / 2.0
 
 
 def _capped(vector: Array, max_norm: float) -> Array:
     """`vector`, shortened to `max_norm` if it is longer."""
-    length = float(np.linalg.norm(vector))
+    length = _norm(vector)
     return vector * (max_norm / length) if length > max_norm else vector
+
+
+def _norm(vector: Array) -> float:
+    return float(np.linalg.norm(vector))

@@ -2,7 +2,8 @@
 
 Prints the real-time factor in --fast mode (1 kHz physics, control and state publishing on, with a
 subscriber attached), tick jitter and overruns in real-time mode, and the flight figures (hover,
-1 m step, arm sweep, pick and place) from the deterministic scenarios.
+1 m step, arm sweep, pick and place, following a hand through the operator's shaping) from the
+deterministic scenarios.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from deploy.launch import free_tcp_port
 from schemas import KeySpace, VehiclePose
 from schemas.bus import Bus
 from schemas.cli import StopSignal, ZenohOptions, zenoh_config
-from sim_host import scenarios
+from sim_host import follow, scenarios
 from sim_host.daemon import SimConfig, SimHost
 
 
@@ -78,6 +79,7 @@ def flight_figures() -> dict[str, Any]:
         "pick_and_place": {
             k: (v.item() if hasattr(v, "item") else v) for k, v in asdict(scenarios.pick_and_place()).items()
         },
+        "hand_follow": asdict(follow.hand_follow()),
     }
 
 
@@ -105,6 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     step = flight["lateral_step_1m"]
     sweep = flight["arm_sweep"]
     pick = flight["pick_and_place"]
+    hand = flight["hand_follow"]
     print(f"  hover RMS error {flight['hover_rms_m'] * 1e3:.3f} mm (goal <= 10 mm)")
     print(
         f"  1 m step: 95 % rise {step['rise_95_s']:.3f} s (<= 1.2), "
@@ -119,6 +122,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"  pick and place: grasped {pick['grasped']}, in zone {pick['ends_in_zone']}, "
         f"dip {pick['altitude_dip_m'] * 1e3:.1f} mm (<= 50), recovered in {pick['recovery_s']:.2f} s (<= 2)"
+    )
+    print(
+        f"  hand on a 0.4 m circle in 8 s: setpoints {hand['setpoint_lag_s'] * 1e3:.0f} ms and vehicle "
+        f"{hand['vehicle_lag_s'] * 1e3:.0f} ms behind (<= 80); setpoint / vehicle past a dead stop "
+        f"{hand['stop_setpoint_overshoot_m'] * 1e3:.1f} / {hand['stop_vehicle_overshoot_m'] * 1e3:.1f} mm, "
+        f"past a 0.5 m reach {hand['reach_setpoint_overshoot_m'] * 1e3:.1f} / "
+        f"{hand['reach_vehicle_overshoot_m'] * 1e3:.1f} mm"
     )
     if args.json is not None:
         args.json.write_text(json.dumps({"fast": fast, "realtime": real, "flight": flight}, indent=2))

@@ -14,7 +14,7 @@ from sim_host import arm, rotors, safety
 from sim_host.allocation import Allocator
 from sim_host.control import Applied, BaseState, ControllerState, Gains, Target, control
 from sim_host.physics import ARM_JOINTS, JointReadings, ObjectState, PhysicsWorld, default_urdf
-from sim_host.reference import ReferenceConfig, Stream, extrapolated, with_acceleration
+from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
 from sim_host.rotation import Vec, yaw_of
 from sim_host.vehicle import Airframe
 from sim_host.world import World, default_world_path, load_world
@@ -60,6 +60,10 @@ class SimCore:
         self.arm_target_rate_rad_s = np.zeros(3)
         self.gripper_closed = False
         self.stream = Stream()
+        self._fence_enu_m = (
+            np.array(config.safety.geofence_min_enu_m),
+            np.array(config.safety.geofence_max_enu_m),
+        )
         self._settle()
         self.ground_height_m = float(self.state.position_enu_m[2])
         self.flight = safety.initial_state(self.vehicle())
@@ -95,7 +99,12 @@ class SimCore:
         reason = safety.check_setpoint(target, self.config.safety)
         if reason is not None:
             return reason
-        target, stream = with_acceleration(target, self.sim_time_s, self.stream, self.config.reference)
+        flight, config = self.flight, self.config.reference
+        since_s = self.sim_time_s - flight.last_setpoint_s
+        flown = (
+            acceleration_at(flight.target, since_s, self.stream, config) if flight.offboard else np.zeros(3)
+        )
+        target, stream = with_acceleration(target, self.sim_time_s, self.stream, flown, config)
         self.flight, reason = safety.on_setpoint(self.flight, target, self.sim_time_s, self.config.safety)
         if reason is None:
             self.stream = stream
@@ -107,13 +116,8 @@ class SimCore:
         flight, config = self.flight, self.config
         if not flight.offboard:
             return flight.target
-        return extrapolated(
-            flight.target,
-            self.sim_time_s - flight.last_setpoint_s,
-            config.reference,
-            np.array(config.safety.geofence_min_enu_m),
-            np.array(config.safety.geofence_max_enu_m),
-        )
+        since_s = self.sim_time_s - flight.last_setpoint_s
+        return extrapolated(flight.target, since_s, self.stream, config.reference, *self._fence_enu_m)
 
     def arm_command(self, joint_targets_rad: Vec, gripper_closed: bool) -> str | None:
         reason = safety.check_joint_targets(joint_targets_rad, self.physics.arm_limits_rad, ARM_JOINTS)

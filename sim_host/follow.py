@@ -2,7 +2,8 @@
 
 The hand is sampled at the operator's 50 Hz, shaped as the operator does before publishing
 (`operator_host.limits.ShapedSetpoint` within `Limits`) and each setpoint handed to the sim core
-at once (no network, no threads, no wall clock), which steps at 1 kHz. So the figures — how far
+(at once, or after a seeded arrival jitter; no network, no threads, no wall clock), which steps at
+1 kHz. So the figures — how far
 the setpoints and the vehicle trail the hand, and how far they overshoot where it stops — are
 deterministic and hold on any machine. Hand paths are displacements from the hover point, ENU m.
 """
@@ -41,29 +42,48 @@ class Flight:
 
 
 def fly(
-    path: HandPath, seconds: float, limits: Limits | None = None, config: CoreConfig | None = None
+    path: HandPath,
+    seconds: float,
+    limits: Limits | None = None,
+    config: CoreConfig | None = None,
+    arrival_jitter_s: float = 0.0,
+    seed: int = 0,
 ) -> Flight:
-    """Take off, then follow `path` (from t = 0) for `seconds` of sim time, shaped within `limits`."""
+    """Take off, then follow `path` (from t = 0) for `seconds` of sim time, shaped within `limits`.
+
+    Each setpoint reaches the sim at once, or up to `arrival_jitter_s` later (uniformly, seeded);
+    as the daemon does, the sim takes the newest that has arrived at each tick."""
     limits = limits or Limits()
+    rng = np.random.default_rng(seed)
     core, hover = scenarios.airborne(config)
     shaped = ShapedSetpoint()
     shaped.reset(hover, 0.0, limits)
     every = round(scenarios.SETPOINT_PERIOD_S / core.dt_s)
-    setpoint_t, setpoints, vehicle_t, vehicle = [], [], [], []
-    for tick in range(round(seconds / core.dt_s)):
+    in_flight: list[tuple[int, Target]] = []  # (the tick it arrives at, the setpoint)
+    setpoint_t: list[float] = []
+    setpoints: list[Vec] = []
+    vehicle: list[Vec] = []
+    ticks = round(seconds / core.dt_s)
+    for tick in range(ticks):
         t_s = tick * core.dt_s
         if tick % every == 0:
             shaped.step_towards(hover + path(t_s), 0.0, scenarios.SETPOINT_PERIOD_S, limits)
-            reason = core.setpoint(Target(shaped.position_enu_m.copy(), shaped.velocity_enu_mps.copy(), 0.0))
-            if reason is not None:
-                raise RuntimeError(f"setpoint refused: {reason}")
+            delay_ticks = round(float(rng.uniform(0.0, arrival_jitter_s)) / core.dt_s)
+            sent = Target(shaped.position_enu_m.copy(), shaped.velocity_enu_mps.copy(), shaped.yaw_rad)
+            in_flight.append((tick + delay_ticks, sent))
             setpoint_t.append(t_s)
             setpoints.append(shaped.position_enu_m - hover)
+        arrived = [setpoint for due, setpoint in in_flight if due <= tick]
+        if arrived:
+            in_flight = [(due, setpoint) for due, setpoint in in_flight if due > tick]
+            reason = core.setpoint(arrived[-1])
+            if reason is not None:
+                raise RuntimeError(f"setpoint refused: {reason}")
         core.step()
-        vehicle_t.append(t_s + core.dt_s)
         vehicle.append(core.state.position_enu_m - hover)
     core.close()
-    return Flight(np.array(setpoint_t), np.array(setpoints), np.array(vehicle_t), np.array(vehicle))
+    vehicle_t = np.arange(1, ticks + 1, dtype=float) * core.dt_s
+    return Flight(np.array(setpoint_t), np.array(setpoints), vehicle_t, np.array(vehicle))
 
 
 def lag_s(
@@ -84,7 +104,7 @@ def lag_s(
         float(np.mean(np.sum((actual - np.array([path(t - shift) for t in times])) ** 2, axis=1)))
         for shift in shifts
     ]
-    return float(shifts[int(np.argmin(errors))])
+    return round(float(shifts[int(np.argmin(errors))]), 6)
 
 
 def overshoot_m(t_s: Vec, positions_enu_m: Vec, after_s: float, stop_enu_m: Vec, direction: Vec) -> float:
@@ -117,15 +137,16 @@ def circle_then_reach(
     def path(t_s: float) -> Vec:
         progress = min(max((t_s - reach_s) / step_duration_s, 0.0), 1.0)
         share = progress**3 * (10.0 - 15.0 * progress + 6.0 * progress**2)
-        return on_circle(t_s) + np.array([step_m * share, 0.0, 0.0])
+        reached: Vec = on_circle(t_s) + np.array([step_m * share, 0.0, 0.0])
+        return reached
 
     return path
 
 
 @dataclass(frozen=True, slots=True)
 class FollowFigures:
-    setpoint_lag_s: float  # on the circle, after the first half turn
-    vehicle_lag_s: float
+    setpoint_lag_s: float  # behind the hand on the circle, s
+    vehicle_lag_s: float  # behind the hand on the circle, s
     stop_setpoint_overshoot_m: float  # past where the hand stopped dead on the circle, along its way
     stop_vehicle_overshoot_m: float
     reach_setpoint_overshoot_m: float  # past the end of the 0.5 m reach
@@ -137,36 +158,34 @@ def hand_follow(
     period_s: float = CIRCLE_PERIOD_S,
     limits: Limits | None = None,
     config: CoreConfig | None = None,
+    arrival_jitter_s: float = 0.0,
 ) -> FollowFigures:
-    """Fly `circle_then_reach` and measure it: lags over the last full turn, then the overshoots."""
-    start_s, turns, rest_s = 0.5, 1.5, 2.0
+    """Fly `circle_then_reach` (three quarters of a turn) and measure it: the lags from the first
+    quarter turn on (steady by then), the overshoots of the dead stop and of the reach."""
+    start_s, turns, rest_s = 0.5, 0.75, 2.0
     path = circle_then_reach(radius_m, period_s, start_s, turns, rest_s)
     stop_s = start_s + turns * period_s
     reach_s = stop_s + rest_s
-    flight = fly(path, reach_s + STEP_DURATION_S + 2.0, limits, config)
-    window = (stop_s - period_s, stop_s)
+    flight = fly(path, reach_s + STEP_DURATION_S + 2.0, limits, config, arrival_jitter_s)
     stopped, reached = path(stop_s), path(reach_s + STEP_DURATION_S)
     heading = stopped - path(stop_s - 0.01)  # the way the hand was going when it stopped
     east = np.array([1.0, 0.0, 0.0])  # the reach's way
-    # The hand is still from stop_s until reach_s: overshoot of the stop is looked for in between.
-    before_reach = (flight.setpoint_t_s < reach_s, flight.vehicle_t_s < reach_s)
+
+    def overshoots(t_s: Vec, positions_enu_m: Vec) -> tuple[float, float]:
+        still = t_s < reach_s  # the stop is overshot, if at all, before the reach starts
+        return (
+            overshoot_m(t_s[still], positions_enu_m[still], stop_s, stopped, heading),
+            overshoot_m(t_s, positions_enu_m, reach_s, reached, east),
+        )
+
+    window = (start_s + period_s / 4.0, stop_s)
+    setpoint_stop, setpoint_reach = overshoots(flight.setpoint_t_s, flight.setpoint_enu_m)
+    vehicle_stop, vehicle_reach = overshoots(flight.vehicle_t_s, flight.vehicle_enu_m)
     return FollowFigures(
         lag_s(flight.setpoint_t_s, flight.setpoint_enu_m, path, window),
         lag_s(flight.vehicle_t_s, flight.vehicle_enu_m, path, window),
-        overshoot_m(
-            flight.setpoint_t_s[before_reach[0]],
-            flight.setpoint_enu_m[before_reach[0]],
-            stop_s,
-            stopped,
-            heading,
-        ),
-        overshoot_m(
-            flight.vehicle_t_s[before_reach[1]],
-            flight.vehicle_enu_m[before_reach[1]],
-            stop_s,
-            stopped,
-            heading,
-        ),
-        overshoot_m(flight.setpoint_t_s, flight.setpoint_enu_m, reach_s, reached, east),
-        overshoot_m(flight.vehicle_t_s, flight.vehicle_enu_m, reach_s, reached, east),
+        setpoint_stop,
+        vehicle_stop,
+        setpoint_reach,
+        vehicle_reach,
     )
