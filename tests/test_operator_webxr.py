@@ -44,7 +44,8 @@ def test_emulated_headset_moving_the_right_controller_half_a_metre_forward_flies
             headset.eval(f"__device.controllers.right.position.z -= {0.5 / steps}")
             time.sleep(0.04)
         x0 = clutched["position_enu_m"][0]
-        headset.wait(f"page.status.position_enu_m && Math.abs(page.status.position_enu_m[0] - {x0 + 0.5}) < 0.05", 60.0)
+        arrived = f"Math.abs(page.status.position_enu_m[0] - {x0 + 0.5}) < 0.05"
+        headset.wait(f"page.status.position_enu_m && {arrived}", 60.0)
         start = live.watch.position_at(clutched_ns) if live.watch.update() else None
         assert start is not None
 
