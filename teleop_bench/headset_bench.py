@@ -142,9 +142,12 @@ async def _socket_ages(url: str, duration_s: float) -> list[float]:
     ages: list[float] = []
     received = 0
     end = time.monotonic() + duration_s
+    acked_at = 0.0
     async with aiohttp.ClientSession() as session, session.ws_connect(url.replace("http", "ws") + "ws") as ws:
-        while time.monotonic() < end:
-            await ws.send_str(json.dumps({"type": "ack", "received": received}))
+        while (now := time.monotonic()) < end:
+            if now - acked_at >= 0.02:
+                await ws.send_str(json.dumps({"type": "ack", "received": received}))
+                acked_at = now
             try:
                 message = await ws.receive(timeout=0.02)
             except TimeoutError:
