@@ -57,17 +57,30 @@ def flood_position_m(seq: int, rate_hz: float) -> tuple[float, float, float]:
     return (x0 + FLOOD_SPEED_MPS * seq / rate_hz, y0, z0)
 
 
-def flood(session: zenoh.Session, rate_hz: float, duration_s: float) -> dict[str, object]:
+def flood(
+    session: zenoh.Session, rate_hz: float, duration_s: float, key: str | None = None
+) -> dict[str, object]:
+    """Valid setpoints at rate_hz on cmd/setpoint, or, with `key`, the same on a key nobody
+    subscribes to (the control: the same work on this side, nothing for the sim to take in)."""
     bus = Bus(session, KeySpace(), "operator-host", SOURCE)
-    setpoints = bus.publisher(Setpoint)
-    setpoints.wait_matched(10.0)
+    if key is None:
+        setpoints = bus.publisher(Setpoint)
+        setpoints.wait_matched(10.0)
+        publish = setpoints.publish
+    else:
+        raw = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP, express=False)
+        seq = iter(range(1 << 62))
+
+        def publish(body: Setpoint) -> None:
+            raw.put(encode(body, Header(next(seq), time.time_ns(), SOURCE, SCHEMA_VERSION)))
+
     velocity_mps = (FLOOD_SPEED_MPS, 0.0, 0.0)
     sent = 0
     start = time.monotonic()
     while (elapsed_s := time.monotonic() - start) < duration_s:
         due = int(elapsed_s * rate_hz)
         while sent < due:
-            setpoints.publish(Setpoint(flood_position_m(sent, rate_hz), velocity_mps, 0.0))
+            publish(Setpoint(flood_position_m(sent, rate_hz), velocity_mps, 0.0))
             sent += 1
         time.sleep(0.0005)
     wall_s = time.monotonic() - start
@@ -195,11 +208,12 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=10_000, help="fuzz: how many payloads")
     parser.add_argument("--keys", nargs="+", default=sorted(FUZZ_TYPES), help="fuzz: the keys to spray")
     parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--key", default=None, help="flood: spray this key, not cmd/setpoint (a control)")
     args = parser.parse_args()
     options = ZenohOptions(None, (args.connect,), (), None, False, "", SOURCE, "INFO")
     with zenoh.open(zenoh_config(options)) as session:
         if args.mode == "flood":
-            report = flood(session, args.rate_hz, args.duration_s)
+            report = flood(session, args.rate_hz, args.duration_s, args.key)
         else:
             report = fuzz(session, args.keys, args.count, args.rate_hz, args.seed)
     print(json.dumps(report), flush=True)
