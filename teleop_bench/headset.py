@@ -20,7 +20,7 @@ from typing import Any
 DRIVER = Path(__file__).resolve().parent / "headset.mjs"
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = Path(os.environ.get("CHROMIUM", "/usr/bin/chromium"))
-log_lines_kept = 200
+CONSOLE_LINES_KEPT = 200  # the page errors kept to quote in a failure
 
 
 class HeadsetError(RuntimeError):
@@ -61,7 +61,7 @@ class Headset:
         for line in self.process.stdout:
             message = json.loads(line)
             if message.get("event") == "console_error":
-                self.console_errors = [*self.console_errors[-log_lines_kept:], message["text"]]
+                self.console_errors = [*self.console_errors[-CONSOLE_LINES_KEPT:], message["text"]]
             else:
                 self._answers.put(message)
         self._answers.put({"event": "exit", "ok": False, "error": "the driver exited"})
