@@ -83,6 +83,9 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
             ended_s = time.time()
             report = json.loads(sprayer.stdout)
             final_m = np.array(flood_position_m(report["last_seq"], FLOOD_RATE_HZ))
+            # A sim that fell behind (a loaded machine) still has setpoints waiting: let it take
+            # them in, up to the flood's last 10 ms, before its counts are read.
+            wait_until(lambda: _newest_applied_seq(watch) >= report["last_seq"] - 100, 60.0)
             wait_until(lambda: bool(watch.poses) and _distance_m(watch.poses[-1], final_m) < 0.03, 10.0)
         finally:
             stop.set()
@@ -138,8 +141,9 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     # 1.000, both with this change and without it (the code as of e423e25). Everything above holds;
     # the rate is reported as an expected failure, visible in the summary, until the intake is cheaper.
     if not rate_holds:
-        pytest.xfail(f"the physics rate does not hold under the flood: {rate_note}, "
-                     f"RSS growth {growth_mib:.1f} MiB")
+        pytest.xfail(
+            f"the physics rate does not hold under the flood: {rate_note}, RSS growth {growth_mib:.1f} MiB"
+        )
 
 
 def _spray(port: int, duration_s: float, key: str | None = None) -> subprocess.CompletedProcess[str]:
@@ -159,6 +163,13 @@ def _sim_rate(statuses: list[Received[VehicleStatus]], from_s: float, to_s: floa
     first, last = during[0], during[-1]
     wall_s = (last.header.stamp_ns - first.header.stamp_ns) * 1e-9
     return (last.body.sim_time_s - first.body.sim_time_s) / wall_s
+
+
+def _newest_applied_seq(watch: Watch) -> int:
+    for pose in reversed(watch.poses[-50:]):
+        if pose.body.reflects is not None and pose.body.reflects.source == "sprayer":
+            return pose.body.reflects.seq
+    return -1
 
 
 def _distance_m(pose: Received[VehiclePose], target_m: np.ndarray) -> float:

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from avatar_host.recording import read_transforms
 from avatar_host.robot import BASE_ENTITY
 from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host, wait_for_hosts
+from sim_host.daemon import SimConfig
 
 # Each waypoint is reached and settled before the next, so the path does not depend on when, to
 # the millisecond, the operator switched setpoints (a switch in mid-flight cuts the corner a few mm
@@ -63,6 +64,8 @@ AVATAR_KEYS = ("vehicle/pose", "arm/joints", "vehicle/status", "world/objects", 
 SPRAYED_KEYS = sorted(set(SIM_KEYS + AVATAR_KEYS))
 PAYLOADS = 10_000
 SPRAY_RATE_HZ = 400.0  # 25 s of the 30 s mission
+MISSION_S = 30.0
+STATE_RATE_HZ = SimConfig().state_rate_hz  # vehicle/pose
 
 
 @dataclass
@@ -151,7 +154,10 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Run]:
 
 def test_sprayed_flight_follows_the_clean_flight_within_a_centimetre(runs: tuple[Run, Run]) -> None:
     clean, sprayed = runs
-    assert len(clean.path_m) > 5000 and len(sprayed.path_m) > 5000
+    for run in (clean, sprayed):  # the flight is in the recording: most of 30 s of poses at 200 Hz
+        # of simulated time (a loaded machine's sim runs slower than the wall clock, and publishes less)
+        expected = MISSION_S * STATE_RATE_HZ * run.sim["real_time_factor"]
+        assert len(run.path_m) > 0.8 * expected, (len(run.path_m), expected)
     distance_m = path_distance_m(clean.path_m, sprayed.path_m)
     timing = ", ".join(
         f"{name} run: real-time factor {run.sim['real_time_factor']:.3f}, "

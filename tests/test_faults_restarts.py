@@ -300,14 +300,17 @@ def test_a_restarted_sim_gets_commands_and_is_drawn_again_within_2_s(rig: Rig) -
         10.0,
         "counting the operator's setpoints",
     )
-    operator_back_ns = first_log_ns(operator, OPERATOR_BACK, announced_ns, 5.0)
-    live_ns = first_log_ns(avatar, "live again", announced_ns, 10.0)
+    # The operator and the avatar may see the new sim before this test's own peer does: their
+    # reactions are looked for from the kill on, and measured from the announcement.
+    operator_back_ns = first_log_ns(operator, OPERATOR_BACK, lost_ns, 5.0)
+    live_ns = first_log_ns(avatar, "live again", lost_ns, 10.0)
     assert wait_until(lambda: avatar.log_text().count(WORLD_RECEIVED) == 2, 10.0), avatar.log_text()
     assert wait_until(lambda: rig.watch.poses_after(live_ns) > 200, 10.0)
     assert avatar.stop() == 0, avatar.log_text()
 
     stream_s = seconds(reached.received_ns, announced_ns)
-    unwanted = rig.watch.commands_without_vehicle(lost_ns, operator_lost_ns, announced_ns)
+    back_ns = min(announced_ns, operator_back_ns)
+    unwanted = rig.watch.commands_without_vehicle(lost_ns, operator_lost_ns, back_ns)
     print(
         f"\nsim killed: operator noticed in {seconds(operator_lost_ns, lost_ns) * 1e3:.0f} ms, "
         f"avatar in {seconds(avatar_lost_ns, lost_ns) * 1e3:.0f} ms, test peer in "
@@ -320,13 +323,14 @@ def test_a_restarted_sim_gets_commands_and_is_drawn_again_within_2_s(rig: Rig) -
     assert operator.log_text().count(OPERATOR_LOST) == 1, operator.log_text()
     assert operator.log_text().count(OPERATOR_BACK) == 1, operator.log_text()
     assert sim.process.poll() is None and operator.process.poll() is None
-    avatar_figures(rig.log_dir / "avatar.rrd", announced_ns)
+    avatar_figures(rig.log_dir / "avatar.rrd", lost_ns, announced_ns)
 
 
-def avatar_figures(recording: Path, announced_ns: int) -> None:
+def avatar_figures(recording: Path, lost_ns: int, announced_ns: int) -> None:
     """From the avatar's recording: how long after the new sim announced itself the avatar saw it,
-    had its model and world again, and took in its first pose (all ≤ 2 s)."""
-    events = [(stamp, text) for stamp, text in read_events(recording) if stamp > announced_ns]
+    had its model and world again, and took in its first pose (all ≤ 2 s; events are looked for
+    from the kill on, as the avatar may see the new sim before the test's peer does)."""
+    events = [(stamp, text) for stamp, text in read_events(recording) if stamp > lost_ns]
     online = next(stamp for stamp, text in events if text.startswith("sim-host") and "online" in text)
     model = next(stamp for stamp, text in events if text.startswith("robot model"))
     world = next(stamp for stamp, text in events if text.startswith("world '"))
@@ -431,10 +435,10 @@ def test_live_input_sends_nothing_without_a_vehicle_and_says_so_once(rig: Rig) -
     reached = rig.watch.wait_status(
         announced_ns, lambda s: s.accepted.get("cmd/arm", 0) > 0, 10.0, "counting the operator's arm commands"
     )
-    first_log_ns(operator, OPERATOR_BACK, announced_ns, 5.0)
-    first_log_ns(operator, "vehicle mode: disarmed", announced_ns, 5.0)
+    back_ns = first_log_ns(operator, OPERATOR_BACK, lost_ns, 5.0)  # it may see the sim before the test's peer
+    first_log_ns(operator, "vehicle mode: disarmed", lost_ns, 5.0)
 
-    unwanted = rig.watch.commands_without_vehicle(lost_ns, operator_lost_ns, announced_ns)
+    unwanted = rig.watch.commands_without_vehicle(lost_ns, operator_lost_ns, min(announced_ns, back_ns))
     stream_s = seconds(reached.received_ns, announced_ns)
     print(
         f"\nlive input: vehicle gone for {seconds(announced_ns, lost_ns):.1f} s, noticed in "

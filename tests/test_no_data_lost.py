@@ -321,7 +321,8 @@ def test_a_sigkilled_avatar_s_recording_opens_and_holds_everything_up_to_the_las
             f"before the kill)"
         )
         assert len(missing_due) == 0, f"{key}: lost before the last second: {missing_due[:20]}; {report}"
-        assert len(due) > 0.9 * (KILL_AFTER_S - MUST_HOLD_UP_TO_S_BEFORE_KILL) * STATE_RATE_HZ * rtf, report
+        # A flight's worth was published (the factor is the whole run's; it dips while hosts start).
+        assert len(due) > 0.7 * (KILL_AFTER_S - MUST_HOLD_UP_TO_S_BEFORE_KILL) * STATE_RATE_HZ * rtf, report
         assert figures.gaps[key] == 0, report
     print("\nSIGKILL after flying: " + "; ".join(report))
     assert RECORDING_FLUSH_PERIOD_S <= 0.5

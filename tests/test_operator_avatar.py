@@ -71,8 +71,11 @@ def test_every_link_is_drawn_where_the_newest_pose_and_joints_put_it(live: tuple
     headset.wait("Math.abs(__avatar.latest['arm/joints'].positions_rad[0]) > 0.4", 20.0)
     headset.eval("__device.controllers.left.updateAxes('thumbstick', 0, 0)")
     headset.eval("__device.controllers.right.updateAxes('thumbstick', 0, 0)")
-    headset.wait("__avatar.latest['arm/joints'].velocities_rps.every((v) => Math.abs(v) < 0.01) && "
-                 "Math.hypot(...__avatar.latest['vehicle/pose'].velocity_enu_mps) < 0.002", 30.0)
+    headset.wait(
+        "__avatar.latest['arm/joints'].velocities_rps.every((v) => Math.abs(v) < 0.01) && "
+        "Math.hypot(...__avatar.latest['vehicle/pose'].velocity_enu_mps) < 0.002",
+        30.0,
+    )
     snapshot = _snapshot(headset)
     pose, joints = snapshot["pose"], snapshot["joints"]
     assert isinstance(pose, dict) and isinstance(joints, dict)
