@@ -30,6 +30,10 @@ class Limits:
     # stops dead is overshot by v²/(2a factor): 1 is no lag; the larger, the closer to v/2a of lag
     # and no overshoot. 2: 39 ms behind a hand on a 0.4 m circle in 8 s, 12 mm past a dead stop.
     target_braking_factor: float = 2.0
+    # The setpoint's velocity is sent as feed-forward while the target moves (a hand). Once the
+    # target stands still (a keyboard step, a released clutch) it fades out over this long, and
+    # the vehicle arrives on its own damping: a 0.1 m step fed forward overshoots 31 %, without 0.4 %.
+    feed_forward_fade_s: float = 0.5
 
     def __post_init__(self) -> None:
         if self.max_speed_mps <= 0 or self.max_acceleration_mps2 <= 0 or self.max_yaw_rate_rps <= 0:
@@ -41,6 +45,8 @@ class Limits:
             )
         if not self.target_braking_factor >= 1.0:
             raise ValueError(f"target_braking_factor {self.target_braking_factor} must be at least 1")
+        if not self.feed_forward_fade_s > 0.0:
+            raise ValueError(f"feed_forward_fade_s {self.feed_forward_fade_s} must be positive")
 
 
 def clamp_to_fence(position_enu_m: Array, limits: Limits) -> Array:
@@ -56,25 +62,37 @@ class ShapedSetpoint:
     speed is capped so that braking at the limit from the next period on stops the setpoint where
     the target would stop if it braked `target_braking_factor` times as hard: a still target (a
     jump, a released clutch) is reached without overshoot, as before, and a moving one is
-    trailed only by the difference of those braking distances.
+    trailed only by the difference of those braking distances. What is published as the
+    velocity (`feed_forward_mps`) is that velocity while the target moves, fading to none while it
+    stands still.
     """
 
     position_enu_m: Array = field(default_factory=lambda: np.zeros(3))
     velocity_enu_mps: Array = field(default_factory=lambda: np.zeros(3))
     yaw_rad: float = 0.0
     previous_target_enu_m: Array | None = None  # the fenced target of the last step
+    feed_forward_share: float = 0.0  # 1 while the target moves, fading to 0 while it is still
+
+    @property
+    def feed_forward_mps(self) -> Array:
+        """The velocity to publish with the position (the sim's velocity feed-forward)."""
+        return self.velocity_enu_mps * self.feed_forward_share
 
     def reset(self, position_enu_m: Array, yaw_rad: float, limits: Limits) -> None:
         self.position_enu_m = clamp_to_fence(np.asarray(position_enu_m, dtype=float), limits)
         self.velocity_enu_mps = np.zeros(3)
         self.yaw_rad = wrap_angle(yaw_rad)
         self.previous_target_enu_m = None
+        self.feed_forward_share = 0.0
 
     def step_towards(self, target_enu_m: Array, target_yaw_rad: float, dt_s: float, limits: Limits) -> None:
         """Advance one period towards the (fenced) target within the speed and acceleration limits."""
         target = clamp_to_fence(np.asarray(target_enu_m, dtype=float), limits)
         target_velocity = self._target_velocity_mps(target, dt_s, limits)
         self.previous_target_enu_m = target
+        moving = bool(target_velocity.any())
+        fade = dt_s / limits.feed_forward_fade_s
+        self.feed_forward_share = 1.0 if moving else max(0.0, self.feed_forward_share - fade)
         # Keep the target's pace, and close what is left as if it kept it too ...
         gap = target - target_velocity * dt_s - self.position_enu_m
         wanted = target_velocity + _closing_mps(gap, dt_s, limits)

@@ -143,7 +143,7 @@ class Mapper:
             self.shaped.step_towards(self.target_enu_m, self.target_yaw_rad, dt_s, self.config.limits)
             setpoint = Setpoint(
                 tuple(float(v) for v in self.shaped.position_enu_m),
-                tuple(float(v) for v in self.shaped.velocity_enu_mps),
+                tuple(float(v) for v in self.shaped.feed_forward_mps),
                 float(self.shaped.yaw_rad),
             )
         arm = ArmCommand(tuple(float(v) for v in self.arm_rad), self.gripper_closed)

@@ -69,7 +69,7 @@ def fly(
         if tick % every == 0:
             shaped.step_towards(hover + path(t_s), 0.0, scenarios.SETPOINT_PERIOD_S, limits)
             delay_ticks = round(float(rng.uniform(0.0, arrival_jitter_s)) / core.dt_s)
-            sent = Target(shaped.position_enu_m.copy(), shaped.velocity_enu_mps.copy(), shaped.yaw_rad)
+            sent = Target(shaped.position_enu_m.copy(), shaped.feed_forward_mps.copy(), shaped.yaw_rad)
             in_flight.append((tick + delay_ticks, sent))
             setpoint_t.append(t_s)
             setpoints.append(shaped.position_enu_m - hover)

@@ -174,8 +174,8 @@ def test_the_vehicle_follows_a_hand_on_a_circle_within_80_ms_and_overshoots_less
     """The pilot's 0.4 m circle in 8 s, a dead stop on it, then a 0.5 m reach over 1 s.
 
     Measured: setpoints 29 ms and vehicle 29 ms behind the hand (before: 58 and 136 ms); past the
-    dead stop the setpoint goes 12.3 mm (before 3.2) and the vehicle 28.5 mm (before 36.4); past
-    the reach 0.0 and 19.1 mm (before 4.1 and 59.1). The 80 ms goal is for the whole chain with the
+    dead stop the setpoint goes 12.3 mm (before 3.2) and the vehicle 30.5 mm (before 36.4); past
+    the reach 0.0 and 18.9 mm (before 4.1 and 59.1). The 80 ms goal is for the whole chain with the
     headset; in-process there is no tracking or network delay, so 29 ms leaves ~50 ms for them.
     """
     figures = follow.hand_follow()
@@ -187,3 +187,20 @@ def test_the_vehicle_follows_a_hand_on_a_circle_within_80_ms_and_overshoots_less
     assert figures.stop_vehicle_overshoot_m <= 0.035  # before: 36.4 mm
     assert figures.reach_setpoint_overshoot_m <= 0.002
     assert figures.reach_vehicle_overshoot_m <= 0.03  # before: 59.1 mm
+
+
+@pytest.mark.parametrize("step_m", [0.1, 0.5, 1.0])
+def test_a_keyboard_nudge_arrives_without_overshoot(step_m: float) -> None:
+    """A target that jumps (a keyboard step) is flown without the velocity fed forward: the vehicle
+    arrives on its own damping. Measured: 0.4, 0.3, 0.3 % past (fed forward: 31, 10.5, 3.3 %),
+    within 5 % of the step after 1.3, 1.7, 2.0 s."""
+    jump_s = 0.5
+
+    def nudge(t_s: float) -> np.ndarray:
+        return EAST * (step_m if t_s >= jump_s else 0.0)
+
+    flight = follow.fly(nudge, jump_s + 4.0)
+    along_m = flight.vehicle_enu_m @ EAST
+    assert along_m.max() - step_m <= 0.03 * step_m, f"{100 * (along_m.max() / step_m - 1):.1f} % past"
+    outside = np.flatnonzero(np.abs(along_m - step_m) > 0.05 * step_m)
+    assert flight.vehicle_t_s[outside[-1]] - jump_s < 3.0  # and it gets there
