@@ -50,9 +50,10 @@ check: $(STAMP)
 
 # Debian packages the tests need: iproute2 (`ip`, for the network-namespace tests), software
 # Vulkan (mesa-vulkan-drivers, libvulkan1) so the Rerun viewer renders headless for screenshots,
-# and chromium (+ node and npm when missing) for the WebXR page test with an emulated headset.
+# chromium (+ node and npm when missing) for the WebXR page test with an emulated headset, and tmux
+# for the terminal pilot test (a real terminal, driven with send-keys).
 # As root (CI) the missing ones are installed; otherwise the tests that need them say why they skip.
-SYSTEM_PACKAGES := iproute2 mesa-vulkan-drivers libvulkan1 chromium
+SYSTEM_PACKAGES := iproute2 mesa-vulkan-drivers libvulkan1 chromium tmux
 system-deps:
 	@missing=$$(for p in $(SYSTEM_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
 	command -v node >/dev/null 2>&1 || missing="$$missing nodejs"; \

@@ -8,7 +8,7 @@ import math
 import time
 from collections.abc import Sequence
 
-from operator_host.link import MAX_LAG_S, CommandLink, run_when_vehicle_online
+from operator_host.link import MAX_LAG_S, CommandLink, run_when_vehicle_online, timing_log
 from operator_host.mapping import Mapper
 from operator_host.mission import Mission, MissionError, load_mission
 from operator_host.options import add_input_arguments, make_source, mapping_config
@@ -79,7 +79,7 @@ class MissionPlayer(CommandLink):
         now = time.monotonic()
         lag_s = now - scheduled
         if lag_s > MAX_LAG_S:
-            log.warning(
+            timing_log.warning(
                 "mission loop %.0f ms behind: skipping %d ticks", lag_s * 1e3, int(lag_s / self.period_s)
             )
             return now + self.period_s

@@ -19,14 +19,16 @@ from schemas.cli import StopSignal
 VEHICLE_ROLE = "sim-host"
 MAX_LAG_S = 0.2  # further behind the schedule than this: skip ahead rather than catch up in a burst
 log = logging.getLogger("operator_host")
+timing_log = logging.getLogger("operator_host.timing")  # the loops' lateness (a screen counts it)
 
 
 @dataclass(slots=True)
 class _Seen:
-    """What was last logged of the vehicle's status, so each change is logged once."""
+    """What was last logged of the vehicle's status, so each change is logged once. The first
+    status's refusal is from before this operator (or this vehicle) came: it is not news."""
 
     status: tuple[object, ...] = ()
-    rejection: str = ""
+    rejection: str | None = None  # None until the first status
 
 
 class CommandLink:
@@ -38,6 +40,8 @@ class CommandLink:
         self.mode_commands = bus.publisher(ModeCommand)
         self.presence = bus.presence()
         self._seen = _Seen()
+        self.refusal = ""  # the newest refusal logged, for the pilot's screen
+        self.refusals = 0
 
     def wait_for_vehicle(self, stop: StopSignal, timeout_s: float) -> bool:
         """Until a vehicle is online and subscribed to every command key (or stop, or timeout)."""
@@ -84,12 +88,16 @@ class CommandLink:
                 status.mode,
                 status.failsafe,
                 "yes" if status.offboard else "no",
-                f", setpoints blocked: {status.setpoints_blocked} (send resume)"
+                f", setpoints refused ({status.setpoints_blocked}) until a 'resume' request"
                 if status.setpoints_blocked
                 else "",
             )
-        if status.last_rejection and status.last_rejection != self._seen.rejection:
+        if self._seen.rejection is None:
             self._seen.rejection = status.last_rejection
+        elif status.last_rejection and status.last_rejection != self._seen.rejection:
+            self._seen.rejection = status.last_rejection
+            self.refusal = status.last_rejection
+            self.refusals += 1
             log.warning("vehicle refused a command: %s", status.last_rejection)
 
 

@@ -25,6 +25,14 @@ from schemas import ArmCommand, ModeCommand, Setpoint
 
 ARM_PITCH_RANGE_RAD = (-0.785, 0.785)  # the model's joint limits (sim_host/model)
 WRIST_RANGE_RAD = (-1.05, 2.09)
+CLUTCH_ENGAGED = "clutch engaged"
+CLUTCH_RELEASED = "clutch released: holding"
+CLUTCH_EVENTS = (CLUTCH_ENGAGED, CLUTCH_RELEASED)  # meaningless for a virtual hand (always held)
+# Requests after which the vehicle refuses setpoints: the stream stops when they are sent, not when
+# the vehicle's status says so a moment later (a setpoint in between would only be refused), and
+# starts again once the vehicle accepts setpoints anew, or after REQUEST_PAUSE_S if it never stopped.
+STOPS_STREAMING = ("hold", "land")
+REQUEST_PAUSE_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +121,7 @@ class Mapper:
         # Per hand, for the pilot: "ok", "no input", "stale", "not tracked" or "frozen".
         self.tracking = {"left": "no input", "right": "no input"}
         self.clutch_note = ""  # why the clutch let go without the pilot releasing it, until it engages
+        self._paused_until_s: float | None = None  # a hold or land was requested: see STOPS_STREAMING
 
     @property
     def latch_position_m(self) -> tuple[float, ...] | None:
@@ -128,7 +137,12 @@ class Mapper:
         left = state.left if state is not None and fresh else None
         right = state.right if state is not None and fresh else None
         modes = self._buttons(left, right, vehicle)
-        self._gate_streaming(vehicle, events)
+        if any(mode.request in STOPS_STREAMING for mode in modes):
+            self._paused_until_s = now_s + REQUEST_PAUSE_S
+            if self.streaming:
+                self.streaming, self._fly_latch = False, None
+                events.append(f"setpoints paused ({'/'.join(m.request for m in modes)} requested)")
+        self._gate_streaming(vehicle, now_s, events)
         if state is not None:
             right_ok = self._usable("right", right, state.t_s)
             left_ok = self._usable("left", left, state.t_s)
@@ -157,7 +171,11 @@ class Mapper:
         self.tracking[name] = "frozen" if frozen else "ok"
         return not frozen
 
-    def _gate_streaming(self, vehicle: VehicleView, events: list[str]) -> None:
+    def _gate_streaming(self, vehicle: VehicleView, now_s: float, events: list[str]) -> None:
+        if self._paused_until_s is not None:
+            if vehicle.accepts_setpoints and now_s < self._paused_until_s:
+                return  # the vehicle has not taken the request in yet
+            self._paused_until_s = None
         if vehicle.accepts_setpoints and not self.streaming:
             assert vehicle.position_enu_m is not None
             self.shaped.reset(np.array(vehicle.position_enu_m), vehicle.yaw_rad, self.config.limits)
@@ -199,13 +217,13 @@ class Mapper:
                 self.clutch_note = f"dropped: right controller {self.tracking['right']}"
                 events.append(f"right controller input {self.tracking['right']}: clutch dropped, holding")
             else:
-                events.append("clutch released: holding")
+                events.append(CLUTCH_RELEASED)
             self._fly_latch = None
         if held and tracked and self._fly_latch is None:
             assert right is not None
             self._fly_latch = self._latch(right, self.target_enu_m, self.target_yaw_rad)
             self.clutch_note = ""
-            events.append("clutch engaged")
+            events.append(CLUTCH_ENGAGED)
         latch = self._fly_latch
         if latch is None:
             self.target_yaw_rad = wrap_angle(self.target_yaw_rad + yaw_step)

@@ -181,5 +181,5 @@ def make_source(args: argparse.Namespace, clock: Callable[[], float], mapping: M
     if args.input == "keyboard":
         from operator_host.keyboard import KeyboardSource
 
-        return KeyboardSource()
+        return KeyboardSource(mapping, 1.0 / args.rate_hz)
     raise ValueError(f"--input {args.input} is not a live source")

@@ -46,6 +46,10 @@ class Feedback:
     latch_tracking_m: tuple[float, ...] | None = None  # where the clutch engaged, tracking frame
     tracking: dict[str, str] | None = None  # per hand: ok, no input, stale, not tracked, frozen
     clutch_note: str = ""  # why the clutch let go by itself (tracking lost), '' otherwise
+    arm_joints_rad: tuple[float, ...] | None = None  # measured [arm_yaw, arm_pitch, wrist] (arm/joints)
+    arm_target_rad: tuple[float, ...] | None = None  # what cmd/arm asks for now
+    refusal: str = ""  # the vehicle's newest refusal since this operator started, '' if none
+    refusals: int = 0  # refusals seen since this operator started
 
 
 class InputSource(ABC):

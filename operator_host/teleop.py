@@ -15,10 +15,10 @@ import math
 import time
 
 from operator_host.controller import ControllerState
-from operator_host.link import MAX_LAG_S, CommandLink
-from operator_host.mapping import Commands, Mapper, VehicleView
+from operator_host.link import MAX_LAG_S, CommandLink, timing_log
+from operator_host.mapping import CLUTCH_EVENTS, Commands, Mapper, VehicleView
 from operator_host.sources import Feedback, InputSource, TraceRecorder
-from schemas import VehiclePose, VehicleStatus
+from schemas import ArmJoints, VehiclePose, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import StopSignal
 
@@ -59,8 +59,10 @@ class Teleop(CommandLink):
         self.period_s = 1.0 / rate_hz
         self.status_inbox = bus.inbox(VehicleStatus)
         self.pose_inbox = bus.inbox(VehiclePose)
+        self.joints_inbox = bus.inbox(ArmJoints)
         self.status: VehicleStatus | None = None
         self.pose: VehiclePose | None = None
+        self.joints: ArmJoints | None = None
         self.published = 0
 
     def run(self, stop: StopSignal) -> None:
@@ -77,7 +79,7 @@ class Teleop(CommandLink):
             lag_s = self.clock() - tick * self.period_s
             if lag_s > MAX_LAG_S:
                 skipped = int(lag_s / self.period_s)
-                log.warning("operator loop %.0f ms behind: skipping %d ticks", lag_s * 1e3, skipped)
+                timing_log.warning("operator loop %.0f ms behind: skipping %d ticks", lag_s * 1e3, skipped)
                 tick += skipped
             stop.wait(max(0.0, tick * self.period_s - self.clock()))
 
@@ -90,7 +92,8 @@ class Teleop(CommandLink):
             state, now_s, self.period_s, self.vehicle_view() if online else VehicleView()
         )
         for event in commands.events:
-            log.info("t=%.2f s: %s", now_s, event)
+            if self.source.tracks_poses or event not in CLUTCH_EVENTS:  # a virtual hand is always held
+                log.info("t=%.2f s: %s", now_s, event)
         if online:
             for request in commands.modes:
                 log.info("t=%.2f s: request %s", now_s, request.request)
@@ -134,6 +137,10 @@ class Teleop(CommandLink):
             latch_tracking_m=self.mapper.latch_position_m,
             tracking=dict(self.mapper.tracking),
             clutch_note=self.mapper.clutch_note,
+            arm_joints_rad=tuple(self.joints.positions_rad[:3]) if self.joints is not None else None,
+            arm_target_rad=commands.arm.joint_positions_rad,
+            refusal=self.refusal,
+            refusals=self.refusals,
         )
 
     def _watch(self) -> bool:
@@ -141,10 +148,12 @@ class Teleop(CommandLink):
         forgotten, so nothing is streamed to a returning one from its old pose and mode."""
         online = self.watch_presence()
         status, pose = self.status_inbox.newest(), self.pose_inbox.newest()
+        joints = self.joints_inbox.newest()
         if not online:
-            self.status = self.pose = None
+            self.status = self.pose = self.joints = None
             return False
         self.pose = pose.body if pose is not None else self.pose
+        self.joints = joints.body if joints is not None else self.joints
         if status is not None:
             self.status = status.body
             self.log_status(status.body)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +18,10 @@ from operator_host.controller import ControllerState, HandState, InputError, par
 from operator_host.frames import yaw_quaternion_tracking
 from operator_host.gamepad import GamepadLayout, PadSnapshot, apply_gamepad
 from operator_host.ingest import GateLimits, InputGate, PageMessage
-from operator_host.keyboard import KeyboardRig, split_keys
-from operator_host.mapping import Mapper, MappingConfig, VehicleView
-from operator_host.sources import ReplaySource, TraceError, TraceRecorder, load_trace
+from operator_host.keyboard import ARM_STEP_RAD, KeyboardRig, not_taken_reason, split_keys
+from operator_host.mapping import Commands, Mapper, MappingConfig, VehicleView
+from operator_host.pilot_screen import PilotView, render
+from operator_host.sources import Feedback, ReplaySource, TraceError, TraceRecorder, load_trace
 from operator_host.virtual import VirtualRig
 
 PICK_AND_PLACE = Path(__file__).resolve().parent.parent / "operator_host" / "missions" / "pick_and_place.toml"
@@ -124,31 +126,112 @@ def test_a_broken_trace_names_the_line(tmp_path: Path) -> None:
 
 
 class VirtualPilot:
-    """A mapper stepped at 50 Hz on a virtual rig, as the daemon does."""
+    """A mapper stepped at 50 Hz on a virtual rig (or a keyboard's), as the daemon does."""
 
-    def __init__(self, rig: VirtualRig) -> None:
+    def __init__(self, rig: VirtualRig | KeyboardRig) -> None:
         self.rig, self.mapper, self.tick = rig, Mapper(MappingConfig(frozen_pose_s=None)), 0
+        self.commands: Commands | None = None
 
     def fly(self, ticks: int) -> tuple[float, ...]:
         for _ in range(ticks):
             t_s = self.tick * DT_S
-            commands = self.mapper.update(self.rig.state(t_s), t_s, DT_S, FLYING)
+            self.commands = self.mapper.update(self.rig.state(t_s), t_s, DT_S, FLYING)
             self.tick += 1
-        assert commands.setpoint is not None
-        return commands.setpoint.position_enu_m
+        assert self.commands is not None and self.commands.setpoint is not None
+        return self.commands.setpoint.position_enu_m
+
+    @property
+    def arm_rad(self) -> np.ndarray:
+        assert self.commands is not None
+        return np.array(self.commands.arm.joint_positions_rad)
 
 
 def test_keyboard_keys_step_the_vehicle_forward_up_and_turn() -> None:
     keys = KeyboardRig()
-    pilot = VirtualPilot(keys.rig)
+    pilot = VirtualPilot(keys)
     assert np.allclose(pilot.fly(5), FLYING.position_enu_m)  # streaming, clutch latched
     for key in split_keys("wwwrrq"):
-        assert keys.press(key, pilot.tick * DT_S)
-    assert not keys.press("z", 0.0)
+        assert keys.press(key) is not None
+    assert keys.press("z") is None
     assert split_keys("\x1b[Aq") == ["up", "q"]
     assert np.allclose(pilot.fly(150), (0.3, 0.0, 1.7), atol=1e-3)
-    setpoint = pilot.mapper.update(keys.rig.state(10.0), 10.0, DT_S, FLYING).setpoint
+    setpoint = pilot.mapper.update(keys.state(10.0), 10.0, DT_S, FLYING).setpoint
     assert setpoint is not None and math.isclose(setpoint.yaw_rad, math.radians(10.0), abs_tol=1e-6)
+
+
+@pytest.mark.parametrize("pause_ticks", [0, 1, 30])
+def test_each_arm_key_press_is_one_exact_step_however_quick_the_taps(pause_ticks: int) -> None:
+    """Three taps of up, two of left, one of ] give 3, 2 and 1 steps, whether pressed within one
+    tick, a tick apart or slowly (before: a press held the stick 0.15 s from the *last* press)."""
+    keys = KeyboardRig(MappingConfig(), DT_S)
+    pilot = VirtualPilot(keys)
+    pilot.fly(2)
+    for key in ["up", "up", "up", "left", "left", "]"]:
+        assert keys.press(key) is not None
+        pilot.fly(pause_ticks)
+    pilot.fly(60)  # everything queued has been delivered
+    assert np.allclose(pilot.arm_rad, [2 * ARM_STEP_RAD, 3 * ARM_STEP_RAD, ARM_STEP_RAD], atol=1e-9)
+    keys.press("right")
+    keys.press("down")
+    keys.press("[")
+    pilot.fly(60)
+    assert np.allclose(pilot.arm_rad, [ARM_STEP_RAD, 2 * ARM_STEP_RAD, 0.0], atol=1e-9)
+
+
+def test_moves_are_not_taken_while_setpoints_do_not_stream_and_the_pilot_is_told_why() -> None:
+    keys = KeyboardRig()
+    before = list(keys.rig.position_m)
+    result = keys.press("w", streaming=False)
+    assert result is not None and not result.taken and keys.rig.position_m == before
+    holding = Feedback(True, "flying", "none", "pilot hold", (0.0, 0.0, 1.5), 0.0, False, False, False)
+    assert "c resumes" in not_taken_reason(holding)
+    landed = Feedback(True, "disarmed", "none", "", (0.0, 0.0, 0.2), 0.0, False, False, False)
+    assert "t takes off" in not_taken_reason(landed)
+    assert not_taken_reason(None) == "no vehicle online"
+    arm = keys.press("up", streaming=False)  # the arm and the buttons work on the ground too
+    assert arm is not None and arm.taken
+
+
+def test_a_hold_or_land_request_stops_the_setpoints_at_once_so_none_is_refused() -> None:
+    """The request and the next setpoint used to race: the vehicle, holding by then, refused the
+    setpoint and the operator warned of a refusal it had caused itself."""
+    keys = KeyboardRig()
+    pilot = VirtualPilot(keys)
+    pilot.fly(5)
+    keys.press("h")
+    t_s = pilot.tick * DT_S
+    commands = pilot.mapper.update(keys.state(t_s), t_s, DT_S, FLYING)  # the status still says flying
+    assert [m.request for m in commands.modes] == ["hold"] and commands.setpoint is None
+    still_flying = pilot.mapper.update(keys.state(t_s + DT_S), t_s + DT_S, DT_S, FLYING)
+    assert still_flying.setpoint is None  # the vehicle has not taken the request in yet
+    held = VehicleView("flying", "pilot hold", (0.0, 0.0, 1.5), 0.0)
+    assert pilot.mapper.update(keys.state(t_s + 2 * DT_S), t_s + 2 * DT_S, DT_S, held).setpoint is None
+    resumed = pilot.mapper.update(keys.state(t_s + 3 * DT_S), t_s + 3 * DT_S, DT_S, FLYING)
+    assert resumed.setpoint is not None  # 'resume' taken: it streams again from the pose
+    keys.press("h")
+    later_s = t_s + 4 * DT_S
+    pilot.mapper.update(keys.state(later_s), later_s, DT_S, FLYING)
+    never_held = pilot.mapper.update(keys.state(later_s + 1.0), later_s + 1.0, DT_S, FLYING)
+    assert never_held.setpoint is not None  # a request the vehicle never took: streaming again
+
+
+def test_the_pilot_screen_shows_the_vehicle_target_arm_link_refusal_and_last_key() -> None:
+    feedback = Feedback(
+        True, "flying", "none", "", (1.0, -2.0, 1.5), math.radians(30.0), True, True, False,
+        setpoint_enu_m=(1.1, -2.0, 1.5), setpoint_yaw_rad=math.radians(30.0),
+        arm_joints_rad=(0.1, -0.2, 0.0), arm_target_rad=(0.0873, -0.2, 0.0),
+        refusal="cmd/setpoint: refused: vehicle is disarmed", refusals=2,
+    )  # fmt: skip
+    view = PilotView("keys: ...", feedback, last_key="w: forward 0.1 m", late_ticks=3, worst_late_ms=221.0)
+    text = "\n".join(render(view))
+    for expected in (
+        "vehicle online · streaming setpoints", "mode      flying", "E  +1.00  N  -2.00  U  1.50 m",
+        "heading   +30°", "E  +1.10", "pitch  -11.5°", "yaw   +5.0°", "refused   cmd/setpoint: refused",
+        "(2 this session)", "last key  w: forward 0.1 m", "fell behind 3 times (worst 221 ms)", "keys: ...",
+    ):  # fmt: skip
+        assert expected in text, f"{expected!r} not in\n{text}"
+    offline = "\n".join(render(PilotView("k", replace(feedback, vehicle_online=False, streaming=False))))
+    assert "NO VEHICLE" in offline and "setpoints paused" in offline
 
 
 def test_gamepad_mode_2_right_stick_flies_forward_left_stick_climbs() -> None:
