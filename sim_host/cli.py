@@ -31,6 +31,7 @@ log = logging.getLogger("sim_host")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    core, safety = CoreConfig(), SafetyConfig()
     parser = argparse.ArgumentParser(
         prog="sim-host",
         description="Simulated aerial manipulator: PyBullet physics, rotor model, SE(3) control, arm, "
@@ -77,9 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--start-position",
         type=float,
         nargs=3,
-        default=[0.0, 0.0, 0.25],
+        default=list(core.start_position_enu_m),
         metavar=("X_M", "Y_M", "Z_M"),
-        help="initial base position, world ENU, m; it settles onto its legs (default: 0 0 0.25)",
+        help="initial base position, world ENU, m; it settles onto its legs (default: %(default)s)",
     )
     parser.add_argument(
         "--world",
@@ -104,20 +105,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--setpoint-timeout-s",
         type=float,
-        default=1.0,
+        default=safety.setpoint_timeout_s,
         help="no setpoint for this long → hold (PX4 COM_OF_LOSS_T), s (default: %(default)s)",
     )
     parser.add_argument(
         "--hold-before-land-s",
         type=float,
-        default=5.0,
+        default=safety.hold_before_land_s,
         help="hold this long before landing (PX4 COM_FAIL_ACT_T), s (default: %(default)s)",
     )
     parser.add_argument(
         "--disarm-after-touchdown-s",
         type=float,
-        default=2.0,
-        help="disarm this long after touchdown (PX4 COM_DISARM_LAND), s (default: %(default)s)",
+        default=safety.disarm_after_touchdown_s,
+        help="disarm this long after touchdown (PX4 COM_DISARM_LAND; touchdown is the land detector's: "
+        "not descending, thrust well below hover), s (default: %(default)s)",
     )
     parser.add_argument(
         "--geofence",

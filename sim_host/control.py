@@ -66,6 +66,7 @@ class Gains:
     desired_rate_filter_s: float = 0.02
     max_desired_rate_rad_s: float = 3.0
     max_tilt_rad: float = 0.7
+    min_thrust_per_weight: float = 0.1  # never ask for less (PX4's MPC_THR_MIN): the attitude stays defined
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,15 +96,16 @@ class Command:
     desired_rotation: Vec
 
 
-def limit_tilt(force_enu_n: Vec, max_tilt_rad: float) -> Vec:
+def limit_tilt(force_enu_n: Vec, max_tilt_rad: float, min_vertical_n: float) -> Vec:
     """Shrink the horizontal part of a desired force so it tilts at most max_tilt_rad; the
-    vertical part (altitude) is kept whole."""
-    vertical = max(float(force_enu_n[2]), 1e-6)
+    vertical part (altitude) is kept whole, but never below min_vertical_n, so that the direction
+    (the attitude to fly) stays defined when almost no thrust is asked for (resting on a surface)."""
+    vertical = max(float(force_enu_n[2]), min_vertical_n)
     horizontal = norm(force_enu_n[:2])
     allowed = vertical * math.tan(max_tilt_rad)
-    if horizontal <= allowed:
+    if horizontal <= allowed and vertical == force_enu_n[2]:
         return force_enu_n
-    scale = allowed / horizontal
+    scale = min(1.0, allowed / horizontal) if horizontal > 0.0 else 1.0
     return np.array([force_enu_n[0] * scale, force_enu_n[1] * scale, vertical])
 
 
@@ -177,6 +179,7 @@ def control(
         )
         - disturbance,
         gains.max_tilt_rad,
+        gains.min_thrust_per_weight * mass_kg * GRAVITY_MPS2,
     )
     rotation = state.rotation_matrix()
     rotation_d = desired_rotation(force, target.yaw_rad)

@@ -5,28 +5,28 @@ Tests drive it directly and deterministically; the daemon feeds it commands from
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from sim_host import arm, rotors, safety
+from sim_host import arm, land_detector, rotors, safety
 from sim_host.allocation import Allocator
-from sim_host.control import Applied, BaseState, ControllerState, Gains, Target, control
+from sim_host.control import GRAVITY_MPS2, Applied, BaseState, ControllerState, Gains, Target, control
 from sim_host.physics import ARM_JOINTS, JointReadings, ObjectState, PhysicsWorld, default_urdf
 from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
 from sim_host.rotation import Vec, yaw_of
 from sim_host.vehicle import Airframe
 from sim_host.world import World, default_world_path, load_world
 
-ON_GROUND_HEIGHT_M = 0.03
-ON_GROUND_SPEED_MPS = 0.1
+SETTLE_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
 class CoreConfig:
     physics_rate_hz: float = 1000.0
-    start_position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.25)
+    start_position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.33)  # it settles onto its legs
     urdf_path: Path = field(default_factory=default_urdf)
     world_path: Path = field(default_factory=default_world_path)
     gains: Gains = field(default_factory=Gains)
@@ -56,7 +56,7 @@ class SimCore:
         self.applied = Applied(np.zeros(3), np.zeros(3))
         self.allocation_matrix = config.airframe.allocation_matrix()
         self.arm_command_rad = np.zeros(3)
-        self.arm_target_rad = np.zeros(3)
+        self.arm_target_rad = np.array(config.safety.stowed_arm_rad)
         self.arm_target_rate_rad_s = np.zeros(3)
         self.gripper_closed = False
         self.stream = Stream()
@@ -64,15 +64,18 @@ class SimCore:
             np.array(config.safety.geofence_min_enu_m),
             np.array(config.safety.geofence_max_enu_m),
         )
+        self.thrust_command_n = 0.0
+        self.hover_thrust_n = self.physics.mass_kg * GRAVITY_MPS2
+        self.resting_s = config.safety.land_detector.trigger_s  # it starts on the ground, as PX4
         self._settle()
-        self.ground_height_m = float(self.state.position_enu_m[2])
         self.flight = safety.initial_state(self.vehicle())
 
     def _settle(self) -> None:
-        """Let the vehicle come to rest on its legs before anything is commanded."""
+        """Let the vehicle come to rest on its legs, the arm stowed, before anything is commanded."""
+        self.physics.reset_arm(self.arm_target_rad)
         self.state = self.physics.base_state()
-        for _ in range(int(0.5 / self.dt_s)):
-            self._step_physics(motors_on=False)
+        for _ in range(int(SETTLE_S / self.dt_s)):
+            self._step_physics(motors_on=False, arm_goal_rad=self.arm_target_rad)
         self.physics.sim_time_s = 0.0
 
     @property
@@ -80,15 +83,20 @@ class SimCore:
         return self.physics.sim_time_s
 
     def vehicle(self) -> safety.Vehicle:
-        """What the safety rules see: where the vehicle is, and whether it rests on the ground
-        (within 3 cm of its resting height at start, not moving vertically)."""
+        """What the safety rules see: where the vehicle is, and whether the land detector says it
+        rests on something (the ground, a table, a roof)."""
         state = self.state
-        height_m = float(state.position_enu_m[2]) - self.ground_height_m
-        on_ground = (
-            height_m < ON_GROUND_HEIGHT_M and abs(float(state.velocity_enu_mps[2])) < ON_GROUND_SPEED_MPS
-        )
-        return safety.Vehicle(
-            state.position_enu_m, yaw_of(state.orientation_xyzw), on_ground, self.ground_height_m
+        on_ground = land_detector.landed(self.resting_s, self.config.safety.land_detector)
+        return safety.Vehicle(state.position_enu_m, yaw_of(state.orientation_xyzw), on_ground)
+
+    def _motion(self) -> land_detector.Motion:
+        vx, vy, vz = self.state.velocity_enu_mps.tolist()
+        return land_detector.Motion(
+            vz,
+            math.hypot(vx, vy),
+            math.hypot(*self.state.angular_velocity_flu_rps.tolist()),
+            self.thrust_command_n,
+            self.hover_thrust_n,
         )
 
     def request_mode(self, request: str) -> str | None:
@@ -132,9 +140,10 @@ class SimCore:
         self.flight = safety.on_tick(
             self.flight, self.vehicle(), self.sim_time_s, self.dt_s, self.config.safety
         )
-        self._step_physics(motors_on=self.flight.motors_on)
+        goal = safety.arm_goal_rad(self.flight, self.arm_command_rad, self.config.safety)
+        self._step_physics(motors_on=self.flight.motors_on, arm_goal_rad=goal)
 
-    def _step_physics(self, motors_on: bool) -> None:
+    def _step_physics(self, motors_on: bool, arm_goal_rad: Vec) -> None:
         config = self.config
         rotor = config.airframe.rotor
         state = self.state
@@ -153,10 +162,12 @@ class SimCore:
             desired = rotors.commanded_speeds_rad_s(wanted, rotor)
             commanded = rotors.lag_compensated_rad_s(desired, self.desired_speeds_rad_s, rotor, self.dt_s)
             self.desired_speeds_rad_s = desired
+            self.thrust_command_n = command.thrust_n
         else:
             self.controller = ControllerState()
             commanded = np.zeros_like(self.rotor_speeds_rad_s)
             self.desired_speeds_rad_s = commanded
+            self.thrust_command_n = 0.0
         self.rotor_speeds_rad_s = rotors.step_speeds_rad_s(
             self.rotor_speeds_rad_s, commanded, rotor, self.dt_s
         )
@@ -168,7 +179,7 @@ class SimCore:
         joints = self.physics.joints()
         previous = self.arm_target_rad
         self.arm_target_rad = arm.rate_limited_target(
-            previous, self.arm_command_rad, config.arm_gains.max_rate_rad_s, self.dt_s
+            previous, arm_goal_rad, config.arm_gains.max_rate_rad_s, self.dt_s
         )
         self.arm_target_rate_rad_s = (self.arm_target_rad - previous) / self.dt_s
         self.physics.apply_arm_torques(
@@ -183,6 +194,9 @@ class SimCore:
         self.physics.command_gripper(self.gripper_closed)
         self.physics.step()
         self.state = self.physics.base_state()
+        self.resting_s = land_detector.held_s(
+            self.resting_s, self._motion(), self.dt_s, config.safety.land_detector
+        )
 
     def joints(self) -> JointReadings:
         return self.physics.joints()

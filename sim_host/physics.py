@@ -79,7 +79,6 @@ class PhysicsWorld:
         self.base_inertia_kgm2 = np.array(base[2])
         self._com_offset_m = np.array(base[3])  # base link origin → centre of mass, body frame
         self.arm_limits_rad = self._limits(self._arm)
-        self._keep_arm_off_the_ground()
         # Torque control of the arm needs PyBullet's default velocity motors switched off.
         pybullet.setJointMotorControlArray(
             self.robot, self._arm, pybullet.VELOCITY_CONTROL, forces=[0.0] * 3, physicsClientId=client
@@ -115,13 +114,22 @@ class PhysicsWorld:
             limits.append((low, high) if low < high else (-np.inf, np.inf))
         return limits
 
-    def _keep_arm_off_the_ground(self) -> None:
-        # The arm hangs below the landing feet: resting on the ground it would tip the vehicle over,
-        # so the arm and fingers pass through the ground plane (they still touch tables and objects).
-        for index in (*self._arm, *self._fingers):
-            pybullet.setCollisionFilterPair(
-                self.robot, self._ground, index, -1, 0, physicsClientId=self._client
+    def reset_arm(self, positions_rad: Vec) -> None:
+        """Put the arm joints at these angles, at rest (before the first step)."""
+        for index, angle in zip(self._arm, positions_rad.tolist(), strict=True):
+            pybullet.resetJointState(self.robot, index, angle, 0.0, physicsClientId=self._client)
+
+    def arm_clearance_m(self) -> float:
+        """How far the lowest arm or finger link is above the ground plane (negative: in it)."""
+        reach_m = 1.0
+        distances = [
+            point[8]
+            for index in (*self._arm, *self._fingers)
+            for point in pybullet.getClosestPoints(
+                self.robot, self._ground, reach_m, linkIndexA=index, physicsClientId=self._client
             )
+        ]
+        return float(min(distances, default=reach_m))
 
     def _create_body(self, body: Body) -> int:
         client = self._client

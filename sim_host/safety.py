@@ -1,20 +1,25 @@
 """Flight modes and the autopilot's safety rules, as pure functions of (state, event, time).
 
 disarmed --arm--> armed --takeoff--> takeoff --(reached)--> flying --land--> landing --(down 2 s)--> disarmed
-Setpoints are accepted in armed, takeoff and flying; once they stream at more than 2 Hz they fly
-the vehicle ("offboard"). If they stop for 1 s: hold position; 5 s later: land; 2 s after
-touchdown: disarm (PX4's COM_OF_LOSS_T, COM_FAIL_ACT_T, COM_DISARM_LAND). Nothing resumes by
-itself: after a failsafe or a pilot's hold, setpoints are refused until a 'resume' request.
+Touchdown is the land detector's (land_detector.py), so the vehicle lands on whatever is below it;
+the descending target never leads it by more than 0.3 m. The arm is held stowed (folded up, clear of
+the ground under the feet) on the ground, in the take-off and in the landing; it follows the pilot's
+joint targets only while flying. Setpoints are accepted in armed, takeoff and flying; once they
+stream at more than 2 Hz they fly the vehicle ("offboard"). If they stop for 1 s: hold position;
+5 s later: land; 2 s after touchdown: disarm (PX4's COM_OF_LOSS_T, COM_FAIL_ACT_T,
+COM_DISARM_LAND). Nothing resumes by itself: after a failsafe or a pilot's hold, setpoints are
+refused until a 'resume' request.
 Times are simulation seconds; every refusal comes back as a reason string.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from sim_host.control import Target
+from sim_host.land_detector import LandDetectorConfig
 from sim_host.rotation import Vec
 
 FAILSAFES = ("none", "hold", "land")
@@ -29,6 +34,9 @@ class SafetyConfig:
     takeoff_altitude_m: float = 1.5
     takeoff_reached_m: float = 0.1
     landing_speed_mps: float = 0.5
+    landing_max_lead_m: float = 0.3  # the descending target stays at most this far below the vehicle
+    land_detector: LandDetectorConfig = field(default_factory=LandDetectorConfig)
+    stowed_arm_rad: tuple[float, float, float] = (0.0, 0.78, 2.0)  # arm_yaw, arm_pitch, wrist
     geofence_min_enu_m: tuple[float, float, float] = (-50.0, -50.0, 0.0)
     geofence_max_enu_m: tuple[float, float, float] = (50.0, 50.0, 30.0)
     max_speed_mps: float = 5.0
@@ -63,8 +71,14 @@ class Vehicle:
 
     position_enu_m: Vec
     yaw_rad: float
-    on_ground: bool
-    ground_height_m: float = 0.0
+    on_ground: bool  # the land detector's verdict
+
+
+def arm_goal_rad(state: FlightState, commanded_rad: Vec, config: SafetyConfig) -> Vec:
+    """The joint targets the arm follows: the pilot's while flying, else the stowed pose."""
+    if state.mode == "flying":
+        return commanded_rad
+    return np.array(config.stowed_arm_rad)
 
 
 def hold_at(vehicle: Vehicle) -> Target:
@@ -190,7 +204,8 @@ def on_tick(
     if state.mode != "landing":
         return state
     descending = state.target.position_enu_m.copy()
-    descending[2] = max(descending[2] - config.landing_speed_mps * dt_s, vehicle.ground_height_m - 0.2)
+    lowest_m = float(vehicle.position_enu_m[2]) - config.landing_max_lead_m
+    descending[2] = max(descending[2] - config.landing_speed_mps * dt_s, lowest_m)
     state = replace(state, target=replace(state.target, position_enu_m=descending))
     if not vehicle.on_ground:
         return replace(state, touchdown_since_s=None)

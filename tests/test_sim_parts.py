@@ -136,9 +136,17 @@ def test_disturbance_observer_learns_a_constant_push() -> None:
 
 
 def test_tilt_limit_keeps_the_vertical_force() -> None:
-    limited = limit_tilt(np.array([100.0, 0.0, 25.0]), 0.7)
+    limited = limit_tilt(np.array([100.0, 0.0, 25.0]), 0.7, 2.5)
     assert limited[2] == 25.0
     assert math.atan2(limited[0], limited[2]) == pytest.approx(0.7)
+
+
+def test_with_almost_no_thrust_asked_for_a_small_push_tilts_little() -> None:
+    # Resting on a surface the desired force points down; its small horizontal part must not
+    # become a full-tilt attitude (that lifted the vehicle off again, the allocator keeping attitude).
+    limited = limit_tilt(np.array([0.3, 0.0, -5.0]), 0.7, 2.5)
+    assert limited[2] == 2.5
+    assert math.atan2(limited[0], limited[2]) < 0.15
 
 
 def test_rotation_helpers_agree() -> None:

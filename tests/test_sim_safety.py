@@ -12,8 +12,8 @@ from sim_host.gate import CommandGate
 from sim_host.scenarios import airborne, hover_target, run
 
 CONFIG = safety.SafetyConfig()
-GROUND = safety.Vehicle(np.array([0.0, 0.0, 0.2]), 0.0, on_ground=True, ground_height_m=0.2)
-AIR = safety.Vehicle(np.array([0.0, 0.0, 1.7]), 0.0, on_ground=False, ground_height_m=0.2)
+GROUND = safety.Vehicle(np.array([0.0, 0.0, 0.2]), 0.0, on_ground=True)
+AIR = safety.Vehicle(np.array([0.0, 0.0, 1.7]), 0.0, on_ground=False)
 
 
 def test_normal_sequence_arm_takeoff_fly_land_disarm() -> None:
@@ -23,7 +23,7 @@ def test_normal_sequence_arm_takeoff_fly_land_disarm() -> None:
     flight, reason = safety.on_request(flight, "takeoff", GROUND, CONFIG)
     assert reason is None and flight.mode == "takeoff" and flight.motors_on
     flight = safety.on_tick(
-        flight, safety.Vehicle(flight.target.position_enu_m, 0.0, False, 0.2), 3.0, 0.001, CONFIG
+        flight, safety.Vehicle(flight.target.position_enu_m, 0.0, False), 3.0, 0.001, CONFIG
     )
     assert flight.mode == "flying" and not flight.offboard
     for t in (3.0, 3.1, 3.2):
@@ -34,7 +34,7 @@ def test_normal_sequence_arm_takeoff_fly_land_disarm() -> None:
     assert flight.offboard and flight.target.position_enu_m[0] == 1.0
     flight, reason = safety.on_request(flight, "land", AIR, CONFIG)
     assert reason is None and flight.mode == "landing"
-    landed = safety.Vehicle(np.array([0.0, 0.0, 0.21]), 0.0, on_ground=True, ground_height_m=0.2)
+    landed = safety.Vehicle(np.array([0.0, 0.0, 0.21]), 0.0, on_ground=True)
     flight = safety.on_tick(flight, landed, 10.0, 0.001, CONFIG)
     assert flight.mode == "landing"
     flight = safety.on_tick(flight, landed, 10.0 + CONFIG.disarm_after_touchdown_s, 0.001, CONFIG)
@@ -100,6 +100,7 @@ def test_gate_refuses_stale_future_and_out_of_order_commands() -> None:
 
 def test_link_loss_holds_then_lands_then_disarms_and_never_resumes_by_itself() -> None:
     core, hover = airborne()
+    rest_height_m = hover[2] - CONFIG.takeoff_altitude_m
     target = hover + np.array([0.5, 0.0, 0.0])
     run(core, 3.0, hover_target(target))
     lost_at_s = core.sim_time_s
@@ -128,7 +129,7 @@ def test_link_loss_holds_then_lands_then_disarms_and_never_resumes_by_itself() -
     assert core.flight.mode == "landing" and core.flight.failsafe == "land"
     run(core, 8.0)
     assert core.flight.mode == "disarmed"
-    assert core.state.position_enu_m[2] - core.ground_height_m < 0.03
+    assert abs(core.state.position_enu_m[2] - rest_height_m) < 0.03
     run(core, 1.0)
     assert core.flight.mode == "disarmed" and not core.flight.motors_on
 

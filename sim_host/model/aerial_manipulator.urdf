@@ -63,23 +63,25 @@
     <parent link="base_link"/><child link="rotor_5"/><origin xyz="-0.0019 -0.2427 0.0822"/>
   </joint>
 
+  <!-- Landing legs: feet 0.29 m below the base (the H480's own gear, 0.21 m, is for its camera
+       gimbal); the arm, stowed for landing (sim_host/safety.py), stays clear of the ground above them. -->
   <link name="leg_left">
-    <inertial><origin xyz="0 0 -0.1"/><mass value="0.1"/>
-      <inertia ixx="4e-4" ixy="0" ixz="0" iyy="4e-4" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 0 -0.1"/><geometry><box size="0.25 0.02 0.22"/></geometry>
+    <inertial><origin xyz="0 0 -0.14"/><mass value="0.1"/>
+      <inertia ixx="7.5e-4" ixy="0" ixz="0" iyy="7.5e-4" iyz="0" izz="1e-5"/></inertial>
+    <visual><origin xyz="0 0 -0.14"/><geometry><box size="0.25 0.02 0.30"/></geometry>
       <material name="body"/></visual>
-    <collision><origin xyz="0 0 -0.2"/><geometry><box size="0.25 0.03 0.02"/></geometry></collision>
+    <collision><origin xyz="0 0 -0.28"/><geometry><box size="0.25 0.03 0.02"/></geometry></collision>
   </link>
   <joint name="leg_left_mount" type="fixed">
     <parent link="base_link"/><child link="leg_left"/><origin xyz="0 0.13 0"/>
   </joint>
 
   <link name="leg_right">
-    <inertial><origin xyz="0 0 -0.1"/><mass value="0.1"/>
-      <inertia ixx="4e-4" ixy="0" ixz="0" iyy="4e-4" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 0 -0.1"/><geometry><box size="0.25 0.02 0.22"/></geometry>
+    <inertial><origin xyz="0 0 -0.14"/><mass value="0.1"/>
+      <inertia ixx="7.5e-4" ixy="0" ixz="0" iyy="7.5e-4" iyz="0" izz="1e-5"/></inertial>
+    <visual><origin xyz="0 0 -0.14"/><geometry><box size="0.25 0.02 0.30"/></geometry>
       <material name="body"/></visual>
-    <collision><origin xyz="0 0 -0.2"/><geometry><box size="0.25 0.03 0.02"/></geometry></collision>
+    <collision><origin xyz="0 0 -0.28"/><geometry><box size="0.25 0.03 0.02"/></geometry></collision>
   </link>
   <joint name="leg_right_mount" type="fixed">
     <parent link="base_link"/><child link="leg_right"/><origin xyz="0 -0.13 0"/>
