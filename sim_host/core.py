@@ -87,7 +87,9 @@ class SimCore:
         rests on something (the ground, a table, a roof)."""
         state = self.state
         on_ground = land_detector.landed(self.resting_s, self.config.safety.land_detector)
-        return safety.Vehicle(state.position_enu_m, yaw_of(state.orientation_xyzw), on_ground)
+        return safety.Vehicle(
+            state.position_enu_m, yaw_of(state.orientation_xyzw), on_ground, state.velocity_enu_mps
+        )
 
     def _motion(self) -> land_detector.Motion:
         vx, vy, vz = self.state.velocity_enu_mps.tolist()

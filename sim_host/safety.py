@@ -32,7 +32,10 @@ class SafetyConfig:
     disarm_after_touchdown_s: float = 2.0
     min_stream_rate_hz: float = 2.0
     takeoff_altitude_m: float = 1.5
-    takeoff_reached_m: float = 0.1
+    # The take-off is done (mode 'flying') once the vehicle holds the take-off altitude: within this
+    # of it and this slow, so a pilot streaming from its pose then starts from the altitude itself.
+    takeoff_reached_m: float = 0.01
+    takeoff_settled_mps: float = 0.1
     landing_speed_mps: float = 0.5
     landing_max_lead_m: float = 0.3  # the descending target stays at most this far below the vehicle
     land_detector: LandDetectorConfig = field(default_factory=LandDetectorConfig)
@@ -72,6 +75,7 @@ class Vehicle:
     position_enu_m: Vec
     yaw_rad: float
     on_ground: bool  # the land detector's verdict
+    velocity_enu_mps: Vec = field(default_factory=lambda: np.zeros(3))
 
 
 def arm_goal_rad(state: FlightState, commanded_rad: Vec, config: SafetyConfig) -> Vec:
@@ -177,7 +181,9 @@ def on_tick(
 ) -> FlightState:
     """The automatic parts: takeoff completion, link-loss failsafe, landing descent, disarm."""
     if state.mode == "takeoff":
-        if np.linalg.norm(state.target.position_enu_m - vehicle.position_enu_m) < config.takeoff_reached_m:
+        off_m = float(np.linalg.norm(state.target.position_enu_m - vehicle.position_enu_m))
+        speed_mps = float(np.linalg.norm(vehicle.velocity_enu_mps))
+        if off_m < config.takeoff_reached_m and speed_mps < config.takeoff_settled_mps:
             return replace(state, mode="flying")
         return state
     if (

@@ -21,6 +21,9 @@ from deploy.check import LinkReport
 from deploy.layouts import LAYOUTS, Deployment, Site, config_files
 from deploy.netns import NamespacePair, namespace_pair, requirements_missing
 from operator_host.mission import load_mission
+from sim_host.core import CoreConfig
+
+ON_ITS_LEGS_M = CoreConfig().start_position_enu_m[2]  # it starts there and settles below
 
 pytestmark = pytest.mark.skipif(requirements_missing() is not None, reason=str(requirements_missing()))
 
@@ -183,7 +186,7 @@ def test_secure_layout_another_name_connects_but_its_commands_never_reach_the_si
     assert report.mode == "disarmed"
     assert set(report.accepted.values()) == {0}, report.accepted
     assert set(report.rejected.values()) == {0}, report.rejected  # not even seen, let alone refused
-    assert report.position_enu_m is not None and report.position_enu_m[2] < 0.3
+    assert report.position_enu_m is not None and report.position_enu_m[2] < ON_ITS_LEGS_M
     assert np.linalg.norm(np.array(report.position_enu_m[:2])) < 0.01
     assert np.linalg.norm(np.array(report.position_enu_m) - ATTACK_TARGET_ENU_M) > 5.0
 

@@ -19,6 +19,9 @@ from watcher import Follower, Seen, Watcher
 
 from deploy.launch import HostProcess, loopback_flags, start_host
 from deploy.netns import NamespacePair, namespace_pair, requirements_missing
+from sim_host.core import CoreConfig
+
+ON_ITS_LEGS_M = CoreConfig().start_position_enu_m[2]  # it starts there and settles below
 
 SETPOINT_TIMEOUT_S = 1.0
 HOLD_WITHIN_S = 1.1
@@ -186,7 +189,7 @@ def test_operator_killed_hold_then_land_then_disarm_and_a_restarted_one_waits_fo
         land_after_hold_s = landing["sim_time_s"] - second_hold["sim_time_s"]
         assert HOLD_BEFORE_LAND_S - 0.1 <= land_after_hold_s <= HOLD_BEFORE_LAND_S + 0.5, land_after_hold_s
         assert landing["failsafe"] == "land" and disarmed["failsafe"] == "land"
-        assert landed.poses[-1]["position_enu_m"][2] < 0.3
+        assert landed.poses[-1]["position_enu_m"][2] < ON_ITS_LEGS_M
         _assert_no_stale_command_applied(landed)
         print(
             f"SIGKILL: hold {hold_s:.3f} s and {second_hold_s:.3f} s after the last setpoint; "

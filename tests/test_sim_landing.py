@@ -127,3 +127,18 @@ def test_on_the_ground_the_arm_stays_stowed_and_unfolds_once_flying() -> None:
     assert min(clearance_m) > 0.0
     assert np.allclose(core.joints().arm_positions_rad, np.zeros(3), atol=0.02)
     core.close()
+
+
+def test_a_takeoff_ends_at_the_take_off_altitude_above_where_it_rested() -> None:
+    core = SimCore(CoreConfig())
+    rest_m = float(core.state.position_enu_m[2])
+    assert core.request_mode("arm") is None and core.request_mode("takeoff") is None
+    for _ in range(5000):
+        if core.flight.mode == "flying":
+            break
+        core.step()
+    assert core.flight.mode == "flying"
+    above_m = float(core.state.position_enu_m[2]) - rest_m
+    core.close()
+    # measured: flying after 1.42 s, 1.490 m above the resting height
+    assert abs(above_m - CONFIG.takeoff_altitude_m) <= CONFIG.takeoff_reached_m + 1e-3, above_m

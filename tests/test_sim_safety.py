@@ -16,6 +16,20 @@ GROUND = safety.Vehicle(np.array([0.0, 0.0, 0.2]), 0.0, on_ground=True)
 AIR = safety.Vehicle(np.array([0.0, 0.0, 1.7]), 0.0, on_ground=False)
 
 
+def test_the_takeoff_is_done_only_once_the_vehicle_holds_the_altitude() -> None:
+    """Not as it passes within reach on the way up: a pilot who then streams from the pose would
+    hover short of the take-off altitude (1.40 m above the ground, not 1.5, before)."""
+    flight, _ = safety.on_request(safety.initial_state(GROUND), "arm", GROUND, CONFIG)
+    flight, _ = safety.on_request(flight, "takeoff", GROUND, CONFIG)
+    target = flight.target.position_enu_m
+    climbing = safety.Vehicle(target - [0.0, 0.0, 0.005], 0.0, False, np.array([0.0, 0.0, 0.4]))
+    assert safety.on_tick(flight, climbing, 2.0, 0.001, CONFIG).mode == "takeoff"
+    short = safety.Vehicle(target - [0.0, 0.0, 0.05], 0.0, False)
+    assert safety.on_tick(flight, short, 2.0, 0.001, CONFIG).mode == "takeoff"
+    holding = safety.Vehicle(target - [0.0, 0.0, 0.005], 0.0, False, np.array([0.0, 0.0, 0.02]))
+    assert safety.on_tick(flight, holding, 2.0, 0.001, CONFIG).mode == "flying"
+
+
 def test_normal_sequence_arm_takeoff_fly_land_disarm() -> None:
     flight = safety.initial_state(GROUND)
     flight, reason = safety.on_request(flight, "arm", GROUND, CONFIG)
