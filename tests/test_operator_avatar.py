@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import wait_until
 from pilot_page import (
     FLAT_QUERY,
     JITTER_JS,
@@ -202,12 +203,14 @@ def _setpoint(headset: Headset) -> tuple[np.ndarray, float]:
 
 def _settled_setpoint(headset: Headset) -> tuple[np.ndarray, float]:
     """The setpoint once it has stopped moving (the shaping limits the yaw rate to 1 rad/s)."""
-    last = _setpoint(headset)
+    last, still = _setpoint(headset), 0
     deadline = time.monotonic() + 15.0
     while time.monotonic() < deadline:
         time.sleep(0.5)
         now = _setpoint(headset)
-        if np.linalg.norm(now[0] - last[0]) < 1e-3 and abs(now[1] - last[1]) < 1e-3:
+        moved = np.linalg.norm(now[0] - last[0]) >= 1e-3 or abs(now[1] - last[1]) >= 1e-3
+        still = 0 if moved else still + 1
+        if still == 2:  # unchanged for a second
             return now
         last = now
     raise AssertionError(f"the setpoint did not settle: {last}")
@@ -234,6 +237,8 @@ def test_wrist_roll_and_pitch_do_not_turn_the_vehicle_a_turn_about_the_vertical_
         assert abs(np.degrees(turned[1] - start[1])) <= 3.0, (axis, turned, start)
         assert np.linalg.norm(turned[0] - start[0]) <= 0.015, (axis, turned, start)
     _turn(headset, "y", 30.0)
+    # On a loaded machine the page's next pose may be a while coming: wait for the turn, then settle.
+    wait_until(lambda: abs(np.degrees(_setpoint(headset)[1] - start[1]) - 30.0) <= 3.0, 15.0)
     turned = _settled_setpoint(headset)
     assert np.degrees(turned[1] - start[1]) == pytest.approx(30.0, abs=3.0)
     press(headset, "right", "squeeze", False)
