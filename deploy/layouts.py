@@ -14,14 +14,13 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from deploy import secure
 from deploy.check import LinkReport
 from deploy.launch import BIN_DIR, HostProcess, start_host
 from deploy.router import READY_MESSAGE
 
 CONFIG_DIR = Path(str(resources.files("deploy") / "zenoh"))
-# Where the shipped secure configs expect the certificates (deploy/README.md).
-INSTALLED_TLS_DIR = "/etc/aerial-avatar/tls"
-PORT = 7447
+PORT = secure.PORT
 START_TIMEOUT_S = 30.0
 
 
@@ -62,10 +61,17 @@ LAYOUTS = {
 
 
 def config_files(layout: Layout, out_dir: Path, certs_dir: Path | None) -> dict[str, Path]:
-    """Copies of the layout's config files in out_dir, reading certificates from certs_dir.
+    """The layout's config files in out_dir: copies of the shipped ones, or for a TLS layout the
+    secure configs generated for one vehicle (deploy/secure.py) reading certificates from certs_dir.
 
-    Returns the file of each process: 'router' (if the layout has one), 'vehicle', 'operator', 'avatar'.
+    Returns the file of each process: 'router' (if the layout has one), 'vehicle', 'operator',
+    'avatar', 'monitor'.
     """
+    if layout.scheme == "tls":
+        if certs_dir is None:
+            raise ValueError(f"layout '{layout.name}' needs certificates (aerial-avatar-certs init)")
+        configs = secure.write_configs(out_dir, secure.Fleet(), certs_dir.resolve(), secure.Network())
+        return {"router": configs.router, **configs.hosts[""]}
     out_dir.mkdir(parents=True, exist_ok=True)
     names = {
         "vehicle": layout.vehicle,
@@ -77,13 +83,8 @@ def config_files(layout: Layout, out_dir: Path, certs_dir: Path | None) -> dict[
         names["router"] = layout.router
     files: dict[str, Path] = {}
     for process, name in names.items():
-        text = (CONFIG_DIR / name).read_text()
-        if INSTALLED_TLS_DIR in text:
-            if certs_dir is None:
-                raise ValueError(f"layout '{layout.name}' needs certificates (aerial-avatar-certs init)")
-            text = text.replace(INSTALLED_TLS_DIR, str(certs_dir.resolve()))
         files[process] = out_dir / name
-        files[process].write_text(text)
+        files[process].write_text((CONFIG_DIR / name).read_text())
     return files
 
 

@@ -16,9 +16,9 @@ from conftest import wait_until
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from deploy import certs, pingpong
+from deploy import certs, pingpong, secure
 from deploy.launch import free_tcp_port, start_host
-from deploy.layouts import CONFIG_DIR, INSTALLED_TLS_DIR, LAYOUTS
+from deploy.layouts import CONFIG_DIR, LAYOUTS
 from deploy.router import READY_MESSAGE
 from schemas import ArmJoints, RobotModel, VehiclePose, VehicleStatus, WorldDescription, WorldObjects
 
@@ -62,12 +62,14 @@ def test_secure_configs_speak_only_mutual_tls_with_the_tool_s_files(name: str) -
     expected = {"ca.pem", f"{role}.pem", f"{role}-key.pem"}
     paths = {value for value in tls.values() if isinstance(value, str) and value.endswith(".pem")}
     assert {Path(p).name for p in paths} == expected
-    assert all(p.startswith(INSTALLED_TLS_DIR + "/") for p in paths)
+    assert all(Path(p).parent == secure.INSTALLED_TLS_DIR for p in paths)
 
 
-def _allowed(subject: str, message: str, flow: str, key: str) -> bool:
+def _allowed(
+    subject: str, message: str, flow: str, key: str, router: Path = CONFIG_DIR / "router-secure.json5"
+) -> bool:
     """Does the router's policy let `subject` send (ingress) or receive (egress) `message` on `key`?"""
-    acl = config_json(CONFIG_DIR / "router-secure.json5", "access_control")
+    acl = config_json(router, "access_control")
     assert isinstance(acl, dict) and acl["enabled"] is True and acl["default_permission"] == "deny"
     rules = {rule["id"]: rule for rule in acl["rules"]}
     subjects = {s["id"] for s in acl["subjects"] if subject in s.get("cert_common_names", [])}
@@ -75,7 +77,8 @@ def _allowed(subject: str, message: str, flow: str, key: str) -> bool:
         if subjects.intersection(policy["subjects"]):
             for rule in (rules[r] for r in policy["rules"]):
                 assert rule["permission"] == "allow"  # so any matching rule decides
-                matches = any(zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(key)) for k in rule["key_exprs"])
+                # As Zenoh decides: a rule applies to a message whose key its key expression includes.
+                matches = any(zenoh.KeyExpr(k).includes(zenoh.KeyExpr(key)) for k in rule["key_exprs"])
                 if message in rule["messages"] and flow in rule["flows"] and matches:
                     return True
     return False
@@ -186,7 +189,8 @@ def test_certificate_tool_says_where_every_file_goes(
     assert certs.main(["--dir", str(tmp_path), "init", "--router-address", "192.0.2.10"]) == 0
     out = capsys.readouterr().out
     assert re.search(r"vehicle machine: ca.pem router.pem router-key.pem vehicle.pem vehicle-key.pem", out)
-    assert re.search(r"ground machine: ca.pem operator.pem operator-key.pem avatar.pem avatar-key.pem", out)
+    ground = "ca.pem operator.pem operator-key.pem avatar.pem avatar-key.pem monitor.pem monitor-key.pem"
+    assert f"ground machine: {ground}\n" in out
     assert "ca-key.pem offline" in out
 
 
@@ -248,3 +252,109 @@ def test_policy_the_monitor_watches_everything_and_puts_nothing() -> None:
         assert not _allowed("monitor", "put", "ingress", key), key
     assert not _allowed("monitor", "declare_queryable", "ingress", "vehicle/model")
     assert not _allowed("monitor", "liveliness_token", "ingress", "hosts/sim-host/fake")
+
+
+def test_committed_secure_configs_are_the_generator_s_output(tmp_path: Path) -> None:
+    written = secure.write_configs(tmp_path, secure.Fleet(), secure.INSTALLED_TLS_DIR, secure.Network())
+    for path in [written.router, *written.hosts[""].values()]:
+        committed = CONFIG_DIR / path.name
+        assert committed.read_text() == path.read_text(), (
+            f"{committed} differs from deploy/secure.py's output: regenerate it with "
+            "aerial-avatar-certs configs --out deploy/zenoh --tls-dir /etc/aerial-avatar/tls"
+        )
+
+
+@pytest.mark.parametrize("role", ["sim-host", "operator-host", "avatar-host"])
+def test_policy_a_host_answers_clock_queries_under_its_own_role_only(role: str) -> None:
+    subject = {"sim-host": "vehicle", "operator-host": "operator", "avatar-host": "avatar"}[role]
+    for message in ("declare_queryable", "reply"):
+        assert _allowed(subject, message, "ingress", f"clock/{role}/x"), message
+        for other in {"sim-host", "operator-host", "avatar-host", "teleop-bench"} - {role}:
+            assert not _allowed(subject, message, "ingress", f"clock/{other}/x"), (other, message)
+        assert not _allowed(subject, message, "ingress", "clock/**")  # a reply on the query's wildcard
+    for asked in ("clock/**", "clock/sim-host/*", "clock/operator-host/x"):
+        assert _allowed(subject, "query", "ingress", asked)
+        assert _allowed(subject, "query", "egress", asked)  # its queryable hears queries on every key
+
+
+def test_policy_the_monitor_only_asks_the_time() -> None:
+    assert _allowed("monitor", "query", "ingress", "clock/**")
+    assert _allowed("monitor", "reply", "egress", "clock/sim-host/x")
+    for message in ("declare_queryable", "reply"):
+        assert not _allowed("monitor", message, "ingress", "clock/teleop-bench/x")
+        assert not _allowed("monitor", message, "ingress", "clock/sim-host/x")
+
+
+def test_policy_for_a_fleet_binds_every_certificate_to_its_vehicle(tmp_path: Path) -> None:
+    fleet = secure.Fleet(("fleet/a", "fleet/b"))
+    router = secure.write_configs(tmp_path, fleet, tmp_path, secure.Network()).router
+    zenoh.Config.from_file(str(router))  # Zenoh takes it
+
+    def allowed(subject: str, message: str, flow: str, key: str) -> bool:
+        return _allowed(subject, message, flow, key, router)
+
+    for mine, other in (("fleet/a", "fleet/b"), ("fleet/b", "fleet/a")):
+        assert allowed(f"operator@{mine}", "put", "ingress", f"{mine}/cmd/setpoint")
+        assert not allowed(f"operator@{other}", "put", "ingress", f"{mine}/cmd/setpoint")
+        for message, key in [("put", "vehicle/pose"), ("declare_queryable", "vehicle/model"),
+                             ("liveliness_token", "hosts/sim-host/x"), ("reply", "clock/sim-host/x")]:
+            assert allowed(f"vehicle@{mine}", message, "ingress", f"{mine}/{key}"), (mine, key)
+            assert not allowed(f"vehicle@{other}", message, "ingress", f"{mine}/{key}"), (other, key)
+        for role in ("vehicle", "operator", "avatar", "monitor"):  # presence and clock under the namespace
+            assert allowed(f"{role}@{mine}", "declare_liveliness_subscriber", "ingress", f"{mine}/hosts/**")
+            assert allowed(f"{role}@{mine}", "query", "ingress", f"{mine}/clock/**")
+            assert not allowed(f"{role}@{mine}", "query", "ingress", f"{other}/clock/**")
+    for name in ("vehicle", "operator", "avatar", "monitor"):  # a name without a vehicle has no rights
+        assert not allowed(name, "put", "ingress", "fleet/a/cmd/setpoint")
+        assert not allowed(name, "declare_liveliness_subscriber", "ingress", "fleet/a/hosts/**")
+
+
+@pytest.mark.parametrize(
+    ("namespaces", "reason"),
+    [((), "at least one"), (("a", "a"), "twice"), (("a", "a/b"), "overlap"), (("", "a"), "overlap"),
+     (("a/*",), "not valid")],
+)  # fmt: skip
+def test_fleet_refuses_vehicles_whose_keys_would_mix(namespaces: tuple[str, ...], reason: str) -> None:
+    with pytest.raises(ValueError, match=reason):
+        secure.Fleet(namespaces)
+
+
+def test_certificate_tool_issues_per_vehicle_certificates_and_says_where_they_go(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    flags = ["--vehicle", "fleet/a", "--vehicle", "fleet/b"]
+    assert certs.main(["--dir", str(tmp_path), "init", "--router-address", "192.0.2.10", *flags]) == 0
+    out = capsys.readouterr().out
+    assert "router machine: ca.pem router.pem router-key.pem" in out
+    assert "vehicle machine of fleet/a: ca.pem fleet/a/vehicle.pem fleet/a/vehicle-key.pem" in out
+    assert "ground machine of fleet/b: ca.pem fleet/b/operator.pem fleet/b/operator-key.pem" in out
+    for namespace in ("fleet/a", "fleet/b"):
+        for role in certs.HOST_NAMES:
+            certificate = x509.load_pem_x509_certificate((tmp_path / namespace / f"{role}.pem").read_bytes())
+            assert certificate.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == (
+                f"{role}@{namespace}"
+            )
+    assert not (tmp_path / "operator.pem").exists()
+    assert certs.main(["--dir", str(tmp_path), "issue", "router", "--vehicle", "fleet/a",
+                       "--router-address", "x"]) == 1  # fmt: skip
+    assert "whole fleet" in capsys.readouterr().err
+
+
+def test_certificate_tool_writes_configs_for_a_chosen_port_and_address(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    certs_dir, out = tmp_path / "certs", tmp_path / "zenoh"
+    arguments = ["--dir", str(certs_dir), "configs", "--out", str(out), "--vehicle", "v1"]
+    assert certs.main(arguments) == 1  # no certificates yet
+    assert "init, with the same --vehicle list" in capsys.readouterr().err
+    certs.create_all(certs_dir, ["127.0.0.1"], secure.Fleet(("v1",)))
+    network = ["--port", "17447", "--listen-address", "127.0.0.1", "--router-address", "127.0.0.1"]
+    assert certs.main([*arguments, *network]) == 0
+    assert config_json(out / "router-secure.json5", "listen/endpoints") == ["tls/127.0.0.1:17447"]
+    assert config_json(out / "v1" / "operator-secure.json5", "connect/endpoints") == ["tls/127.0.0.1:17447"]
+    assert config_json(out / "v1" / "vehicle-secure.json5", "connect/endpoints") == ["tls/localhost:17447"]
+    tls = config_json(out / "v1" / "monitor-secure.json5", "transport/link/tls")
+    assert isinstance(tls, dict)
+    assert tls["connect_certificate"] == str(certs_dir.resolve() / "v1" / "monitor.pem")
+    assert certs.main([*arguments, "--port", "70000"]) == 1
+    assert "not a TCP port" in capsys.readouterr().err
