@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
 import re
 import threading
@@ -14,7 +15,7 @@ import msgpack
 import zenoh
 
 from schemas.codec import MAX_PAYLOAD_BYTES, M, decode, encode
-from schemas.fields import MessageError
+from schemas.fields import MessageError, to_wire
 from schemas.keys import KeySpace
 from schemas.messages import SCHEMA_VERSION, Header
 
@@ -87,6 +88,7 @@ class InboxStats:
     gaps: int = 0
     overflowed: int = 0  # arrivals dropped because the consumer fell a whole capacity behind
     last_rejection: str = ""
+    last_rejection_ns: int = 0  # received_ns of the newest rejected payload (to order it among others)
     last_seq_by_source: dict[str, int] = field(default_factory=dict)
 
 
@@ -159,7 +161,7 @@ class Inbox(Generic[M]):
         try:
             envelope = decode(self._message_type, payload, self.key)
         except MessageError as error:
-            self._reject(str(error))
+            self._reject(str(error), received_ns)
             return None
         header = envelope.header
         last_seq = self.stats.last_seq_by_source.get(header.source)
@@ -169,9 +171,10 @@ class Inbox(Generic[M]):
         self.stats.accepted += 1
         return Received(header, envelope.body, received_ns, payload)
 
-    def _reject(self, reason: str) -> None:
+    def _reject(self, reason: str, received_ns: int) -> None:
         self.stats.rejected += 1
         self.stats.last_rejection = reason
+        self.stats.last_rejection_ns = received_ns
         count = self.stats.rejected
         if count <= _LOG_FIRST_REJECTIONS or count % _LOG_EVERY_NTH_REJECTION == 0:
             log.warning("rejected message #%d on %s: %s", count, self.key, reason)
@@ -251,8 +254,9 @@ class Bus:
         """Declare this host's liveliness token and its clock queryable: call after declaring every
         inbox and publisher, so a host that sees the token can rely on them being in place."""
         if self._token is None:
+            clock_key = self.keys.clock(self.role, self.host_id)
             self._queryables.append(
-                self.session.declare_queryable(self.keys.clock(self.role, self.host_id), answer_clock_query)
+                self.session.declare_queryable(clock_key, ClockAnswer(clock_key, self.host_id))
             )
             self._token = self.session.liveliness().declare_token(
                 self.keys.host_token(self.role, self.host_id)
@@ -331,10 +335,24 @@ class Bus:
             self._token = None
 
 
-def answer_clock_query(query: zenoh.Query) -> None:
-    """Reply to a clock query with this host's wall clock, and echo the query's payload (if any,
-    up to MAX_PAYLOAD_BYTES) so the same query serves as a round-trip probe of that size."""
-    now_ns = time.time_ns()
-    echo = query.payload.to_bytes() if query.payload is not None else b""
-    reply = {"time_ns": now_ns, "echo": echo if len(echo) <= MAX_PAYLOAD_BYTES else b""}
-    query.reply(query.key_expr, msgpack.packb(reply, use_bin_type=True))
+class ClockAnswer:
+    """Answers clock queries on the host's own key `clock/<role>/<host_id>` (whatever key the query
+    used, e.g. `clock/**`), so a client sees which host answered: a msgpack map of the host's wall
+    clock `time_ns`, the query's payload as `echo` (up to MAX_PAYLOAD_BYTES, so the same query serves
+    as a round-trip probe of that size) and a `header` like every message's (seq +1 per reply)."""
+
+    def __init__(self, key: str, source: str) -> None:
+        self._key = key
+        self._source = source
+        self._seqs = itertools.count()  # next() is atomic: queries may be answered on several threads
+
+    def __call__(self, query: zenoh.Query) -> None:
+        now_ns = time.time_ns()
+        echo = query.payload.to_bytes() if query.payload is not None else b""
+        header = Header(next(self._seqs), now_ns, self._source, SCHEMA_VERSION)
+        reply = {
+            "time_ns": now_ns,
+            "echo": echo if len(echo) <= MAX_PAYLOAD_BYTES else b"",
+            "header": to_wire(header),
+        }
+        query.reply(self._key, msgpack.packb(reply, use_bin_type=True))

@@ -46,7 +46,7 @@ URDF_MAX_CHARS = 60_000
 class Header:
     """Carried by every message under the key "header"."""
 
-    seq: int = wire(Int(0, MAX_SEQ), "per-publisher sequence number, +1 per message, from 0")
+    seq: int = wire(Int(0, MAX_SEQ), "per key and publishing host: +1 per message, from 0")
     stamp_ns: int = wire(Int(0, MAX_STAMP_NS), "publisher wall clock at publish, ns since Unix epoch")
     source: str = wire(Text(HOST_ID_MAX_CHARS), "id of the publishing host, e.g. 'sim-host-vehicle1'")
     version: int = wire(Int(0, 255), f"schema version of this message type (now {SCHEMA_VERSION})")
@@ -87,7 +87,7 @@ class ArmCommand:
 
     joint_positions_rad: tuple[float, ...] = wire(
         Vector(3, -JOINT_LIMIT_RAD, JOINT_LIMIT_RAD),
-        "[arm_yaw, arm_pitch, wrist] targets, rad; the sim clamps to the model's joint limits",
+        "[arm_yaw, arm_pitch, wrist] targets, rad; the sim refuses targets outside the joint ranges",
     )
     gripper_closed: bool = wire(Bool(), "true closes the gripper, false opens it")
 
@@ -124,7 +124,7 @@ class VehiclePose:
     )
     sim_time_s: float = wire(Float(0.0, 1e9), "simulation time of this state, s")
     reflects: CommandRef | None = wire(
-        Maybe(Nested(CommandRef)), "the newest cmd/setpoint applied, nil before the first"
+        Maybe(Nested(CommandRef)), "the newest cmd/setpoint flown on (offboard), nil before the first"
     )
 
 
@@ -147,7 +147,7 @@ class ArmJoints:
     gripper_closed: bool = wire(Bool(), "the gripper's commanded state")
     sim_time_s: float = wire(Float(0.0, 1e9), "simulation time of this state, s")
     reflects: CommandRef | None = wire(
-        Maybe(Nested(CommandRef)), "the newest cmd/arm applied, nil before the first"
+        Maybe(Nested(CommandRef)), "the newest cmd/arm accepted (the arm's targets), nil before the first"
     )
 
 
@@ -171,9 +171,9 @@ class VehicleStatus:
     last_setpoint_seq: int = wire(
         Int(-1, MAX_SEQ), "header.seq of the newest accepted cmd/setpoint, -1 before the first"
     )
-    accepted: dict[str, int] = wire(Counts(32), "accepted messages per key expression (no namespace)")
-    rejected: dict[str, int] = wire(Counts(32), "rejected messages per key expression (no namespace)")
-    last_rejection: str = wire(Text(500), "reason for the newest rejection, '' if none")
+    accepted: dict[str, int] = wire(Counts(32), "commands accepted per key: valid and not refused")
+    rejected: dict[str, int] = wire(Counts(32), "commands rejected per key: malformed or refused")
+    last_rejection: str = wire(Text(500), "reason for the newest rejection, malformed or refused, '' if none")
     loop_overruns: int = wire(Int(0, MAX_SEQ), "physics ticks that started late by > 1 tick")
     physics_rate_hz: float = wire(Float(0.0, 1e6), "configured physics rate, Hz")
     sim_time_s: float = wire(Float(0.0, 1e9), "simulation time, s")

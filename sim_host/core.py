@@ -6,6 +6,7 @@ Tests drive it directly and deterministically; the daemon feeds it commands from
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from sim_host.allocation import Allocator
 from sim_host.control import GRAVITY_MPS2, Applied, BaseState, ControllerState, Gains, Target, control
 from sim_host.physics import ARM_JOINTS, JointReadings, ObjectState, PhysicsWorld, default_urdf
 from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
+from sim_host.refusal import Refusal
 from sim_host.rotation import Vec, yaw_of
 from sim_host.vehicle import Airframe
 from sim_host.world import World, default_world_path, load_world
@@ -101,24 +103,38 @@ class SimCore:
             self.hover_thrust_n,
         )
 
-    def request_mode(self, request: str) -> str | None:
-        self.flight, reason = safety.on_request(self.flight, request, self.vehicle(), self.config.safety)
-        return reason
+    def request_mode(self, request: str) -> Refusal | None:
+        """Carry out a mode request, or say why not (and change nothing)."""
+        self.flight, refusal = safety.on_request(self.flight, request, self.vehicle(), self.config.safety)
+        return refusal
 
-    def setpoint(self, target: Target) -> str | None:
-        reason = safety.check_setpoint(target, self.config.safety)
-        if reason is not None:
-            return reason
+    def setpoint_refusal(
+        self, position_enu_m: Iterable[float], velocity_enu_mps: Iterable[float]
+    ) -> Refusal | None:
+        """Why this setpoint cannot be taken now (geofence, speed, mode), or None. Changes nothing."""
+        config = self.config.safety
+        return safety.check_setpoint(position_enu_m, velocity_enu_mps, config) or safety.setpoint_refusal(
+            self.flight
+        )
+
+    def take_setpoint(self, target: Target) -> None:
+        """Take a setpoint that setpoint_refusal() passed: it flies the vehicle once the stream is live
+        (then flight.offboard is true), else it only counts towards the stream."""
         flight, config = self.flight, self.config.reference
         since_s = self.sim_time_s - flight.last_setpoint_s
         flown = (
             acceleration_at(flight.target, since_s, self.stream, config) if flight.offboard else np.zeros(3)
         )
         target, stream = with_acceleration(target, self.sim_time_s, self.stream, flown, config)
-        self.flight, reason = safety.on_setpoint(self.flight, target, self.sim_time_s, self.config.safety)
-        if reason is None:
-            self.stream = stream
-        return reason
+        self.flight = safety.on_setpoint(self.flight, target, self.sim_time_s, self.config.safety)
+        self.stream = stream
+
+    def setpoint(self, target: Target) -> Refusal | None:
+        """setpoint_refusal(), then take_setpoint() when there is none."""
+        refusal = self.setpoint_refusal(target.position_enu_m, target.velocity_enu_mps)
+        if refusal is None:
+            self.take_setpoint(target)
+        return refusal
 
     def tracked_target(self) -> Target:
         """What the controller tracks now: the flight's target, moved on from its setpoint when
@@ -129,13 +145,21 @@ class SimCore:
         since_s = self.sim_time_s - flight.last_setpoint_s
         return extrapolated(flight.target, since_s, self.stream, config.reference, *self._fence_enu_m)
 
-    def arm_command(self, joint_targets_rad: Vec, gripper_closed: bool) -> str | None:
-        reason = safety.check_joint_targets(joint_targets_rad, self.physics.arm_limits_rad, ARM_JOINTS)
-        if reason is not None:
-            return reason
+    def arm_refusal(self, joint_targets_rad: Iterable[float]) -> Refusal | None:
+        """Why these joint targets cannot be taken (outside the model's joint ranges), or None."""
+        return safety.check_joint_targets(joint_targets_rad, self.physics.arm_limits_rad, ARM_JOINTS)
+
+    def take_arm_command(self, joint_targets_rad: Vec, gripper_closed: bool) -> None:
+        """Take joint targets that arm_refusal() passed, and the gripper's command."""
         self.arm_command_rad = np.array(joint_targets_rad, dtype=float)
         self.gripper_closed = gripper_closed
-        return None
+
+    def arm_command(self, joint_targets_rad: Vec, gripper_closed: bool) -> Refusal | None:
+        """arm_refusal(), then take_arm_command() when there is none."""
+        refusal = self.arm_refusal(joint_targets_rad)
+        if refusal is None:
+            self.take_arm_command(joint_targets_rad, gripper_closed)
+        return refusal
 
     def step(self) -> None:
         """One physics tick: safety, control, allocation, motors, arm, then the physics step."""

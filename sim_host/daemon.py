@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,7 +25,7 @@ from schemas import (
     WorldDescription,
     WorldObjects,
 )
-from schemas.bus import Bus, Received
+from schemas.bus import Bus, Inbox, Received
 from schemas.cli import (
     StopSignal,
 )
@@ -31,6 +33,7 @@ from schemas.codec import M
 from sim_host.control import Target
 from sim_host.core import CoreConfig, SimCore
 from sim_host.gate import CommandGate
+from sim_host.refusal import Refusal
 from sim_host.world_wire import world_message
 
 ROLE = "sim-host"
@@ -56,6 +59,15 @@ def _percentiles(values: NDArray[np.float64]) -> dict[str, float]:
     return {"p50": float(p50), "p99": float(p99), "p99.9": float(p999), "max": float(values.max())}
 
 
+def target(setpoint: Received[Setpoint]) -> Target:
+    body = setpoint.body
+    return Target(np.array(body.position_enu_m), np.array(body.velocity_enu_mps), body.yaw_rad)
+
+
+def joints(command: Received[ArmCommand]) -> NDArray[np.float64]:
+    return np.array(command.body.joint_positions_rad)
+
+
 def command_ref(message: Received[Setpoint] | Received[ArmCommand]) -> CommandRef:
     header = message.header
     return CommandRef(header.seq, header.stamp_ns, header.source, message.received_ns)
@@ -72,8 +84,10 @@ class SimHost:
         self.setpoint_ref: CommandRef | None = None
         self.arm_ref: CommandRef | None = None
         self.last_setpoint_seq = -1
-        self.refused: dict[str, int] = {}
-        self.last_refusal = ""
+        command_keys = (Setpoint.KEY, ArmCommand.KEY, ModeCommand.KEY)
+        self.accepted = dict.fromkeys(command_keys, 0)  # valid, and neither refused nor malformed
+        self.refused = dict.fromkeys(command_keys, 0)  # valid, but refused (stale, fence, mode, ...)
+        self.newest_refusal = (0, "")  # (received_ns, reason) of the newest refused command
         self.loop_overruns = 0
         self.lateness_s = np.zeros(JITTER_WINDOW)
         # CPU time each tick spent taking (and rejecting) commands: what input costs the loop, without
@@ -92,52 +106,72 @@ class SimHost:
         bus.serve(RobotModel, RobotModel("aerial_manipulator", urdf))
         bus.serve(WorldDescription, world_message(self.core.world_description))
 
-    def _refuse(self, key: str, reason: str) -> None:
-        self.refused[key] = self.refused.get(key, 0) + 1
-        self.last_refusal = reason
+    def _refuse(self, key: str, message: Received[M], refusal: Refusal) -> None:
+        self.refused[key] += 1
+        self.newest_refusal = (message.received_ns, refusal.text(key))
         count = self.refused[key]
         if count <= 10 or count % 100 == 0:
-            log.warning("refused %s (#%d): %s", key, count, reason)
+            log.warning("refused %s (#%d): %s", key, count, self.newest_refusal[1])
 
-    def _gate(self, key: str, message: Received[M]) -> bool:
-        reason = self.gate.check(key, message.header, message.received_ns)
+    def _admit(self, key: str, message: Received[M], refusal: Callable[[], Refusal | None]) -> bool:
+        """The gate (stale, future, out of order), then `refusal` (the mode's and the value's rules):
+        True when the command is accepted (counted, the newest on its key), False when refused."""
+        reason = self.gate.check(key, message.header, message.received_ns) or refusal()
         if reason is not None:
-            self._refuse(key, reason)
-        return reason is None
+            self._refuse(key, message, reason)
+            return False
+        self.gate.take(key, message.header)
+        self.accepted[key] += 1
+        return True
 
     def take_commands(self) -> None:
-        """Drain every inbox: mode requests in order, then the newest valid setpoint and arm command."""
-        core = self.core
+        """Drain every inbox: mode requests in order, then setpoints and arm commands. Every valid
+        command is accepted or refused; of the accepted setpoints and arm commands, the newest acts."""
         for request in self.mode_commands.drain():
-            if self._gate(ModeCommand.KEY, request):
-                before = core.flight.mode
-                reason = core.request_mode(request.body.request)
-                if reason is not None:
-                    self._refuse(ModeCommand.KEY, reason)
-                else:
-                    log.info("%s: %s → %s", request.body.request, before, core.flight.mode)
-        setpoint = self._newest_passing(Setpoint.KEY, self.setpoints.drain())
-        if setpoint is not None:
-            body = setpoint.body
-            target = Target(np.array(body.position_enu_m), np.array(body.velocity_enu_mps), body.yaw_rad)
-            reason = core.setpoint(target)
-            if reason is not None:
-                self._refuse(Setpoint.KEY, reason)
-            else:
-                self.setpoint_ref = command_ref(setpoint)
-                self.last_setpoint_seq = setpoint.header.seq
-        arm = self._newest_passing(ArmCommand.KEY, self.arm_commands.drain())
-        if arm is not None:
-            reason = core.arm_command(np.array(arm.body.joint_positions_rad), arm.body.gripper_closed)
-            if reason is not None:
-                self._refuse(ArmCommand.KEY, reason)
-            else:
-                self.arm_ref = command_ref(arm)
+            self._take_mode(request)
+        self._take_setpoints(self.setpoints.drain())
+        self._take_arm_commands(self.arm_commands.drain())
 
-    def _newest_passing(self, key: str, messages: list[Received[M]]) -> Received[M] | None:
-        """Gate every message (so each refusal is counted); only the newest that passes is acted on."""
-        passing = [message for message in messages if self._gate(key, message)]
-        return passing[-1] if passing else None
+    def _take_mode(self, request: Received[ModeCommand]) -> None:
+        before = self.core.flight.mode
+        if self._admit(ModeCommand.KEY, request, partial(self.core.request_mode, request.body.request)):
+            log.info("%s: %s → %s", request.body.request, before, self.core.flight.mode)
+
+    def _take_setpoints(self, setpoints: list[Received[Setpoint]]) -> None:
+        core = self.core
+        accepted = [message for message in setpoints if self._admit_setpoint(message)]
+        if not accepted:
+            return
+        newest = accepted[-1]
+        self.last_setpoint_seq = newest.header.seq
+        core.take_setpoint(target(newest))
+        if core.flight.offboard:  # flown on; before the stream is live a setpoint is only counted
+            self.setpoint_ref = command_ref(newest)
+
+    def _admit_setpoint(self, message: Received[Setpoint]) -> bool:
+        body = message.body
+        refusal = partial(self.core.setpoint_refusal, body.position_enu_m, body.velocity_enu_mps)
+        return self._admit(Setpoint.KEY, message, refusal)
+
+    def _take_arm_commands(self, commands: list[Received[ArmCommand]]) -> None:
+        accepted = [message for message in commands if self._admit_arm_command(message)]
+        if accepted:
+            newest = accepted[-1]
+            self.core.take_arm_command(joints(newest), newest.body.gripper_closed)
+            self.arm_ref = command_ref(newest)
+
+    def _admit_arm_command(self, message: Received[ArmCommand]) -> bool:
+        refusal = partial(self.core.arm_refusal, message.body.joint_positions_rad)
+        return self._admit(ArmCommand.KEY, message, refusal)
+
+    def last_rejection(self) -> str:
+        """The newest reason any command was rejected for, malformed or refused ('' if none)."""
+        candidates = [self.newest_refusal]
+        candidates += [(i.stats.last_rejection_ns, i.stats.last_rejection) for i in self._inboxes()]
+        return max(candidates, key=lambda candidate: candidate[0] if candidate[1] else -1)[1]
+
+    def _inboxes(self) -> tuple[Inbox[Setpoint], Inbox[ArmCommand], Inbox[ModeCommand]]:
+        return self.setpoints, self.arm_commands, self.mode_commands
 
     def publish_state(self) -> None:
         core = self.core
@@ -176,10 +210,7 @@ class SimHost:
         self.objects_out.publish(WorldObjects(poses, self.core.sim_time_s))
 
     def publish_status(self) -> None:
-        inboxes = (self.setpoints, self.arm_commands, self.mode_commands)
-        accepted = {inbox.key: inbox.stats.accepted for inbox in inboxes}
-        rejected = {inbox.key: inbox.stats.rejected + self.refused.get(inbox.key, 0) for inbox in inboxes}
-        invalid = next((inbox.stats.last_rejection for inbox in inboxes if inbox.stats.last_rejection), "")
+        rejected = {inbox.key: inbox.stats.rejected + self.refused[inbox.key] for inbox in self._inboxes()}
         core = self.core
         flight = core.flight
         self.status_out.publish(
@@ -192,9 +223,9 @@ class SimHost:
                 core.physics.grasped or "",
                 tuple(np.minimum(core.rotor_speeds_rad_s, 2000.0).tolist()),
                 self.last_setpoint_seq,
-                accepted,
+                dict(self.accepted),
                 rejected,
-                (self.last_refusal or invalid)[:500],
+                self.last_rejection()[:500],
                 self.loop_overruns,
                 core.config.physics_rate_hz,
                 core.sim_time_s,
@@ -213,12 +244,12 @@ class SimHost:
         """What the run did, for --stats-json: rates, loop timing, and every command key's counts."""
         sim_time_s = self.core.sim_time_s
         keys: dict[str, object] = {}
-        for inbox in (self.setpoints, self.arm_commands, self.mode_commands):
+        for inbox in self._inboxes():
             stats = inbox.stats
             keys[inbox.key] = {
-                "accepted": stats.accepted,
+                "accepted": self.accepted[inbox.key],
                 "invalid": stats.rejected,
-                "refused": self.refused.get(inbox.key, 0),
+                "refused": self.refused[inbox.key],
                 "gaps": stats.gaps,
                 "last_rejection": stats.last_rejection,
             }

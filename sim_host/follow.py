@@ -78,7 +78,7 @@ def fly(
             in_flight = [(due, setpoint) for due, setpoint in in_flight if due > tick]
             reason = core.setpoint(arrived[-1])
             if reason is not None:
-                raise RuntimeError(f"setpoint refused: {reason}")
+                raise RuntimeError(f"setpoint refused: {reason.reason}")
         core.step()
         vehicle.append(core.state.position_enu_m - hover)
     core.close()

@@ -1,28 +1,39 @@
 """Flight modes and the autopilot's safety rules, as pure functions of (state, event, time).
 
-disarmed --arm--> armed --takeoff--> takeoff --(reached)--> flying --land--> landing --(down 2 s)--> disarmed
+disarmed --arm--> armed --takeoff--> takeoff --(altitude held)--> flying --land--> landing
+--(on the ground 2 s)--> disarmed; and, as PX4's offboard take-off, armed --(setpoints streaming)-->
+flying on the stream. sim_host/state_table.py prints every state x request or event (schemas/README.md).
 Touchdown is the land detector's (land_detector.py), so the vehicle lands on whatever is below it;
 the descending target never leads it by more than 0.3 m. The arm is held stowed (folded up, clear of
 the ground under the feet) on the ground, in the take-off and in the landing; it follows the pilot's
-joint targets only while flying. Setpoints are accepted in armed, takeoff and flying; once they
+joint targets only while flying. Setpoints are taken in armed, takeoff and flying; once they
 stream at more than 2 Hz they fly the vehicle ("offboard"). If they stop for 1 s: hold position;
 5 s later: land; 2 s after touchdown: disarm (PX4's COM_OF_LOSS_T, COM_FAIL_ACT_T,
 COM_DISARM_LAND). Nothing resumes by itself: after a failsafe or a pilot's hold, setpoints are
 refused until a 'resume' request.
-Times are simulation seconds; every refusal comes back as a reason string.
+Times are simulation seconds; every refusal comes back as a Refusal (its reason, and the field at fault).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from sim_host.control import Target
 from sim_host.land_detector import LandDetectorConfig
+from sim_host.refusal import Refusal
 from sim_host.rotation import Vec
 
 FAILSAFES = ("none", "hold", "land")
+# Why setpoints are blocked until 'resume' (FlightState.blocked, vehicle/status's setpoints_blocked).
+BLOCKED_BY_LANDING = "landing"
+BLOCKED_BY_PILOT_HOLD = "pilot hold"
+BLOCKED_BY_FAILSAFE = "failsafe: setpoints lost"
+DOING = {"armed": "armed", "takeoff": "taking off", "flying": "flying", "landing": "landing"}  # in reasons
+STREAM_WINDOW_S = 1.0  # the stream is live with more than min_stream_rate_hz setpoints in this window
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,87 +104,121 @@ def initial_state(vehicle: Vehicle) -> FlightState:
     return FlightState("disarmed", hold_at(vehicle))
 
 
-def check_setpoint(target: Target, config: SafetyConfig) -> str | None:
-    """Geofence and speed limit; the reason when the setpoint is outside them."""
-    low, high = np.array(config.geofence_min_enu_m), np.array(config.geofence_max_enu_m)
-    position = target.position_enu_m
-    if np.any(position < low) or np.any(position > high):
-        return (
-            f"setpoint {np.round(position, 2).tolist()} m is outside the geofence "
-            f"{list(config.geofence_min_enu_m)}..{list(config.geofence_max_enu_m)} m"
+def check_setpoint(
+    position_enu_m: Iterable[float], velocity_enu_mps: Iterable[float], config: SafetyConfig
+) -> Refusal | None:
+    """Geofence and speed limit; the refusal when the setpoint is outside them. Plain Python, not
+    numpy: the sim checks every setpoint that reaches it, thousands a second in a flood."""
+    position = [float(p) for p in position_enu_m]
+    bounds = zip(position, config.geofence_min_enu_m, config.geofence_max_enu_m, strict=True)
+    if not all(low <= p <= high for p, low, high in bounds):
+        return Refusal(
+            f"{[round(p, 2) for p in position]} m is outside the geofence "
+            f"{list(config.geofence_min_enu_m)}..{list(config.geofence_max_enu_m)} m",
+            "position_enu_m",
         )
-    speed = float(np.linalg.norm(target.velocity_enu_mps))
+    speed = math.hypot(*velocity_enu_mps)
     if speed > config.max_speed_mps:
-        return f"setpoint speed {speed:.2f} m/s is above the limit {config.max_speed_mps} m/s"
+        return Refusal(
+            f"speed {speed:.2f} m/s is above the limit {config.max_speed_mps} m/s", "velocity_enu_mps"
+        )
     return None
 
 
 def check_joint_targets(
-    targets_rad: Vec, limits_rad: list[tuple[float, float]], names: tuple[str, ...]
-) -> str | None:
-    for name, value, (low, high) in zip(names, targets_rad, limits_rad, strict=True):
+    targets_rad: Iterable[float], limits_rad: list[tuple[float, float]], names: tuple[str, ...]
+) -> Refusal | None:
+    """The refusal when a joint target is outside the model's joint range (targets are not clamped)."""
+    for index, (name, value, (low, high)) in enumerate(zip(names, targets_rad, limits_rad, strict=True)):
         if not low <= value <= high:
-            return f"{name} target {value:.3f} rad is outside its range [{low}, {high}] rad"
+            return Refusal(
+                f"{name} target {value:.3f} rad is outside its range [{low}, {high}] rad",
+                f"joint_positions_rad[{index}]",
+            )
     return None
 
 
 def on_request(
     state: FlightState, request: str, vehicle: Vehicle, config: SafetyConfig
-) -> tuple[FlightState, str | None]:
-    """Apply a pilot's mode request; the second value is the reason when it is refused."""
+) -> tuple[FlightState, Refusal | None]:
+    """Apply a pilot's mode request; the second value is the refusal when it is refused."""
     mode = state.mode
     if request == "arm":
         if mode != "disarmed":
-            return state, f"arm refused: already {mode}"
+            return state, Refusal(
+                "arm: vehicle is already armed" + ("" if mode == "armed" else f", {DOING[mode]}")
+            )
         if not vehicle.on_ground:
-            return state, "arm refused: vehicle is not on the ground"
+            return state, Refusal("arm: vehicle is not on the ground")
         return FlightState("armed", hold_at(vehicle)), None
     if request == "disarm":
         if mode == "disarmed":
-            return state, "disarm refused: already disarmed"
+            return state, Refusal("disarm: vehicle is already disarmed")
         if not vehicle.on_ground:
-            return state, f"disarm refused: vehicle is {mode} and not on the ground, land first"
+            return state, Refusal(f"disarm: vehicle is {DOING[mode]} and not on the ground, land first")
         return FlightState("disarmed", hold_at(vehicle)), None
     if request == "takeoff":
-        if mode != "armed":
-            return state, f"takeoff refused: vehicle is {mode}, it must be armed on the ground"
-        above = vehicle.position_enu_m + np.array([0.0, 0.0, config.takeoff_altitude_m])
-        return replace(state, mode="takeoff", target=Target(above, np.zeros(3), vehicle.yaw_rad)), None
+        return _takeoff(state, vehicle, config)
     if request == "land":
+        if mode == "landing":
+            return state, Refusal("land: vehicle is already landing")
         if mode not in ("takeoff", "flying"):
-            return state, f"land refused: vehicle is {mode}"
+            return state, Refusal(f"land: vehicle is {mode}, not in the air")
         target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
-        return replace(state, mode="landing", target=target, offboard=False, blocked="landing"), None
+        landing = replace(state, mode="landing", target=target, offboard=False, blocked=BLOCKED_BY_LANDING)
+        return landing, None
     if request == "hold":
+        if mode == "landing":
+            return state, Refusal("hold: vehicle is landing; 'resume' stops the landing and holds")
         if mode not in ("takeoff", "flying"):
-            return state, f"hold refused: vehicle is {mode}"
+            return state, Refusal(f"hold: vehicle is {mode}, not in the air")
         target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
-        return replace(state, mode="flying", target=target, offboard=False, blocked="pilot hold"), None
+        held = replace(state, mode="flying", target=target, offboard=False, blocked=BLOCKED_BY_PILOT_HOLD)
+        return held, None
     if request == "resume":
         if mode not in ("flying", "landing") or not state.blocked:
-            return state, f"resume refused: nothing to resume ({mode}, setpoints not blocked)"
+            return state, Refusal(f"resume: nothing to resume ({mode}, setpoints not blocked)")
         target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
         return replace(
             state, mode="flying", target=target, failsafe="none", blocked="", touchdown_since_s=None
         ), None
-    return state, f"unknown request '{request}'"
+    return state, Refusal(f"unknown request '{request}'", "request")
 
 
-def on_setpoint(
-    state: FlightState, target: Target, now_s: float, config: SafetyConfig
-) -> tuple[FlightState, str | None]:
-    """A valid, in-fence setpoint arrived at now_s; it flies the vehicle once the stream is healthy."""
+def _takeoff(
+    state: FlightState, vehicle: Vehicle, config: SafetyConfig
+) -> tuple[FlightState, Refusal | None]:
+    """Climb takeoff_altitude_m above where the vehicle rests, by itself (PX4's AUTO.TAKEOFF)."""
+    if state.mode in ("takeoff", "flying"):
+        return state, Refusal(
+            f"takeoff: vehicle is already {DOING[state.mode]}; a take-off starts armed on the ground"
+        )
+    if state.mode != "armed":
+        return state, Refusal(f"takeoff: vehicle is {state.mode}, it must be armed on the ground")
+    above = vehicle.position_enu_m + np.array([0.0, 0.0, config.takeoff_altitude_m])
+    return replace(state, mode="takeoff", target=Target(above, np.zeros(3), vehicle.yaw_rad)), None
+
+
+def setpoint_refusal(state: FlightState) -> Refusal | None:
+    """Why a setpoint cannot be taken in this state, or None: taken in armed, takeoff and flying."""
     if state.blocked:
-        return state, f"setpoint refused: {state.blocked} ({state.mode}); send 'resume' to re-engage"
+        return Refusal(f"setpoints blocked: {state.blocked} ({state.mode}); send 'resume' to re-engage")
     if state.mode not in ("armed", "takeoff", "flying"):
-        return state, f"setpoint refused: vehicle is {state.mode}"
-    window_s = 1.0
-    recent = (*tuple(t for t in state.recent_setpoints_s if now_s - t < window_s), now_s)
+        return Refusal(f"vehicle is {state.mode}")
+    return None
+
+
+def on_setpoint(state: FlightState, target: Target, now_s: float, config: SafetyConfig) -> FlightState:
+    """A setpoint that setpoint_refusal() took, arriving at now_s: it counts towards the stream, and
+    once the stream is live (more than min_stream_rate_hz in a second) the vehicle flies on it
+    (`offboard`), from armed on the ground too (PX4's offboard take-off). Applied iff the result is
+    offboard."""
+    recent = (*tuple(t for t in state.recent_setpoints_s if now_s - t < STREAM_WINDOW_S), now_s)
     state = replace(state, last_setpoint_s=now_s, recent_setpoints_s=recent[-10:])
-    streaming = state.offboard or len(recent) > config.min_stream_rate_hz * window_s
+    streaming = state.offboard or len(recent) > config.min_stream_rate_hz * STREAM_WINDOW_S
     if not streaming:
-        return state, None  # not refused: the stream has to prove it is alive first
-    return replace(state, mode="flying", target=target, offboard=True), None
+        return state  # taken, not flown on: the stream has to prove it is alive first
+    return replace(state, mode="flying", target=target, offboard=True)
 
 
 def on_tick(
@@ -198,7 +243,7 @@ def on_tick(
             offboard=False,
             failsafe="hold",
             failsafe_since_s=now_s,
-            blocked="failsafe: setpoints lost",
+            blocked=BLOCKED_BY_FAILSAFE,
         )
     if (
         state.failsafe == "hold"

@@ -34,7 +34,7 @@ def run(
         if target is not None and tick % every == 0:
             reason = core.setpoint(target)
             if reason is not None:
-                raise RuntimeError(f"setpoint refused: {reason}")
+                raise RuntimeError(f"setpoint refused: {reason.reason}")
         core.step()
         if each_tick is not None:
             each_tick(core)
@@ -44,9 +44,9 @@ def airborne(config: CoreConfig | None = None, settle_s: float = 5.0) -> tuple[S
     """A core that took off, settled, and flies on the setpoint stream; and where it hovers."""
     core = SimCore(config or CoreConfig())
     for request in ("arm", "takeoff"):
-        reason = core.request_mode(request)
-        if reason is not None:
-            raise RuntimeError(reason)
+        refusal = core.request_mode(request)
+        if refusal is not None:
+            raise RuntimeError(refusal.reason)
     run(core, settle_s)
     hover = core.state.position_enu_m.copy()
     run(core, 0.1, hover_target(hover))

@@ -203,3 +203,38 @@ def test_every_shipped_config_and_the_default_keep_a_deep_transmit_queue() -> No
     for config in configs:
         assert config.get_json("transport/link/tx/queue/size/data") == "16"
         assert config.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop") == "20000"
+
+
+def test_clock_replies_come_on_each_hosts_own_key_with_a_header(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """A get on clock/** is answered by every host, each on its own clock/<role>/<id> and with a
+    header naming it, so the asker can tell who answered (and the seq counts the replies)."""
+    import msgpack
+
+    hosts = [Bus(session_pair[0], KeySpace("fleet"), "sim-host", "sim-1")]
+    hosts.append(Bus(session_pair[0], KeySpace("fleet"), "operator-host", "op-1"))
+    for host in hosts:
+        host.announce()
+    expected = {"fleet/clock/sim-host/sim-1": "sim-1", "fleet/clock/operator-host/op-1": "op-1"}
+
+    def answers() -> dict[str, dict[str, object]]:
+        replies = session_pair[1].get("fleet/clock/**", payload=b"ping", timeout=2.0)
+        return {str(r.ok.key_expr): msgpack.unpackb(r.ok.payload.to_bytes()) for r in replies if r.ok}
+
+    assert wait_until(lambda: set(answers()) == set(expected), 10.0), answers()
+    before_ns = time.time_ns()
+    second = answers()
+    for key, source in expected.items():
+        answer = second[key]
+        header = answer["header"]
+        assert isinstance(header, dict)
+        assert header["source"] == source and header["version"] == SCHEMA_VERSION
+        assert header["stamp_ns"] == answer["time_ns"] and abs(before_ns - header["stamp_ns"]) < 5e9
+        assert answer["echo"] == b"ping"
+        assert header["seq"] >= 1  # one reply at least went out before: seq counts up per reply
+    third = answers()
+    for key in expected:
+        assert third[key]["header"]["seq"] == second[key]["header"]["seq"] + 1  # type: ignore[index]
+    for host in hosts:
+        host.close()

@@ -129,9 +129,12 @@ def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
 
         assert wait_until(all_counted, 5.0)
         assert observer.status is not None and observer.pose is not None
-        assert observer.status.accepted["cmd/setpoint"] == 5  # the stale ones decode, then the gate refuses
+        assert observer.status.accepted["cmd/setpoint"] == 0  # the stale ones decode, then are refused
+        assert observer.status.rejected["cmd/setpoint"] == len(garbage) * 5  # each counted once
         assert observer.status.last_setpoint_seq == -1
-        assert "stale" in observer.status.last_rejection  # the newest reason: the last payload sent
+        # The newest reason: the last payload sent, a refusal naming its key and field.
+        assert observer.status.last_rejection.startswith("cmd/setpoint: field 'header.stamp_ns': refused: ")
+        assert "stale" in observer.status.last_rejection
         assert observer.status.mode == "disarmed"
         assert sim.process.poll() is None
         assert np.linalg.norm(np.array(observer.pose.position_enu_m) - start_m) < 0.005

@@ -100,7 +100,8 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     assert report["rate_hz"] > 0.95 * FLOOD_RATE_HZ, report
     setpoints = stats["keys"]["cmd/setpoint"]
     assert setpoints["invalid"] == 0, setpoints
-    unaccounted = report["sent"] - setpoints["accepted"] - setpoints["gaps"]
+    # Each setpoint that arrived is accepted or (stale, out of order: a sim behind) refused.
+    unaccounted = report["sent"] - setpoints["accepted"] - setpoints["refused"] - setpoints["gaps"]
     assert 0 <= unaccounted <= 100, (setpoints, report)  # at most the flood's last 10 ms in flight
 
     # The physics rate holds: simulated time advances with wall time during the flood, as it does

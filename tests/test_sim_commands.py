@@ -1,0 +1,230 @@
+"""The sim's command intake in process, over two real Zenoh sessions: what it accepts, refuses and
+rejects, how it counts them, the newest reason, and what `reflects` says was flown on."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+from conftest import wait_until
+
+from schemas import (
+    SCHEMA_VERSION,
+    ArmCommand,
+    Header,
+    KeySpace,
+    ModeCommand,
+    Setpoint,
+    VehiclePose,
+    VehicleStatus,
+    encode,
+)
+from schemas.bus import Bus, Received
+from schemas.codec import M
+from sim_host.daemon import SimConfig, SimHost
+
+DELIVERY_S = 20.0  # a shared, loaded machine: generous
+
+
+class Pilot:
+    """A test operator: typed publishers (their headers filled in), raw ones for malformed payloads,
+    and inboxes for the sim's status and pose."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        bus = Bus(session, KeySpace(), "operator-host", "pilot")
+        self.setpoints = bus.publisher(Setpoint)
+        self.arm_commands = bus.publisher(ArmCommand)
+        self.modes = bus.publisher(ModeCommand)
+        self.raw = {key: session.declare_publisher(key) for key in ("cmd/setpoint", "cmd/arm", "cmd/mode")}
+        self.status = bus.inbox(VehicleStatus)
+        self.poses = bus.inbox(VehiclePose)
+
+    def wait_matched(self) -> bool:
+        return all(p.wait_matched(DELIVERY_S) for p in (self.setpoints, self.arm_commands, self.modes))
+
+    def setpoint(self, z_m: float = 1.5, x_m: float = 0.0) -> Header:
+        return self.setpoints.publish(Setpoint((x_m, 0.0, z_m), (0.0, 0.0, 0.0), 0.0))
+
+    def put_raw(self, key: str, payload: dict[str, Any], stamp_ns: int | None = None) -> None:
+        header = {"seq": 0, "stamp_ns": stamp_ns or time.time_ns(), "source": "raw", "version": 1}
+        self.raw[key].put(msgpack.packb({**payload, "header": header}))
+
+
+@pytest.fixture
+def sim_and_pilot(session_pair: tuple[zenoh.Session, zenoh.Session]) -> Iterator[tuple[SimHost, Pilot]]:
+    host = SimHost(Bus(session_pair[0], KeySpace(), "sim-host", "sim-test"), SimConfig())
+    pilot = Pilot(session_pair[1])
+    try:
+        assert pilot.wait_matched()
+        assert host.status_out.wait_matched(DELIVERY_S) and host.pose_out.wait_matched(DELIVERY_S)
+        yield host, pilot
+    finally:
+        host.bus.close()
+        host.core.close()
+
+
+def counted(host: SimHost, key: str) -> int:
+    inbox = {i.key: i for i in (host.setpoints, host.arm_commands, host.mode_commands)}[key]
+    return host.accepted[key] + host.refused[key] + inbox.stats.rejected
+
+
+def take(host: SimHost, key: str, total: int) -> None:
+    """Let the sim take commands in until `total` on `key` have been counted, one way or the other."""
+
+    def taken() -> bool:
+        host.take_commands()
+        return counted(host, key) >= total
+
+    assert wait_until(taken, DELIVERY_S), (key, counted(host, key), total)
+
+
+def newest(inbox_messages: list[Received[M]]) -> M:
+    return inbox_messages[-1].body
+
+
+def status_over_the_wire(host: SimHost, pilot: Pilot) -> VehicleStatus:
+    host.publish_status()
+    received: list[Received[VehicleStatus]] = []
+    assert wait_until(lambda: bool(received.__iadd__(pilot.status.drain())), DELIVERY_S)
+    return newest(received)
+
+
+def pose_over_the_wire(host: SimHost, pilot: Pilot) -> VehiclePose:
+    host.publish_state()
+    received: list[Received[VehiclePose]] = []
+    assert wait_until(lambda: bool(received.__iadd__(pilot.poses.drain())), DELIVERY_S)
+    return newest(received)
+
+
+def test_last_rejection_is_the_newest_reason_malformed_or_refused_naming_key_and_field(
+    sim_and_pilot: tuple[SimHost, Pilot],
+) -> None:
+    host, pilot = sim_and_pilot
+    setpoint = {"position_enu_m": [0.0, 0.0, 1.0], "velocity_enu_mps": [0.0, 0.0, 0.0], "yaw_rad": 0.0}
+    stale = Header(7, time.time_ns() - 5_000_000_000, "pilot", SCHEMA_VERSION)
+    steps = [
+        ("cmd/setpoint", lambda: pilot.setpoint(), "cmd/setpoint: refused: vehicle is disarmed"),
+        (
+            "cmd/setpoint",
+            lambda: pilot.put_raw("cmd/setpoint", setpoint | {"position_enu_m": [float("nan"), 0.0, 1.0]}),
+            "cmd/setpoint: field 'position_enu_m[0]': must be finite, got nan",
+        ),
+        (
+            "cmd/mode",
+            lambda: pilot.modes.publish(ModeCommand("takeoff")),
+            "cmd/mode: refused: takeoff: vehicle is disarmed, it must be armed on the ground",
+        ),
+        (
+            "cmd/arm",
+            lambda: pilot.put_raw("cmd/arm", {"joint_positions_rad": [0.0, 0.0, 0.0], "gripper_closed": 1}),
+            "cmd/arm: field 'gripper_closed': expected a boolean, got int",
+        ),
+        (
+            "cmd/setpoint",
+            lambda: pilot.raw["cmd/setpoint"].put(encode(Setpoint((0.0, 0.0, 1.0), (0.0,) * 3, 0.0), stale)),
+            "cmd/setpoint: field 'header.stamp_ns': refused: seq 7 is stale: ",
+        ),
+        (
+            "cmd/mode",
+            lambda: pilot.put_raw("cmd/mode", {"request": "fly"}),
+            "cmd/mode: field 'request': ",
+        ),
+        (
+            "cmd/arm",
+            lambda: pilot.arm_commands.publish(ArmCommand((0.0, 1.2, 0.0), False)),
+            "cmd/arm: field 'joint_positions_rad[1]': refused: arm_pitch target 1.200 rad is outside",
+        ),
+        (
+            "cmd/setpoint",
+            lambda: pilot.put_raw("cmd/setpoint", setpoint | {"yaw_rad": True}),
+            "cmd/setpoint: field 'yaw_rad': expected a number, got bool",
+        ),
+        (
+            "cmd/setpoint",
+            lambda: pilot.setpoint(z_m=40.0),
+            "cmd/setpoint: field 'position_enu_m': refused: [0.0, 0.0, 40.0] m is outside the geofence",
+        ),
+    ]
+    for key, send, expected in steps:
+        total = counted(host, key) + 1
+        send()
+        take(host, key, total)
+        assert host.last_rejection().startswith(expected), (host.last_rejection(), expected)
+        assert status_over_the_wire(host, pilot).last_rejection == host.last_rejection()
+    assert host.accepted == {"cmd/setpoint": 0, "cmd/arm": 0, "cmd/mode": 0}
+
+
+@pytest.mark.parametrize(
+    "refused_first", [True, False], ids=["refused-then-malformed", "malformed-then-refused"]
+)
+def test_of_two_rejections_close_together_the_later_one_is_reported(
+    sim_and_pilot: tuple[SimHost, Pilot], refused_first: bool
+) -> None:
+    """Whether they reach the sim in one tick or two, the newest reason is the later one's."""
+    host, pilot = sim_and_pilot
+    malformed = {"position_enu_m": [0.0, 0.0], "velocity_enu_mps": [0.0, 0.0, 0.0], "yaw_rad": 0.0}
+    sends = [pilot.setpoint, lambda: pilot.put_raw("cmd/setpoint", malformed)]
+    for send in sends if refused_first else reversed(sends):
+        send()
+    take(host, "cmd/setpoint", 2)
+    later = (
+        "cmd/setpoint: field 'position_enu_m'"
+        if refused_first
+        else "cmd/setpoint: refused: vehicle is disarmed"
+    )
+    assert host.last_rejection().startswith(later), host.last_rejection()
+
+
+def test_accepted_counts_only_commands_taken_and_reflects_only_setpoints_flown_on(
+    sim_and_pilot: tuple[SimHost, Pilot],
+) -> None:
+    """Each command is counted once, accepted or rejected; last_setpoint_seq is the newest accepted;
+    reflects names only a setpoint the vehicle flies on, not those taken before the stream is live."""
+    host, pilot = sim_and_pilot
+    pilot.setpoint()  # disarmed: refused
+    take(host, "cmd/setpoint", 1)
+    assert host.accepted["cmd/setpoint"] == 0 and host.last_setpoint_seq == -1
+    pilot.modes.publish(ModeCommand("arm"))
+    take(host, "cmd/mode", 1)
+    assert host.core.flight.mode == "armed"
+    seqs = []
+    for n in range(3):  # 20 ms apart in sim time: the third makes the stream live
+        seqs.append(pilot.setpoint(z_m=1.0).seq)
+        take(host, "cmd/setpoint", 2 + n)
+        assert host.last_setpoint_seq == seqs[-1]
+        if n < 2:
+            assert host.setpoint_ref is None and not host.core.flight.offboard, n
+            assert pose_over_the_wire(host, pilot).reflects is None
+        for _ in range(20):
+            host.core.step()
+    assert host.core.flight.mode == "flying" and host.core.flight.offboard  # PX4's offboard take-off
+    reflects = pose_over_the_wire(host, pilot).reflects
+    assert reflects is not None and reflects.seq == seqs[-1] and reflects.source == "pilot"
+    pilot.modes.publish(ModeCommand("takeoff"))
+    take(host, "cmd/mode", 2)
+    status = status_over_the_wire(host, pilot)
+    assert status.last_rejection.startswith("cmd/mode: refused: takeoff: vehicle is already flying")
+    assert status.accepted == {"cmd/setpoint": 3, "cmd/arm": 0, "cmd/mode": 1}
+    assert status.rejected == {"cmd/setpoint": 1, "cmd/arm": 0, "cmd/mode": 1}
+    assert status.last_setpoint_seq == seqs[-1] and status.mode == "flying"
+
+
+def test_arm_targets_outside_the_joint_ranges_are_refused_whole_not_clamped(
+    sim_and_pilot: tuple[SimHost, Pilot],
+) -> None:
+    host, pilot = sim_and_pilot
+    before = host.core.arm_command_rad.copy()
+    pilot.arm_commands.publish(ArmCommand((0.0, 0.0, -1.5), True))
+    take(host, "cmd/arm", 1)
+    assert host.last_rejection().startswith("cmd/arm: field 'joint_positions_rad[2]': refused: wrist target")
+    assert np.array_equal(host.core.arm_command_rad, before) and not host.core.gripper_closed
+    assert host.arm_ref is None and host.accepted["cmd/arm"] == 0
+    header = pilot.arm_commands.publish(ArmCommand((0.5, 0.7, 2.0), True))
+    take(host, "cmd/arm", 2)
+    assert np.allclose(host.core.arm_command_rad, [0.5, 0.7, 2.0]) and host.core.gripper_closed
+    assert host.arm_ref is not None and host.arm_ref.seq == header.seq and host.accepted["cmd/arm"] == 1
