@@ -36,7 +36,6 @@ ROUTER = "router"
 # Each certificate role and the host role (presence, clock) it speaks for; the monitor announces nothing.
 HOST_ROLE_OF = {"vehicle": "sim-host", "operator": "operator-host", "avatar": "avatar-host", "monitor": None}
 ROLES = tuple(HOST_ROLE_OF)
-GROUND_ROLES = ("operator", "avatar", "monitor")
 
 _STATE = ("vehicle/**", "arm/**", "world/**")
 _COMMANDS = ("cmd/**",)
