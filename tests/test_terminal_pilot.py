@@ -25,7 +25,7 @@ STARTUP_S = 30.0
 
 
 class Terminal:
-    """A detached tmux session on a private server, 120 × 40."""
+    """A detached tmux session on a private server, 120 by 40 characters."""
 
     def __init__(self, command: list[str]) -> None:
         self.socket = f"aerial-avatar-{uuid.uuid4().hex[:8]}"
@@ -33,7 +33,9 @@ class Terminal:
         self._tmux("new-session", "-d", "-x", "120", "-y", "40", shell)
 
     def _tmux(self, *arguments: str) -> str:
-        done = subprocess.run(["tmux", "-L", self.socket, *arguments], capture_output=True, text=True, check=True)
+        done = subprocess.run(
+            ["tmux", "-L", self.socket, *arguments], capture_output=True, text=True, check=True
+        )
         return done.stdout
 
     def keys(self, *keys: str) -> None:
@@ -43,7 +45,9 @@ class Terminal:
         return self._tmux("capture-pane", "-p")
 
     def wait_for(self, text: str, timeout_s: float) -> str:
-        assert wait_until(lambda: text in self.screen(), timeout_s), f"{text!r} not on the screen:\n{self.screen()}"
+        assert wait_until(lambda: text in self.screen(), timeout_s), (
+            f"{text!r} not on the screen:\n{self.screen()}"
+        )
         return self.screen()
 
     def close(self) -> None:
