@@ -111,7 +111,7 @@ class SimHost:
         self.newest_refusal = (message.received_ns, refusal.text(key))
         count = self.refused[key]
         if count <= 10 or count % 100 == 0:
-            log.warning("refused %s (#%d): %s", key, count, self.newest_refusal[1])
+            log.warning("refused #%d on %s: %s", count, key, self.newest_refusal[1])
 
     def _admit(self, key: str, message: Received[M], refusal: Callable[[], Refusal | None]) -> bool:
         """The gate (stale, future, out of order), then `refusal` (the mode's and the value's rules):
