@@ -49,7 +49,11 @@ def blueprint(robot_name: str = DEFAULT_ROBOT) -> rrb.Blueprint:
             origin="/plots",
             contents=[f"+ /{scene.JOINTS_PLOT}", f"+ /{scene.JOINT_COMMANDS_PLOT}"],
         ),
-        rrb.TimeSeriesView(name="Delay per key (ms)", origin="/delay_ms"),
+        rrb.TimeSeriesView(
+            name="Delay per key, and processing (ms)",
+            origin="/",
+            contents=["+ /delay_ms/**", f"+ /{scene.PROCESSING_PLOT}"],
+        ),
         rrb.TimeSeriesView(name="Rate (Hz) and gaps", origin="/", contents=["+ /rate_hz/**", "+ /gaps/**"]),
     )
     return rrb.Blueprint(

@@ -3,15 +3,32 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import rerun as rr
+
 from avatar_host.daemon import ROLE, AvatarConfig, AvatarHost, open_recording
+from avatar_host.web_viewer import (
+    DEFAULT_WEB_HOST,
+    DEFAULT_WEB_MEMORY_LIMIT,
+    DEFAULT_WEB_PORT,
+    START_TIMEOUT_S,
+    WEB_AVATAR,
+    Child,
+    WebViewerConfig,
+    WebViewerError,
+    local_address,
+    page_url,
+    web_avatar_command,
+)
 from schemas.bus import Bus
 from schemas.cli import (
     StopSignal,
+    ZenohOptions,
     add_common_arguments,
     keyspace,
     open_session,
@@ -21,6 +38,7 @@ from schemas.cli import (
 )
 
 log = logging.getLogger("avatar_host")
+WATCH_PERIOD_S = 0.2
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,14 +58,35 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--spawn", action="store_true", help="start the native Rerun viewer here and stream to it"
     )
-    parser.add_argument(
+    web = parser.add_argument_group(
+        "web viewer", "no authentication: whoever reaches its two ports sees the flight"
+    )
+    web.add_argument(
         "--serve-web",
         type=int,
         nargs="?",
-        const=9090,
+        const=DEFAULT_WEB_PORT,
         default=None,
         metavar="PORT",
-        help="serve the web viewer on PORT (default 9090) and its data on PORT+1",
+        help=f"serve Rerun's web viewer on PORT (default {DEFAULT_WEB_PORT}) and its data over gRPC on "
+        "PORT+1, fed by a second avatar in a child process, so a slow or frozen browser cannot hold up "
+        "this one or its --save; the URL to open is logged",
+    )
+    web.add_argument(
+        "--web-host",
+        type=ip_address_text,
+        default=DEFAULT_WEB_HOST,
+        metavar="ADDRESS",
+        help="address both ports listen on; 0.0.0.0 opens them to the LAN, and the logged URL then "
+        "holds this machine's address (default: %(default)s, this machine only)",
+    )
+    web.add_argument(
+        "--web-memory-limit",
+        default=DEFAULT_WEB_MEMORY_LIMIT,
+        metavar="SIZE",
+        help="history the server keeps for viewers that connect later, e.g. 64MiB or 1GiB; past it the "
+        "oldest flight data is dropped, so a late viewer gets the robot, the world, the layout and only "
+        "the newest part of the flight (default: %(default)s, about 8 min at 200 Hz)",
     )
     parser.add_argument(
         "--stale-after-s",
@@ -77,6 +116,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def ip_address_text(text: str) -> str:
+    """An IPv4 or IPv6 address, as given (the server binds to an address, not a name)."""
+    try:
+        return str(ipaddress.ip_address(text))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"not an IP address: {text!r}") from error
+
+
 def split_connect(targets: Sequence[str]) -> tuple[list[str], list[str]]:
     """Zenoh endpoints look like proto/address; Rerun viewer URLs have a scheme (rerun+http://)."""
     viewers = [target for target in targets if "://" in target]
@@ -95,7 +142,53 @@ def main(args: argparse.Namespace) -> int:
         return 2
     config = AvatarConfig(args.stale_after_s, args.trail_points, stats_json=args.stats_json)
     stop = StopSignal()
-    rec = open_recording(args.save, args.spawn, viewer_urls, args.serve_web)
+    web = None
+    if args.serve_web is not None:
+        try:  # first, while this process has no other threads (it forks)
+            web = serve_web(
+                WebViewerConfig(args.serve_web, args.web_host, args.web_memory_limit), options, config
+            )
+        except WebViewerError as error:
+            log.error("%s", error)
+            return 1
+    try:
+        if args.save is None and not args.spawn and not viewer_urls:
+            assert web is not None
+            code = watch_web(web, stop)  # the web avatar is the only one needed
+        else:
+            run_avatar(options, open_recording(args.save, args.spawn, viewer_urls), config, stop)
+            code = 0
+    finally:
+        if web is not None:
+            web.stop()
+    log.info("stopped")
+    return code
+
+
+def serve_web(web: WebViewerConfig, options: ZenohOptions, config: AvatarConfig) -> Child:
+    """Start the web viewer's avatar (which starts the server) and log the URL to open."""
+    child = Child(WEB_AVATAR, web_avatar_command(web, options, config))
+    child.wait_for_ports(local_address(web), (web.port, web.data_port), START_TIMEOUT_S)
+    log.info(
+        "web viewer: open %s (data on gRPC port %d; listening on %s, no authentication)",
+        page_url(web),
+        web.data_port,
+        web.host,
+    )
+    return child
+
+
+def watch_web(web: Child, stop: StopSignal) -> int:
+    """Until stopped (0), or until the web viewer's avatar exits on its own (1: it logged why)."""
+    while not stop.wait(WATCH_PERIOD_S):
+        if web.process.poll() is not None:
+            return 1
+    return 0
+
+
+def run_avatar(
+    options: ZenohOptions, rec: rr.RecordingStream, config: AvatarConfig, stop: StopSignal
+) -> None:
     try:
         with open_session(options) as session:
             bus = Bus(session, keyspace(options), ROLE, options.host_id)
@@ -104,8 +197,6 @@ def main(args: argparse.Namespace) -> int:
     finally:
         rec.flush(timeout_sec=5.0)
         rec.disconnect()
-    log.info("stopped")
-    return 0
 
 
 def cli(argv: Sequence[str] | None = None) -> None:

@@ -60,20 +60,15 @@ class AvatarConfig:
     stats_json: Path | None = None
 
 
-def open_recording(
-    save: Path | None, spawn: bool, viewer_urls: Sequence[str], serve_web_port: int | None
-) -> rr.RecordingStream:
+def open_recording(save: Path | None, spawn: bool, viewer_urls: Sequence[str]) -> rr.RecordingStream:
     """A recording stream with every sink asked for (live viewers and a file at once)."""
     batching = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=RECORDING_FLUSH_PERIOD_S))
     rec = rr.RecordingStream(APPLICATION_ID, batcher_config=batching)
-    sinks: list[rr.FileSink | rr.GrpcSink | rr.GrpcServerSink] = []
+    sinks: list[rr.FileSink | rr.GrpcSink] = []
     if spawn:
         rr.spawn(connect=False)
         sinks.append(rr.GrpcSink())
-    sinks.extend(rr.GrpcSink(url) for url in viewer_urls)
-    if serve_web_port is not None:
-        server = rr.GrpcServerSink(port=serve_web_port + 1)
-        sinks.append(server)
+    sinks.extend(rr.GrpcSink(url) for url in viewer_urls)  # --connect, and the web viewer's server
     if save is not None:
         save.parent.mkdir(parents=True, exist_ok=True)
         # No RRD footer: building it keeps an index entry per chunk in memory until the file is
@@ -81,12 +76,6 @@ def open_recording(
         # bound. The file reads and plays the same; `rerun rrd optimize` adds a footer afterwards.
         sinks.append(rr.FileSink(str(save), write_footer=False))
     rec.set_sinks(*sinks, default_blueprint=blueprint())
-    if serve_web_port is not None:
-        url = f"rerun+http://127.0.0.1:{serve_web_port + 1}/proxy"
-        rr.serve_web_viewer(web_port=serve_web_port, open_browser=False, connect_to=url)
-        log.info(
-            "web viewer: http://<this host>:%d (data on gRPC port %d)", serve_web_port, serve_web_port + 1
-        )
     return rec
 
 
@@ -109,7 +98,10 @@ class AvatarHost:
         self.counted = dict.fromkeys(STATE_KEYS, 0)
         self.vehicle_mode = ""
         self.failsafe = "none"
-        self.rejected = 0
+        self.rejected = 0  # the vehicle's total count of rejected messages, from its status
+        self.rejection_reason: str | None = None  # while it rejects commands
+        self.rejected_since_reason = 0
+        self.recent_processing_ns: list[int] = []  # since the last rate period
         self.trail: deque[tuple[float, ...]] = deque(maxlen=config.trail_points)
         self.last_pose: VehiclePose | None = None
         self.last_pose_ns = 0
@@ -185,7 +177,9 @@ class AvatarHost:
         self.rec.log(scene.delay_entity(key), rr.Scalars([message.delay_ns * 1e-6]))
         scene.end_message(self.rec, key)
         self.delays[key].add(message.delay_ns)
-        self.processing.add(time.time_ns() - message.received_ns)
+        processing_ns = time.time_ns() - message.received_ns
+        self.processing.add(processing_ns)
+        self.recent_processing_ns.append(processing_ns)
         self.counted[key] += 1
 
     def _log_poses(self) -> int:
@@ -225,12 +219,25 @@ class AvatarHost:
         if status.failsafe != self.failsafe:
             self.event(f"failsafe: {self.failsafe} → {status.failsafe}", "WARN")
             self.failsafe = status.failsafe
-        rejected = sum(status.rejected.values())
-        if rejected > self.rejected:
+        self._rejection_events(status)
+
+    def _rejection_events(self, status: VehicleStatus) -> None:
+        """One event when the vehicle starts rejecting commands or gives a new reason, and one when
+        a status brings no new rejection (with how many there were), not one per status."""
+        total = sum(status.rejected.values())
+        new = total - self.rejected if total >= self.rejected else total  # a restarted sim counts from 0
+        self.rejected = total
+        if new > 0:
+            if status.last_rejection != self.rejection_reason:
+                self.event(f"vehicle rejects commands: {status.last_rejection}", "WARN")
+                self.rejection_reason, self.rejected_since_reason = status.last_rejection, 0
+            self.rejected_since_reason += new
+        elif self.rejection_reason is not None:
             self.event(
-                f"vehicle rejected {rejected - self.rejected} command(s): {status.last_rejection}", "WARN"
+                f"vehicle accepts commands again ({self.rejected_since_reason} rejected: "
+                f"{self.rejection_reason})"
             )
-        self.rejected = rejected
+            self.rejection_reason = None
 
     def _log_objects(self) -> int:
         messages = self.objects.drain()
@@ -276,6 +283,11 @@ class AvatarHost:
                 self.rec.log(scene.rate_entity(key), rr.Scalars([self.counted[key] / RATE_PERIOD_S]))
                 self.rec.log(scene.gaps_entity(key), rr.Scalars([inbox.stats.gaps]))
                 self.counted[key] = 0
+            if self.recent_processing_ns:
+                self.rec.log(
+                    scene.PROCESSING_PLOT, rr.Scalars(scene.processing_ms(self.recent_processing_ns))
+                )
+                self.recent_processing_ns = []
 
     def run(self, stop: StopSignal) -> None:
         scene.log_series_styles(self.rec)

@@ -20,6 +20,8 @@ SETPOINT_PLOT = "plots/setpoint_m"
 ATTITUDE_PLOT = "plots/attitude_deg"
 JOINTS_PLOT = "plots/joints_rad"
 JOINT_COMMANDS_PLOT = "plots/joint_commands_rad"
+PROCESSING_PLOT = "processing_ms"  # the avatar's own delay (taken in → logged), per rate period
+PROCESSING_SERIES = ("p50", "p99", "max")
 SETPOINT_MARKER = "world/setpoint"
 TRAIL = "world/trail"
 FRESHNESS = "world/freshness"
@@ -61,6 +63,15 @@ def log_series_styles(rec: rr.RecordingStream) -> None:
     rec.log(ATTITUDE_PLOT, rr.SeriesLines(names=["roll", "pitch", "yaw"]), static=True)
     rec.log(JOINTS_PLOT, rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
     rec.log(JOINT_COMMANDS_PLOT, rr.SeriesLines(names=[f"{n} command" for n in JOINT_NAMES]), static=True)
+    rec.log(
+        PROCESSING_PLOT, rr.SeriesLines(names=[f"processing {s}" for s in PROCESSING_SERIES]), static=True
+    )
+
+
+def processing_ms(delays_ns: list[int]) -> list[float]:
+    """p50, p99 and max of the avatar's processing delays over one period, ms."""
+    p50, p99 = np.percentile(delays_ns, [50, 99])
+    return [float(p50) * 1e-6, float(p99) * 1e-6, max(delays_ns) * 1e-6]
 
 
 def log_onboard_camera(rec: rr.RecordingStream, base_frame: str) -> None:

@@ -28,6 +28,19 @@ def free_tcp_port() -> int:
         return port
 
 
+def free_port_pair() -> int:
+    """A port P with P+1 free too (avatar-host --serve-web P serves its data on P+1), on every address."""
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as first, socket.socket() as second:
+            first.bind(("", 0))
+            port: int = first.getsockname()[1]
+            try:
+                second.bind(("", port + 1))
+            except (OSError, OverflowError):  # taken, or past 65535
+                continue
+            return port
+
+
 def loopback_flags(port: int, listen: bool) -> list[str]:
     """Zenoh flags for one machine: the sim listens, the others connect, no multicast."""
     endpoint = f"tcp/127.0.0.1:{port}"

@@ -14,6 +14,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
 from schemas.cli import add_common_arguments
 from teleop_bench import headset_bench, netns, soak
 from teleop_bench.analysis import Clocks, Figures, figures
@@ -109,6 +110,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=10.0,
         metavar="S",
         help="sample memory, CPU and delays every S seconds (default: %(default)s)",
+    )
+    soak_mode.add_argument(
+        "--web-memory-limit",
+        default=DEFAULT_WEB_MEMORY_LIMIT,
+        metavar="SIZE",
+        help="the avatar also serves the web viewer (no viewer attached), its server keeping this much "
+        "history (default: %(default)s, avatar-host's own)",
     )
     soak_mode.add_argument(
         "--report",
@@ -284,6 +292,7 @@ def soak_main(args: argparse.Namespace) -> int:
         0.0,
         args.out,
         spill_every_s=args.sample_s,
+        web_memory_limit=args.web_memory_limit,
     )
     raw = _guarded(reporter, lambda: run_started(setup, two_hosts=False, progress=progress, watch=sampler))
     if isinstance(raw, int):

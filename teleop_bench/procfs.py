@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,3 +70,20 @@ def read_usage(pid: int) -> ProcessUsage | None:
     if "VmRSS" not in status_text:  # a zombie: exited, not yet reaped
         return None
     return usage_of(status_text, stat_text, os.sysconf("SC_CLK_TCK"))
+
+
+def children(pid: int) -> list[int]:
+    """The process's child processes (none when it has gone)."""
+    found: list[int] = []
+    with contextlib.suppress(FileNotFoundError, ProcessLookupError):
+        for task in (PROC / str(pid) / "task").iterdir():
+            found.extend(int(child) for child in (task / "children").read_text().split())
+    return found
+
+
+def command_line(pid: int) -> str:
+    """The process's arguments joined by spaces ('' when it has gone)."""
+    try:
+        return (PROC / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except (FileNotFoundError, ProcessLookupError):
+        return ""

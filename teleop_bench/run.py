@@ -17,7 +17,7 @@ import numpy as np
 from avatar_host.recording import read_scalars
 from avatar_host.scene import delay_entity
 from deploy import certs
-from deploy.launch import HostProcess, free_tcp_port
+from deploy.launch import HostProcess, free_port_pair, free_tcp_port
 from deploy.layouts import LAYOUTS, config_files
 from deploy.layouts import PORT as LAYOUT_PORT
 from deploy.router import READY_MESSAGE
@@ -46,6 +46,7 @@ class StartedSetup:
     out_dir: Path
     layout: str = "peer"  # two-hosts: "peer" (the bench's own), or a deploy/ layout ("routed", "secure")
     spill_every_s: float | None = None  # the probe and the ping write their samples to disk this often
+    web_memory_limit: str | None = None  # the avatar also serves the web viewer (the soak), with this history
 
 
 @dataclass
@@ -211,6 +212,13 @@ def _start_layout(
     return flags
 
 
+def web_flags(setup: StartedSetup) -> list[str]:
+    """--serve-web on a free pair of loopback ports, when the setup asks for the web viewer."""
+    if setup.web_memory_limit is None:
+        return []
+    return ["--serve-web", str(free_port_pair()), "--web-memory-limit", setup.web_memory_limit]
+
+
 def run_started(
     setup: StartedSetup, two_hosts: bool, progress: Progress, watch: Watch | None = None
 ) -> RawRun:
@@ -276,7 +284,9 @@ def run_started(
         avatar = processes.add(
             hosts.launch(
                 "avatar-host",
-                hosts.host_command("avatar-host", *flags["avatar"], "--save", str(out / "avatar.rrd")),
+                hosts.host_command(
+                    "avatar-host", *flags["avatar"], "--save", str(out / "avatar.rrd"), *web_flags(setup)
+                ),
                 logs,
                 ground_prefix,
             )

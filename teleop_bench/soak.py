@@ -35,12 +35,14 @@ from teleop_bench.analysis import (
     probe_rows,
     state_hop,
 )
-from teleop_bench.procfs import ProcessUsage, read_usage
+from teleop_bench.procfs import ProcessUsage, children, command_line, read_usage
 from teleop_bench.stats import Row, Stats, delay_stats
 from teleop_bench.trend import GROWS, TOO_FEW, Trend, trend
 
 HOSTS = ("sim-host", "avatar-host", "operator-host")
-TABLE_PROCESSES = (*HOSTS, "probe")  # the probe is the bench's receiver: it must stay flat too
+# avatar-host --serve-web's children: the web viewer's own avatar, and the Rerun server it feeds
+WEB_PARTS = {"avatar-web": "avatar_host.web_avatar", "web-server": "rerun_cli/rerun"}
+TABLE_PROCESSES = (*HOSTS, *WEB_PARTS, "probe")  # the probe is the bench's receiver: it must stay flat too
 SAMPLED = (*TABLE_PROCESSES, "floor-ping", "floor-pong")
 END_TO_END, FLOOR = "end to end", "floor"
 DELAY_KEYS = (*(command for command, _ in CHAINS), *STATE_KEYS, END_TO_END, FLOOR)
@@ -108,6 +110,23 @@ def cpu_percent(previous: Sample | None, usage: dict[str, ProcessUsage], t_s: fl
     }
 
 
+def web_parts(avatar_pid: int) -> dict[str, int]:
+    """The avatar's web viewer processes (a child and its child), by name."""
+    parts = {}
+    for child in children(avatar_pid):
+        for pid in (child, *children(child)):
+            line = command_line(pid)
+            parts.update({name: pid for name, marker in WEB_PARTS.items() if marker in line})
+    return parts
+
+
+def sampled_pids(processes: hosts.Processes) -> dict[str, int]:
+    pids = {p.name: p.process.pid for p in processes.started if p.name in SAMPLED}
+    if "avatar-host" in pids:
+        pids.update(web_parts(pids["avatar-host"]))
+    return pids
+
+
 class Sampler:
     """The run's watch: a sample at 0, period_s, 2·period_s, ... up to last_s (times from its first call)."""
 
@@ -133,9 +152,9 @@ class Sampler:
             return
         unix_ns = time.time_ns()
         usage = {}
-        for process in processes.started:
-            if process.name in SAMPLED and (found := read_usage(process.process.pid)) is not None:
-                usage[process.name] = found
+        for name, pid in sampled_pids(processes).items():
+            if (found := read_usage(pid)) is not None:
+                usage[name] = found
         size_mib = self.recording.stat().st_size / MIB if self.recording.exists() else 0.0
         previous = self.samples[-1] if self.samples else None
         sample = Sample(t_s, unix_ns, usage, size_mib, cpu_percent(previous, usage, t_s))

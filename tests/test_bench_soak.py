@@ -18,7 +18,8 @@ from deploy.launch import BIN_DIR
 
 DURATION_S, SAMPLE_S, SETTLE_S = 40, 5, 10
 HOSTS = ("sim-host", "avatar-host", "operator-host")
-PROCESSES = (*HOSTS, "probe", "floor-ping", "floor-pong")
+WEB_PARTS = ("avatar-web", "web-server")  # avatar-host --serve-web's children: sampled, and judged
+PROCESSES = (*HOSTS, *WEB_PARTS, "probe", "floor-ping", "floor-pong")
 DELAYS = ("vehicle/pose", "arm/joints", "cmd/setpoint", "cmd/arm", "end to end", "floor")
 VERDICT = re.compile(r": (flat|GROWS|shrinks)(;|$)")
 
@@ -78,7 +79,7 @@ def test_the_trends_and_printed_verdicts_cover_every_host_and_delay(
     trends = report["trends"]
     assert set(trends["memory_mib"]) == set(PROCESSES) and set(trends["cpu_percent"]) == set(PROCESSES)
     fitted = len(range(SETTLE_S, DURATION_S + 1, SAMPLE_S))
-    for name in HOSTS:
+    for name in (*HOSTS, *WEB_PARTS):
         memory = trends["memory_mib"][name]
         assert memory["samples"] == fitted and memory["verdict"] in ("flat", "GROWS", "shrinks")
         assert memory["tolerance"] >= 2.0

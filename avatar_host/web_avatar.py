@@ -1,0 +1,77 @@
+"""The web viewer's own avatar (started by `avatar-host --serve-web`, see avatar_host.web_viewer):
+the same scene, streamed only to the `rerun --serve-web` it starts, so a slow viewer holds up this
+process alone."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from collections.abc import Sequence
+
+from avatar_host.daemon import AvatarConfig, AvatarHost, open_recording
+from avatar_host.web_viewer import (
+    RERUN_SERVER,
+    START_TIMEOUT_S,
+    WEB_AVATAR_ROLE,
+    Child,
+    WebViewerConfig,
+    WebViewerError,
+    local_address,
+    rerun_command,
+    sdk_url,
+)
+from schemas.bus import Bus
+from schemas.cli import (
+    StopSignal,
+    add_common_arguments,
+    keyspace,
+    open_session,
+    options_from,
+    run_host,
+    setup_logging,
+)
+
+log = logging.getLogger("avatar_host")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="avatar-web", description=__doc__)
+    parser.add_argument("--port", type=int, required=True, help="the page's port; its data on the next")
+    parser.add_argument("--web-host", required=True, help="the address both ports listen on")
+    parser.add_argument("--web-memory-limit", required=True, help="the server's history, e.g. 128MiB")
+    parser.add_argument("--stale-after-s", type=float, required=True)
+    parser.add_argument("--trail-points", type=int, required=True)
+    add_common_arguments(parser, WEB_AVATAR_ROLE)
+    return parser
+
+
+def main(args: argparse.Namespace) -> int:
+    options = options_from(args)
+    setup_logging(options.log_level)
+    config = WebViewerConfig(args.port, args.web_host, args.web_memory_limit)
+    stop = StopSignal()
+    # First, while no other thread runs (it forks). Without its server this avatar has no purpose.
+    server = Child(RERUN_SERVER, rerun_command(config), on_exit=stop.set)
+    try:
+        server.wait_for_ports(local_address(config), (config.port, config.data_port), START_TIMEOUT_S)
+        rec = open_recording(None, False, [sdk_url(config)])
+        with open_session(options) as session:
+            bus = Bus(session, keyspace(options), WEB_AVATAR_ROLE, options.host_id)
+            AvatarHost(bus, rec, AvatarConfig(args.stale_after_s, args.trail_points)).run(stop)
+            bus.close()
+        rec.disconnect()  # no flush: a frozen viewer would hold it up, and nothing here is kept
+    except WebViewerError as error:
+        log.error("%s", error)
+        return 1
+    finally:
+        lost = server.process.poll() is not None and not server.stopping
+        server.stop()
+    return 1 if lost else 0
+
+
+def cli(argv: Sequence[str] | None = None) -> None:
+    run_host(main, build_parser(), argv)
+
+
+if __name__ == "__main__":
+    cli()
