@@ -193,8 +193,8 @@ def _newest_pose_ns(viewer_rrd: Path) -> int:
 
 
 def _ground_share(screenshot: Path) -> float:
-    """How much of the page shows the yard's green ground (in the 3D views; the welcome screen is
-    dark grey and white)."""
+    """How much of the page shows the yard's green ground, in the 3D views (none of Rerun's welcome
+    screen, which the page shows without its ?url=: measured 0.0)."""
     pixels = png_pixels(screenshot)
     red, green, blue = pixels[..., 0], pixels[..., 1], pixels[..., 2]
     return float(((green > red + 0.05) & (green > blue + 0.05)).mean())
