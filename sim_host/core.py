@@ -108,18 +108,19 @@ class SimCore:
         self.flight, refusal = safety.on_request(self.flight, request, self.vehicle(), self.config.safety)
         return refusal
 
-    def setpoint_refusal(
+    def setpoint_refusal_in_mode(self) -> Refusal | None:
+        """Why no setpoint can be taken in the current mode (disarmed, blocked), or None."""
+        return safety.setpoint_refusal(self.flight)
+
+    def fence_refusal(
         self, position_enu_m: Iterable[float], velocity_enu_mps: Iterable[float]
     ) -> Refusal | None:
-        """Why this setpoint cannot be taken now (geofence, speed, mode), or None. Changes nothing."""
-        config = self.config.safety
-        return safety.check_setpoint(position_enu_m, velocity_enu_mps, config) or safety.setpoint_refusal(
-            self.flight
-        )
+        """Why this setpoint is outside the geofence or the speed limit, or None."""
+        return safety.check_setpoint(position_enu_m, velocity_enu_mps, self.config.safety)
 
     def take_setpoint(self, target: Target) -> None:
-        """Take a setpoint that setpoint_refusal() passed: it flies the vehicle once the stream is live
-        (then flight.offboard is true), else it only counts towards the stream."""
+        """Take a setpoint neither the geofence nor the mode refuses: it flies the vehicle once the
+        stream is live (then flight.offboard is true), else it only counts towards the stream."""
         flight, config = self.flight, self.config.reference
         since_s = self.sim_time_s - flight.last_setpoint_s
         flown = (
@@ -130,8 +131,9 @@ class SimCore:
         self.stream = stream
 
     def setpoint(self, target: Target) -> Refusal | None:
-        """setpoint_refusal(), then take_setpoint() when there is none."""
-        refusal = self.setpoint_refusal(target.position_enu_m, target.velocity_enu_mps)
+        """The geofence's or the mode's refusal, or None and take_setpoint()."""
+        refusal = self.fence_refusal(target.position_enu_m, target.velocity_enu_mps)
+        refusal = refusal or self.setpoint_refusal_in_mode()
         if refusal is None:
             self.take_setpoint(target)
         return refusal

@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -113,16 +111,19 @@ class SimHost:
         if count <= 10 or count % 100 == 0:
             log.warning("refused #%d on %s: %s", count, key, self.newest_refusal[1])
 
-    def _admit(self, key: str, message: Received[M], refusal: Callable[[], Refusal | None]) -> bool:
-        """The gate (stale, future, out of order), then `refusal` (the mode's and the value's rules):
-        True when the command is accepted (counted, the newest on its key), False when refused."""
-        reason = self.gate.check(key, message.header, message.received_ns) or refusal()
-        if reason is not None:
-            self._refuse(key, message, reason)
+    def _settle(self, key: str, message: Received[M], refusal: Refusal | None) -> bool:
+        """Count a command as accepted (and the newest on its key, for the gate) or refused; True
+        when accepted."""
+        if refusal is not None:
+            self._refuse(key, message, refusal)
             return False
         self.gate.take(key, message.header)
         self.accepted[key] += 1
         return True
+
+    def _gate(self, key: str, message: Received[M]) -> Refusal | None:
+        """Stale, from the future, or out of order: the refusal, or None."""
+        return self.gate.check(key, message.header, message.received_ns)
 
     def take_commands(self) -> None:
         """Drain every inbox: mode requests in order, then setpoints and arm commands. Every valid
@@ -134,12 +135,21 @@ class SimHost:
 
     def _take_mode(self, request: Received[ModeCommand]) -> None:
         before = self.core.flight.mode
-        if self._admit(ModeCommand.KEY, request, partial(self.core.request_mode, request.body.request)):
+        refusal = self._gate(ModeCommand.KEY, request) or self.core.request_mode(request.body.request)
+        if self._settle(ModeCommand.KEY, request, refusal):
             log.info("%s: %s → %s", request.body.request, before, self.core.flight.mode)
 
     def _take_setpoints(self, setpoints: list[Received[Setpoint]]) -> None:
-        core = self.core
-        accepted = [message for message in setpoints if self._admit_setpoint(message)]
+        """Check every setpoint (thousands a second in a flood: cheap checks); fly the newest accepted."""
+        core, key = self.core, Setpoint.KEY
+        mode_refusal = core.setpoint_refusal_in_mode()  # the mode is the same for the whole batch
+
+        def check(message: Received[Setpoint]) -> Refusal | None:
+            body = message.body
+            gate = self._gate(key, message)
+            return gate or core.fence_refusal(body.position_enu_m, body.velocity_enu_mps) or mode_refusal
+
+        accepted = [message for message in setpoints if self._settle(key, message, check(message))]
         if not accepted:
             return
         newest = accepted[-1]
@@ -148,21 +158,19 @@ class SimHost:
         if core.flight.offboard:  # flown on; before the stream is live a setpoint is only counted
             self.setpoint_ref = command_ref(newest)
 
-    def _admit_setpoint(self, message: Received[Setpoint]) -> bool:
-        body = message.body
-        refusal = partial(self.core.setpoint_refusal, body.position_enu_m, body.velocity_enu_mps)
-        return self._admit(Setpoint.KEY, message, refusal)
-
     def _take_arm_commands(self, commands: list[Received[ArmCommand]]) -> None:
-        accepted = [message for message in commands if self._admit_arm_command(message)]
+        core, key = self.core, ArmCommand.KEY
+        accepted = [
+            message
+            for message in commands
+            if self._settle(
+                key, message, self._gate(key, message) or core.arm_refusal(message.body.joint_positions_rad)
+            )
+        ]
         if accepted:
             newest = accepted[-1]
-            self.core.take_arm_command(joints(newest), newest.body.gripper_closed)
+            core.take_arm_command(joints(newest), newest.body.gripper_closed)
             self.arm_ref = command_ref(newest)
-
-    def _admit_arm_command(self, message: Received[ArmCommand]) -> bool:
-        refusal = partial(self.core.arm_refusal, message.body.joint_positions_rad)
-        return self._admit(ArmCommand.KEY, message, refusal)
 
     def last_rejection(self) -> str:
         """The newest reason any command was rejected for, malformed or refused ('' if none)."""

@@ -107,18 +107,19 @@ def initial_state(vehicle: Vehicle) -> FlightState:
 def check_setpoint(
     position_enu_m: Iterable[float], velocity_enu_mps: Iterable[float], config: SafetyConfig
 ) -> Refusal | None:
-    """Geofence and speed limit; the refusal when the setpoint is outside them. Plain Python, not
-    numpy: the sim checks every setpoint that reaches it, thousands a second in a flood."""
-    position = [float(p) for p in position_enu_m]
-    bounds = zip(position, config.geofence_min_enu_m, config.geofence_max_enu_m, strict=True)
-    if not all(low <= p <= high for p, low, high in bounds):
+    """Geofence and speed limit; the refusal when the setpoint is outside them. Plain comparisons,
+    not numpy: the sim checks every setpoint that reaches it, thousands a second in a flood."""
+    x, y, z = position_enu_m
+    (low_x, low_y, low_z), (high_x, high_y, high_z) = config.geofence_min_enu_m, config.geofence_max_enu_m
+    if not (low_x <= x <= high_x and low_y <= y <= high_y and low_z <= z <= high_z):
         return Refusal(
-            f"{[round(p, 2) for p in position]} m is outside the geofence "
+            f"{[round(float(p), 2) for p in (x, y, z)]} m is outside the geofence "
             f"{list(config.geofence_min_enu_m)}..{list(config.geofence_max_enu_m)} m",
             "position_enu_m",
         )
-    speed = math.hypot(*velocity_enu_mps)
-    if speed > config.max_speed_mps:
+    vx, vy, vz = velocity_enu_mps
+    if vx * vx + vy * vy + vz * vz > config.max_speed_mps**2:
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         return Refusal(
             f"speed {speed:.2f} m/s is above the limit {config.max_speed_mps} m/s", "velocity_enu_mps"
         )

@@ -203,11 +203,15 @@ def test_operator_killed_hold_then_land_then_disarm_and_a_restarted_one_waits_fo
     assert sim.process.returncode == 0, sim.log_text()
 
 
+def _setpoints_counted(status: dict[str, Any]) -> int:
+    """Setpoints the sim took in, accepted or refused (they are refused until 'resume')."""
+    return int(status["accepted"].get("cmd/setpoint", 0) + status["rejected"].get("cmd/setpoint", 0))
+
+
 def _commands_flow_again_s(seen: Seen, back_ns: int) -> float:
     """Wall time from `back_ns` to the first status counting a setpoint that arrived after it."""
     after = _status_since(seen, back_ns)
-    counted = after[0]["accepted"].get("cmd/setpoint", 0)
-    first = next(s for s in after if s["accepted"].get("cmd/setpoint", 0) > counted)
+    first = next(s for s in after if _setpoints_counted(s) > _setpoints_counted(after[0]))
     return float(first["stamp_ns"] - back_ns) * 1e-9
 
 

@@ -91,6 +91,11 @@ def first_log_ns(host: HostProcess, pattern: str, after_ns: int, timeout_s: floa
     return log_times_ns(host, pattern, after_ns)[0]
 
 
+def received(status: VehicleStatus, key: str) -> int:
+    """The commands on `key` the sim took in, accepted or rejected."""
+    return status.accepted.get(key, 0) + status.rejected.get(key, 0)
+
+
 def seconds(later_ns: int, earlier_ns: int) -> float:
     return (later_ns - earlier_ns) * 1e-9
 
@@ -296,7 +301,7 @@ def test_a_restarted_sim_gets_commands_and_is_drawn_again_within_2_s(rig: Rig) -
     announced_ns = rig.watch.wait_presence("sim-host", True, lost_ns, STARTUP_S)
     reached = rig.watch.wait_status(
         announced_ns,
-        lambda s: s.accepted.get("cmd/setpoint", 0) > 0,
+        lambda s: received(s, "cmd/setpoint") > 0,  # a new sim is disarmed: they are refused
         10.0,
         "counting the operator's setpoints",
     )
@@ -433,7 +438,7 @@ def test_live_input_sends_nothing_without_a_vehicle_and_says_so_once(rig: Rig) -
     sim = rig.sim("sim-2")
     announced_ns = rig.watch.wait_presence("sim-host", True, lost_ns, STARTUP_S)
     reached = rig.watch.wait_status(
-        announced_ns, lambda s: s.accepted.get("cmd/arm", 0) > 0, 10.0, "counting the operator's arm commands"
+        announced_ns, lambda s: received(s, "cmd/arm") > 0, 10.0, "counting the operator's arm commands"
     )
     back_ns = first_log_ns(operator, OPERATOR_BACK, lost_ns, 5.0)  # it may see the sim before the test's peer
     first_log_ns(operator, "vehicle mode: disarmed", lost_ns, 5.0)
