@@ -210,10 +210,10 @@ def setpoint_refusal(state: FlightState) -> Refusal | None:
 
 
 def on_setpoint(state: FlightState, target: Target, now_s: float, config: SafetyConfig) -> FlightState:
-    """A setpoint that setpoint_refusal() took, arriving at now_s: it counts towards the stream, and
-    once the stream is live (more than min_stream_rate_hz in a second) the vehicle flies on it
-    (`offboard`), from armed on the ground too (PX4's offboard take-off). Applied iff the result is
-    offboard."""
+    """A setpoint neither setpoint_refusal() nor check_setpoint() refused, arriving at now_s: it
+    counts towards the stream, and once the stream is live (more than min_stream_rate_hz in a
+    second) the vehicle flies on it (`offboard`), from armed on the ground too (PX4's offboard
+    take-off). Applied iff the result is offboard."""
     recent = (*tuple(t for t in state.recent_setpoints_s if now_s - t < STREAM_WINDOW_S), now_s)
     state = replace(state, last_setpoint_s=now_s, recent_setpoints_s=recent[-10:])
     streaming = state.offboard or len(recent) > config.min_stream_rate_hz * STREAM_WINDOW_S
