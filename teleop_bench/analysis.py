@@ -137,15 +137,15 @@ SETTLE_NS = 20_000_000  # a command this much older than a status has reached th
 
 def commands_lost(probe: dict[str, Any], command_key: str, clocks: Clocks) -> int:
     """Commands the sim never took in: the operator's count up to a status (from its sequence
-    numbers, as the probe saw them) minus the sim's accepted count in that status."""
+    numbers, as the probe saw them) minus what the sim took in by then (accepted or rejected)."""
     index = 1 + list(dict(CHAINS)).index(command_key)
     published = np.array(probe.get("commands", {}).get(command_key, []), dtype=np.int64).reshape(-1, 2)
-    statuses = np.array(probe.get("accepted", []), dtype=np.int64).reshape(-1, 3)
+    statuses = np.array(probe.get("taken_in", []), dtype=np.int64).reshape(-1, 3)
     if len(published) == 0 or len(statuses) == 0:
         return 0
-    stamp_ns, accepted = statuses[-1, 0], statuses[-1, index]
+    stamp_ns, taken_in = statuses[-1, 0], statuses[-1, index]
     settled = published[published[:, 1] + clocks.sim_minus_operator_ns <= stamp_ns - SETTLE_NS]
-    return max(0, int(settled[:, 0].max()) + 1 - int(accepted)) if len(settled) else 0
+    return max(0, int(settled[:, 0].max()) + 1 - int(taken_in)) if len(settled) else 0
 
 
 def state_hop(rows: Ints, receipts: Receipts, clocks: Clocks, window: Window) -> tuple[Ints, int, float]:

@@ -62,7 +62,8 @@ class Probe:
         self.status = bus.inbox(VehicleStatus, capacity=1024, stamp_arrival=True)
         self.commands = {key: bus.inbox(t, stamp_arrival=True) for key, t in COMMAND_TYPES.items()}
         self.command_rows: dict[str, list[list[int]]] = {key: [] for key in COMMAND_TYPES}
-        self.accepted_rows: list[list[int]] = []  # [status stamp_ns, accepted cmd/setpoint, cmd/arm]
+        # [status stamp_ns, cmd/setpoint, cmd/arm taken in: accepted or rejected (e.g. refused as stale)]
+        self.taken_rows: list[list[int]] = []
         self.rejected_rows: list[list[int]] = []  # [status stamp_ns, commands the sim rejected so far]
         self.mode_changes: list[tuple[int, str, str]] = []  # (status stamp_ns, mode, failsafe) on change
         self.presence = bus.presence()
@@ -94,8 +95,8 @@ class Probe:
             self.rows[VehicleStatus.KEY].append(row_of(status))
             self.sources[VehicleStatus.KEY] = status.header.source
             body = status.body
-            accepted = [body.accepted.get(key, 0) for key in COMMAND_TYPES]
-            self.accepted_rows.append([status.header.stamp_ns, *accepted])
+            taken = [body.accepted.get(key, 0) + body.rejected.get(key, 0) for key in COMMAND_TYPES]
+            self.taken_rows.append([status.header.stamp_ns, *taken])
             self.rejected_rows.append([status.header.stamp_ns, sum(body.rejected.values())])
             if not self.mode_changes or self.mode_changes[-1][1:] != (body.mode, body.failsafe):
                 self.mode_changes.append((status.header.stamp_ns, body.mode, body.failsafe))
@@ -111,14 +112,14 @@ class Probe:
             self.command_rows[key].extend([c.header.seq, c.header.stamp_ns] for c in inbox.drain())
 
     def wait_final_status(self) -> None:
-        """Wait (briefly) for a status published after the newest command, so the sim's accepted
+        """Wait (briefly) for a status published after the newest command, so what the sim took in
         counts can be compared with what the operator published."""
         newest_ns = max((rows[-1][1] for rows in self.command_rows.values() if rows), default=None)
         if newest_ns is None:
             return
         deadline_ns = time.time_ns() + int(FINAL_STATUS_WAIT_S * 1e9)
         while time.time_ns() < deadline_ns:
-            if self.accepted_rows and self.accepted_rows[-1][0] > newest_ns + SETTLE_NS:
+            if self.taken_rows and self.taken_rows[-1][0] > newest_ns + SETTLE_NS:
                 return
             self.bus.wait_for_messages(0.05)
             self.take()
@@ -141,7 +142,7 @@ class Probe:
         }
         self.rows = {key: [] for key in self.rows}
         self.positions_m, self.rejected_rows = [], []
-        self.accepted_rows = self.accepted_rows[-1:]  # wait_final_status looks at the newest
+        self.taken_rows = self.taken_rows[-1:]  # wait_final_status looks at the newest
         for rows in self.command_rows.values():
             del rows[:-1]
         return chunk
@@ -154,7 +155,7 @@ class Probe:
             "positions_m": self.positions_m,
             "rejected_rows": self.rejected_rows,
             "commands": self.command_rows,  # [seq, stamp_ns] per command key, for commands_lost
-            "accepted": self.accepted_rows,
+            "taken_in": self.taken_rows,
             "mode_changes": self.mode_changes,
             "sources": self.sources,
             "reflected_sources": self.reflected_sources,

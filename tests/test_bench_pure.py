@@ -50,7 +50,7 @@ def test_commands_lost_counts_what_the_operator_sent_long_enough_ago_and_the_sim
     probe = {
         "commands": {"cmd/setpoint": published, "cmd/arm": []},
         # At 200 ms the sim had taken in 7 setpoints; all ten were sent 20 ms or more before.
-        "accepted": [[100 * ms, 5, 0], [200 * ms, 7, 0]],
+        "taken_in": [[100 * ms, 5, 0], [200 * ms, 7, 0]],
     }
     assert commands_lost(probe, "cmd/setpoint", Clocks()) == 3
     assert commands_lost(probe, "cmd/arm", Clocks()) == 0
