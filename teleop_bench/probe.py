@@ -112,8 +112,8 @@ class Probe:
             self.command_rows[key].extend([c.header.seq, c.header.stamp_ns] for c in inbox.drain())
 
     def wait_final_status(self) -> None:
-        """Wait (briefly) for a status published after the newest command, so what the sim took in
-        counts can be compared with what the operator published."""
+        """Wait (briefly) for a status published after the newest command, so the counts of what the
+        sim took in can be compared with what the operator published."""
         newest_ns = max((rows[-1][1] for rows in self.command_rows.values() if rows), default=None)
         if newest_ns is None:
             return
