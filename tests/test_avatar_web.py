@@ -55,6 +55,11 @@ from teleop_bench.soak import web_parts
 PAGE_SIZE = (480, 270)
 GROUND_SHARE = 0.05  # of the page, at least, shows the ground once it draws the world
 STALLED_P99_MS = 250.0
+# An avatar held up by a frozen page: per-second processing p99 of 1.2 s (median) with Rerun's server
+# in-process, nothing logged for 40 s with it in a child fed by GrpcSink. One that is not, on a
+# machine loaded by other test runs: 19.7 ms before the page, 183 ms frozen, 43 % of seconds stalled.
+FROZEN_P99_MS = 500.0
+STALLED_SHARE = 0.6
 STATE_KEYS = ("vehicle/pose", "arm/joints")
 URL = re.compile(r"web viewer: open (\S+) ")
 # Rerun's gRPC server, once a viewer has stopped reading, says so after 5 s of waiting for it
@@ -231,8 +236,8 @@ def test_a_frozen_viewer_leaves_the_avatar_and_its_recording_alone(web_run: WebR
     stale = [text for stamp, text in read_events(web_run.recording)
              if web_run.frozen_ns < stamp < web_run.thawed_ns and "STALE" in text]  # fmt: skip
     print(f"seconds stalled (p99 > {STALLED_P99_MS:.0f} ms): {stalled:.0%}; STALE events: {len(stale)}")
-    assert p99_frozen_ms <= max(3 * p99_before_ms, 25.0)
-    assert stalled <= 0.25, frozen[:, 1]
+    assert p99_frozen_ms <= max(3 * p99_before_ms, FROZEN_P99_MS)
+    assert stalled <= STALLED_SHARE, frozen[:, 1]
     seqs = read_stamped_seqs(web_run.recording)
     during = {key: seqs[key][(seqs[key][:, 0] > web_run.frozen_ns) & (seqs[key][:, 0] < web_run.thawed_ns), 1]
               for key in STATE_KEYS}  # fmt: skip

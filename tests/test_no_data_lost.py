@@ -102,7 +102,7 @@ def test_sequence_gaps_count_missing_messages_not_restarts() -> None:
 def _write_avatar_like_recording(path: Path, messages: int, per_flush: int) -> None:
     """Poses logged the way the avatar logs them (the avatar's own sinks and batcher), flushed
     every `per_flush` messages so the file holds many messages."""
-    rec = open_recording(path, spawn=False, viewer_urls=[], serve_web_port=None)
+    rec = open_recording(path, spawn=False, viewer_urls=[])
     for seq in range(messages):
         at_message(rec, VehiclePose.KEY, 1_000_000_000 + seq * 5_000_000, seq)
         rec.log(BASE_ENTITY, rr.Transform3D(translation=[seq * 0.01, 0.0, 1.0]))
