@@ -14,7 +14,10 @@ from schemas.fields import FieldError, MessageError, check_struct, to_wire
 from schemas.messages import SCHEMA_VERSION, Header, Message
 
 MAX_PAYLOAD_BYTES = 64 * 1024
-_MAX_CONTAINER_ITEMS = 1024
+MAX_CONTAINER_ITEMS = 1024
+# Not a setting: msgpack's unpacker stops deeper nesting (StackError) by itself. Stated here for the
+# protocol document; the conformance kit holds a payload at this depth and one a level deeper.
+MAX_NESTING_DEPTH = 1024
 
 M = TypeVar("M", bound=Message)
 
@@ -78,8 +81,8 @@ def _decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M] | Me
             payload,
             raw=False,
             strict_map_key=True,
-            max_array_len=_MAX_CONTAINER_ITEMS,
-            max_map_len=_MAX_CONTAINER_ITEMS,
+            max_array_len=MAX_CONTAINER_ITEMS,
+            max_map_len=MAX_CONTAINER_ITEMS,
             max_str_len=MAX_PAYLOAD_BYTES,
             max_bin_len=MAX_PAYLOAD_BYTES,
             max_ext_len=0,

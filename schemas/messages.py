@@ -181,9 +181,16 @@ class VehicleStatus:
 
 @dataclass(frozen=True, slots=True)
 class ObjectPose:
-    name: str = wire(Text(64), "object name, as in world/description")
-    position_enu_m: tuple[float, ...] = wire(Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "centre, world ENU, m")
-    orientation_xyzw: tuple[float, ...] = wire(UnitQuaternion(), "rotation object → world, [x, y, z, w]")
+    """Where one movable object is now (an item of world/objects' `objects`)."""
+
+    name: str = wire(Text(64), "the object's name: a WorldBody of world/description with mass_kg > 0")
+    position_enu_m: tuple[float, ...] = wire(
+        Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M),
+        "centre of its shape (as WorldBody.position_enu_m), world ENU, m",
+    )
+    orientation_xyzw: tuple[float, ...] = wire(
+        UnitQuaternion(), "rotation of its shape's axes (WorldBody.size_m) → world ENU, [x, y, z, w]"
+    )
     grasped: bool = wire(Bool(), "held by the gripper")
 
 
@@ -209,26 +216,41 @@ class RobotModel:
 
 @dataclass(frozen=True, slots=True)
 class WorldBody:
-    name: str = wire(Text(64), "unique name")
-    shape: str = wire(
-        Choice(SHAPES), "'box' (size = x, y, z extents) or 'cylinder' (diameter, diameter, height)"
+    """One solid of the world (an item of world/description's `bodies`): scenery or a movable object."""
+
+    name: str = wire(Text(64), "unique among the world's bodies and zones")
+    shape: str = wire(Choice(SHAPES), "'box', or 'cylinder' (its axis along the body's z, i.e. vertical)")
+    size_m: tuple[float, ...] = wire(
+        Vector(3, 0.0, 1000.0),
+        "box: full extents along its x, y, z axes; cylinder: [diameter, diameter, height] "
+        "(the sim takes the diameter from the first), m",
     )
-    size_m: tuple[float, ...] = wire(Vector(3, 0.0, 1000.0), "extents, m")
     position_enu_m: tuple[float, ...] = wire(
-        Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "initial centre, world ENU, m"
+        Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "centre of the shape at the start, world ENU, m"
     )
-    yaw_rad: float = wire(Float(-2 * math.pi, 2 * math.pi), "rotation about world z, rad")
-    mass_kg: float = wire(Float(0.0, 1000.0), "mass, kg; 0 = static scenery")
-    color_rgb: tuple[float, ...] = wire(Vector(3, 0.0, 255.0), "display colour, 0-255")
+    yaw_rad: float = wire(
+        Float(-2 * math.pi, 2 * math.pi), "rotation of its x, y axes about world z at the start, rad"
+    )
+    mass_kg: float = wire(
+        Float(0.0, 1000.0), "mass, kg; 0 = static scenery (never moves, not in world/objects)"
+    )
+    color_rgb: tuple[float, ...] = wire(
+        Vector(3, 0.0, 255.0), "display colour [red, green, blue], sRGB, 0-255 per channel (whole numbers)"
+    )
     graspable: bool = wire(Bool(), "the gripper can pick it up")
 
 
 @dataclass(frozen=True, slots=True)
 class WorldZone:
-    name: str = wire(Text(64), "unique name, e.g. 'drop_zone'")
+    """A marked area (an item of world/description's `zones`): a box aligned with the world axes, drawn
+    only; nothing in the sim collides with it."""
+
+    name: str = wire(Text(64), "unique among the world's bodies and zones, e.g. 'drop_zone'")
     center_enu_m: tuple[float, ...] = wire(Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "centre, world ENU, m")
-    size_m: tuple[float, ...] = wire(Vector(3, 0.0, 1000.0), "extents, m")
-    color_rgb: tuple[float, ...] = wire(Vector(3, 0.0, 255.0), "display colour, 0-255")
+    size_m: tuple[float, ...] = wire(Vector(3, 0.0, 1000.0), "full extents along world x, y, z, m")
+    color_rgb: tuple[float, ...] = wire(
+        Vector(3, 0.0, 255.0), "display colour [red, green, blue], sRGB, 0-255 per channel (whole numbers)"
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,818 @@
+"""The conformance kit: payloads of every message type, valid and invalid, with the verdict each must get.
+
+`python -m schemas.conformance_kit` writes them to schemas/conformance/ (one `.msgpack` file per case,
+under its key, and `manifest.json`), removing files it no longer makes. The verdicts below are written
+by hand, not computed by the codec: tests/test_conformance.py checks that the committed files equal
+this output and that the Python codec gives every verdict. Every invalid case has exactly one defect,
+so a reader that checks fields in another order names the same field.
+
+Each valid payload is built from the samples below with the codec's encoder; a field added to a message
+or to the header needs a value in its sample (or in HEADER_SAMPLE), then a run of this script.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import msgpack
+
+from schemas.codec import MAX_CONTAINER_ITEMS, MAX_NESTING_DEPTH, MAX_PAYLOAD_BYTES, encode
+from schemas.fields import to_wire
+from schemas.messages import (
+    MAX_OBJECTS,
+    SCHEMA_VERSION,
+    URDF_MAX_CHARS,
+    ArmCommand,
+    ArmJoints,
+    CommandRef,
+    Header,
+    Message,
+    ModeCommand,
+    ObjectPose,
+    RobotModel,
+    Setpoint,
+    VehiclePose,
+    VehicleStatus,
+    WorldBody,
+    WorldDescription,
+    WorldObjects,
+    WorldZone,
+)
+
+KIT_DIR = Path(__file__).resolve().parent / "conformance"
+MANIFEST = "manifest.json"
+PAYLOAD = "<payload>"
+
+Wire = dict[str, Any]
+FieldPath = tuple[str | int, ...]
+
+HEADER_SAMPLE = Header(seq=1042, stamp_ns=1_765_530_000_123_456_789, source="", version=SCHEMA_VERSION)
+SOURCES = {"cmd": "operator-host-ground1"}
+STATE_SOURCE = "sim-host-vehicle1"
+
+REF = CommandRef(
+    seq=1041,
+    stamp_ns=1_765_530_000_103_456_789,
+    source="operator-host-ground1",
+    received_ns=1_765_530_000_104_000_000,
+)
+LEVEL = (0.0, 0.0, 0.0, 1.0)
+TURNED = (0.0, 0.0, 0.6, 0.8)
+URDF = (
+    "<robot name='aerial_manipulator'><link name='base_link'/><link name='arm_yaw_link'/>"
+    "<joint name='arm_yaw' type='continuous'><parent link='base_link'/><child link='arm_yaw_link'/>"
+    "<axis xyz='0 0 1'/></joint></robot>"
+)
+PAYLOAD_BOX = WorldBody(
+    "payload", "box", (0.04, 0.04, 0.04), (2.0, 0.0, 0.77), 0.0, 0.16, (220.0, 40.0, 40.0), True
+)
+
+SAMPLES: dict[str, Message] = {
+    Setpoint.KEY: Setpoint((1.0, -2.0, 1.5), (0.25, 0.0, -0.5), 0.75),
+    ArmCommand.KEY: ArmCommand((0.5, -0.25, 1.25), True),
+    ModeCommand.KEY: ModeCommand("takeoff"),
+    VehiclePose.KEY: VehiclePose((1.0, -2.0, 1.5), TURNED, (0.5, 0.0, -0.1), (0.01, -0.02, 0.3), 12.5, REF),
+    ArmJoints.KEY: ArmJoints((0.5, -0.25, 1.25), (0.0, 0.1, -0.1), 0.08, (0.035, 0.035), False, 12.5, REF),
+    VehicleStatus.KEY: VehicleStatus(
+        mode="flying",
+        armed=True,
+        offboard=True,
+        failsafe="none",
+        setpoints_blocked="",
+        grasped_object="payload",
+        rotor_speeds_rad_s=(700.0, 710.0, 705.0, 702.0, 708.0, 709.0),
+        last_setpoint_seq=1041,
+        accepted={"cmd/setpoint": 900, "cmd/arm": 880, "cmd/mode": 2},
+        rejected={"cmd/setpoint": 1},
+        last_rejection="cmd/setpoint: field 'position_enu_m[1]': must be finite, got nan",
+        loop_overruns=3,
+        physics_rate_hz=1000.0,
+        sim_time_s=12.5,
+    ),
+    WorldObjects.KEY: WorldObjects((ObjectPose("payload", (2.0, 0.0, 0.77), TURNED, False),), 12.5),
+    RobotModel.KEY: RobotModel("aerial_manipulator", URDF),
+    WorldDescription.KEY: WorldDescription(
+        "yard",
+        (
+            WorldBody(
+                "table", "box", (0.8, 0.6, 0.75), (2.0, 0.0, 0.375), 0.5, 0.0, (120.0, 80.0, 40.0), False
+            ),
+            PAYLOAD_BOX,
+            WorldBody(
+                "post", "cylinder", (0.2, 0.2, 2.0), (-3.0, 1.0, 1.0), 0.0, 0.0, (90.0, 90.0, 100.0), False
+            ),
+        ),
+        (WorldZone("drop_zone", (0.0, 2.0, 0.0), (0.8, 0.8, 0.01), (40.0, 200.0, 80.0)),),
+    ),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Case:
+    """One file of the kit: its payload, and the verdict: accepted (`message` is the decoded message)
+    or rejected naming `field`."""
+
+    key: str
+    name: str
+    about: str
+    payload: bytes
+    field: str | None = None
+    message: Wire | None = None
+
+    @property
+    def file(self) -> str:
+        return f"{self.key}/{self.name}.msgpack"
+
+    def entry(self) -> Wire:
+        entry: Wire = {"file": self.file, "key": self.key, "about": self.about}
+        if self.field is None:
+            return entry | {"verdict": "accept", "message": self.message}
+        return entry | {"verdict": "reject", "field": self.field}
+
+
+# --- building payloads -------------------------------------------------------------------------------
+
+
+def header(key: str) -> Header:
+    return dataclasses.replace(HEADER_SAMPLE, source=SOURCES.get(key.split("/")[0], STATE_SOURCE))
+
+
+def decoded(key: str, body: Message | None = None) -> Wire:
+    """The message as a reader returns it, as JSON: its fields and its header."""
+    message = to_wire(SAMPLES[key] if body is None else body) | {"header": to_wire(header(key))}
+    plain: Wire = json.loads(json.dumps(message))
+    return plain
+
+
+def wire_map(key: str) -> Wire:
+    """The sample's wire map, as a reader unpacks it (arrays as lists), to edit into a case."""
+    raw: Wire = msgpack.unpackb(encode(SAMPLES[key], header(key)))
+    return raw
+
+
+def pack(value: object, single_float: bool = False) -> bytes:
+    packed: bytes = msgpack.packb(value, use_bin_type=True, use_single_float=single_float)
+    return packed
+
+
+def edited(key: str, path: FieldPath, value: object) -> bytes:
+    """The sample with the value at `path` replaced (or added)."""
+    raw = wire_map(key)
+    *parents, last = path
+    target: Any = raw
+    for step in parents:
+        target = target[step]
+    target[last] = value
+    return pack(raw)
+
+
+def removed(key: str, path: FieldPath) -> bytes:
+    raw = wire_map(key)
+    *parents, last = path
+    target: Any = raw
+    for step in parents:
+        target = target[step]
+    del target[last]
+    return pack(raw)
+
+
+def with_raw_field(key: str, name: str, packed_value: bytes) -> bytes:
+    """The sample with one more (unknown) field whose value is `packed_value`, raw msgpack bytes: how
+    values the Python packer will not write (ext types, invalid UTF-8, deep nesting) get in."""
+    raw = wire_map(key)
+    entries = b"".join(pack(k) + pack(v) for k, v in raw.items())
+    count = len(raw) + 1
+    assert count < 16, "fixmap header"
+    return bytes([0x80 | count]) + entries + pack(name) + packed_value
+
+
+def padded_to(key: str, size: int) -> bytes:
+    """The sample with an unknown field 'padding' (a binary) making the payload exactly `size` bytes."""
+    for overhead in range(16):
+        payload = edited(key, ("padding",), b"\x00" * (size - len(pack(wire_map(key))) - overhead))
+        if len(payload) == size:
+            return payload
+    raise AssertionError(f"cannot pad to {size} bytes")
+
+
+def accept(key: str, name: str, about: str, payload: bytes, body: Message | None = None) -> Case:
+    return Case(key, name, about, payload, message=decoded(key, body))
+
+
+def reject(key: str, name: str, about: str, payload: bytes, field: str) -> Case:
+    return Case(key, name, about, payload, field=field)
+
+
+def valid(key: str) -> Case:
+    return accept(key, "valid", f"a valid {key}", encode(SAMPLES[key], header(key)))
+
+
+# --- the cases, per key --------------------------------------------------------------------------------
+
+
+def setpoint_cases() -> list[Case]:
+    key = Setpoint.KEY
+    sample = SAMPLES[key]
+    assert isinstance(sample, Setpoint)
+    whole = dataclasses.replace(sample, position_enu_m=(1.0, -2.0, 3.0), yaw_rad=0.0)
+    return [
+        valid(key),
+        accept(
+            key,
+            "integers-in-float-fields",
+            "integers where float64 is expected are read as float64",
+            _integers_payload(key),
+            whole,
+        ),
+        accept(
+            key, "float32", "every float written as msgpack float32", pack(wire_map(key), single_float=True)
+        ),
+        accept(
+            key,
+            "unknown-fields",
+            "fields a reader does not know, in the body and the header, are ignored",
+            _with_unknown_fields(key),
+        ),
+        reject(
+            key,
+            "nan",
+            "NaN in a position",
+            edited(key, ("position_enu_m", 1), float("nan")),
+            "position_enu_m[1]",
+        ),
+        reject(key, "infinity", "+infinity as the yaw", edited(key, ("yaw_rad",), float("inf")), "yaw_rad"),
+        reject(
+            key,
+            "out-of-range",
+            "z of 1e6 m, outside [-10000, 10000]",
+            edited(key, ("position_enu_m", 2), 1e6),
+            "position_enu_m[2]",
+        ),
+        reject(
+            key,
+            "boolean-as-number",
+            "true where a number is expected",
+            edited(key, ("yaw_rad",), True),
+            "yaw_rad",
+        ),
+        reject(
+            key,
+            "string-as-number",
+            "a string where a number is expected",
+            edited(key, ("yaw_rad",), "north"),
+            "yaw_rad",
+        ),
+        reject(
+            key, "nil-as-number", "nil where a number is expected", edited(key, ("yaw_rad",), None), "yaw_rad"
+        ),
+        reject(
+            key,
+            "short-array",
+            "2 numbers where 3 are expected",
+            edited(key, ("velocity_enu_mps",), [0.0, 0.0]),
+            "velocity_enu_mps",
+        ),
+        reject(
+            key,
+            "long-array",
+            "4 numbers where 3 are expected",
+            edited(key, ("position_enu_m",), [1.0, -2.0, 1.5, 0.0]),
+            "position_enu_m",
+        ),
+        reject(
+            key, "missing-field", "no position_enu_m", removed(key, ("position_enu_m",)), "position_enu_m"
+        ),
+        reject(key, "missing-header", "no header", removed(key, ("header",)), "header"),
+        reject(
+            key,
+            "header-not-a-map",
+            "the header is an array",
+            edited(key, ("header",), [1042, 0, "x", 1]),
+            "header",
+        ),
+        reject(key, "version-0", "header.version 0", edited(key, ("header", "version"), 0), "header.version"),
+        reject(
+            key,
+            "version-2",
+            f"header.version {SCHEMA_VERSION + 1}, a version this reader does not know",
+            edited(key, ("header", "version"), SCHEMA_VERSION + 1),
+            "header.version",
+        ),
+        reject(key, "seq-negative", "header.seq -1", edited(key, ("header", "seq"), -1), "header.seq"),
+        reject(
+            key,
+            "seq-float",
+            "header.seq 1042.0: a float is not an integer, even a whole one",
+            edited(key, ("header", "seq"), 1042.0),
+            "header.seq",
+        ),
+        reject(
+            key,
+            "stamp-missing",
+            "no header.stamp_ns",
+            removed(key, ("header", "stamp_ns")),
+            "header.stamp_ns",
+        ),
+        reject(
+            key,
+            "source-too-long",
+            "header.source of 65 characters",
+            edited(key, ("header", "source"), "o" * 65),
+            "header.source",
+        ),
+        reject(
+            key,
+            "too-large",
+            f"{MAX_PAYLOAD_BYTES + 1:,} bytes (padded by an unknown field)",
+            padded_to(key, MAX_PAYLOAD_BYTES + 1),
+            PAYLOAD,
+        ),
+        accept(
+            key,
+            "largest",
+            f"exactly {MAX_PAYLOAD_BYTES:,} bytes (padded by an unknown field)",
+            padded_to(key, MAX_PAYLOAD_BYTES),
+        ),
+    ]
+
+
+def _integers_payload(key: str) -> bytes:
+    raw = wire_map(key) | {"position_enu_m": [1, -2, 3], "yaw_rad": 0}
+    return pack(raw)
+
+
+def _with_unknown_fields(key: str) -> bytes:
+    raw = wire_map(key)
+    raw["added_later"] = {"nested": [1, 2.5, "three", None, b"\x04"]}
+    raw["header"]["added_later"] = 7
+    return pack(raw)
+
+
+def payload_cases() -> list[Case]:
+    """Defects of the payload as a whole, before any field is looked at (on vehicle/pose, which every
+    client decodes)."""
+    key = VehiclePose.KEY
+    good = encode(SAMPLES[key], header(key))
+    # Arrays of one item (0x91) around a nil: with the payload's map, MAX_NESTING_DEPTH levels, then one more.
+    deepest = b"\x91" * (MAX_NESTING_DEPTH - 1) + b"\xc0"
+    return [
+        reject(key, "not-msgpack", "0xc1, a byte msgpack never uses", b"\xc1\xc1 not msgpack", PAYLOAD),
+        reject(key, "empty", "no bytes at all", b"", PAYLOAD),
+        reject(key, "truncated", "a valid payload cut short by 5 bytes", good[:-5], PAYLOAD),
+        reject(
+            key, "trailing-bytes", "a valid payload followed by one more byte (nil)", good + b"\xc0", PAYLOAD
+        ),
+        reject(key, "not-a-map", "an array, not a map", pack([1, 2, 3]), PAYLOAD),
+        reject(
+            key,
+            "integer-map-key",
+            "a map key that is an integer, not a string",
+            _with_integer_key(key),
+            PAYLOAD,
+        ),
+        reject(
+            key,
+            "ext-type",
+            "an extension type (code 5, 1 byte), in an unknown field",
+            with_raw_field(key, "extra", b"\xd4\x05\x01"),
+            PAYLOAD,
+        ),
+        reject(
+            key,
+            "ext-type-empty",
+            "an empty extension type (code 5, no data), in an unknown field",
+            with_raw_field(key, "extra", b"\xc7\x00\x05"),
+            PAYLOAD,
+        ),
+        reject(
+            key,
+            "timestamp-ext",
+            "msgpack's timestamp extension (-1) in an unknown field",
+            with_raw_field(key, "extra", b"\xd6\xff" + (1_765_530_000).to_bytes(4, "big")),
+            PAYLOAD,
+        ),
+        reject(
+            key,
+            "invalid-utf8",
+            "a string that is not UTF-8, in an unknown field",
+            with_raw_field(key, "extra", b"\xa2\xff\xfe"),
+            PAYLOAD,
+        ),
+        reject(
+            key,
+            "array-too-long",
+            f"an array of {MAX_CONTAINER_ITEMS + 1:,} entries, in an unknown field",
+            edited(key, ("extra",), [0] * (MAX_CONTAINER_ITEMS + 1)),
+            PAYLOAD,
+        ),
+        accept(
+            key,
+            "array-longest",
+            f"an array of {MAX_CONTAINER_ITEMS:,} entries, in an unknown field",
+            edited(key, ("extra",), [0] * MAX_CONTAINER_ITEMS),
+        ),
+        reject(
+            key,
+            "map-too-long",
+            f"a map of {MAX_CONTAINER_ITEMS + 1:,} entries, in an unknown field",
+            edited(key, ("extra",), {str(i): 0 for i in range(MAX_CONTAINER_ITEMS + 1)}),
+            PAYLOAD,
+        ),
+        accept(
+            key,
+            "nesting-deepest",
+            f"containers nested {MAX_NESTING_DEPTH:,} deep: the payload's map, arrays in an extra field",
+            with_raw_field(key, "extra", deepest),
+        ),
+        reject(
+            key,
+            "nesting-too-deep",
+            f"containers nested {MAX_NESTING_DEPTH + 1:,} deep: the payload's map, arrays in an extra field",
+            with_raw_field(key, "extra", b"\x91" + deepest),
+            PAYLOAD,
+        ),
+    ]
+
+
+def _with_integer_key(key: str) -> bytes:
+    raw = wire_map(key)
+    entries = b"".join(pack(k) + pack(v) for k, v in raw.items())
+    return bytes([0x80 | (len(raw) + 1)]) + entries + pack(7) + pack(0)
+
+
+def pose_cases() -> list[Case]:
+    key = VehiclePose.KEY
+    sample = SAMPLES[key]
+    assert isinstance(sample, VehiclePose)
+    return [
+        valid(key),
+        accept(
+            key,
+            "reflects-nil",
+            "reflects nil (before the first setpoint)",
+            edited(key, ("reflects",), None),
+            dataclasses.replace(sample, reflects=None),
+        ),
+        accept(
+            key,
+            "quaternion-normalised",
+            "a quaternion of norm 1.0005 (within 0.001) is read normalised",
+            edited(key, ("orientation_xyzw",), [0.0, 0.0, 0.6003, 0.8004]),
+            dataclasses.replace(sample, orientation_xyzw=_normalised((0.0, 0.0, 0.6003, 0.8004))),
+        ),
+        reject(
+            key,
+            "quaternion-not-unit",
+            "a quaternion of norm 0.5",
+            edited(key, ("orientation_xyzw",), [0.0, 0.0, 0.0, 0.5]),
+            "orientation_xyzw",
+        ),
+        reject(
+            key,
+            "quaternion-3",
+            "a quaternion of 3 numbers",
+            edited(key, ("orientation_xyzw",), [0.0, 0.0, 1.0]),
+            "orientation_xyzw",
+        ),
+        reject(
+            key,
+            "reflects-missing",
+            "no reflects: a nil field is sent as nil, never left out",
+            removed(key, ("reflects",)),
+            "reflects",
+        ),
+        reject(
+            key,
+            "reflects-seq-negative",
+            "reflects.seq -3",
+            edited(key, ("reflects", "seq"), -3),
+            "reflects.seq",
+        ),
+        reject(
+            key, "reflects-not-a-map", "reflects is a string", edited(key, ("reflects",), "1041"), "reflects"
+        ),
+        reject(key, "sim-time-negative", "sim_time_s -1", edited(key, ("sim_time_s",), -1.0), "sim_time_s"),
+        *payload_cases(),
+    ]
+
+
+def _normalised(xyzw: tuple[float, ...]) -> tuple[float, ...]:
+    norm = sum(c * c for c in xyzw) ** 0.5
+    return tuple(c / norm for c in xyzw)
+
+
+def arm_cases() -> list[Case]:
+    key = ArmCommand.KEY
+    return [
+        valid(key),
+        reject(
+            key,
+            "gripper-integer",
+            "gripper_closed 1: an integer is not a boolean",
+            edited(key, ("gripper_closed",), 1),
+            "gripper_closed",
+        ),
+        reject(
+            key,
+            "joint-out-of-range",
+            "a joint target of 7 rad, outside [-2π, 2π]",
+            edited(key, ("joint_positions_rad", 1), 7.0),
+            "joint_positions_rad[1]",
+        ),
+        reject(
+            key, "missing-gripper", "no gripper_closed", removed(key, ("gripper_closed",)), "gripper_closed"
+        ),
+    ]
+
+
+def mode_cases() -> list[Case]:
+    key = ModeCommand.KEY
+    return [
+        valid(key),
+        reject(key, "unknown-request", "request 'fly'", edited(key, ("request",), "fly"), "request"),
+        reject(
+            key,
+            "upper-case",
+            "request 'TAKEOFF': values are case-sensitive",
+            edited(key, ("request",), "TAKEOFF"),
+            "request",
+        ),
+        reject(key, "request-integer", "request 1", edited(key, ("request",), 1), "request"),
+    ]
+
+
+def joints_cases() -> list[Case]:
+    key = ArmJoints.KEY
+    sample = SAMPLES[key]
+    assert isinstance(sample, ArmJoints)
+    return [
+        valid(key),
+        accept(
+            key,
+            "reflects-nil",
+            "reflects nil (before the first cmd/arm)",
+            edited(key, ("reflects",), None),
+            dataclasses.replace(sample, reflects=None),
+        ),
+        reject(
+            key,
+            "fingers-3",
+            "3 finger positions where 2 are expected",
+            edited(key, ("finger_positions_m",), [0.0, 0.0, 0.0]),
+            "finger_positions_m",
+        ),
+        reject(
+            key,
+            "opening-out-of-range",
+            "gripper_opening_m 1.5, outside [0, 1]",
+            edited(key, ("gripper_opening_m",), 1.5),
+            "gripper_opening_m",
+        ),
+        reject(
+            key, "gripper-nil", "gripper_closed nil", edited(key, ("gripper_closed",), None), "gripper_closed"
+        ),
+    ]
+
+
+def status_cases() -> list[Case]:
+    key = VehicleStatus.KEY
+    sample = SAMPLES[key]
+    assert isinstance(sample, VehicleStatus)
+    start = dataclasses.replace(sample, last_setpoint_seq=-1, accepted={}, rejected={}, last_rejection="")
+    too_many = {f"key{i}": 1 for i in range(33)}
+    return [
+        valid(key),
+        accept(
+            key,
+            "before-any-command",
+            "last_setpoint_seq -1 and empty counters",
+            pack(
+                wire_map(key)
+                | {"last_setpoint_seq": -1, "accepted": {}, "rejected": {}, "last_rejection": ""}
+            ),
+            start,
+        ),
+        reject(key, "unknown-mode", "mode 'hovering'", edited(key, ("mode",), "hovering"), "mode"),
+        reject(
+            key,
+            "last-setpoint-seq-2",
+            "last_setpoint_seq -2, below -1",
+            edited(key, ("last_setpoint_seq",), -2),
+            "last_setpoint_seq",
+        ),
+        reject(
+            key,
+            "count-negative",
+            "a negative count",
+            edited(key, ("rejected", "cmd/setpoint"), -1),
+            "rejected.cmd/setpoint",
+        ),
+        reject(
+            key,
+            "counts-too-many",
+            "33 entries in accepted, at most 32",
+            edited(key, ("accepted",), too_many),
+            "accepted",
+        ),
+        reject(
+            key,
+            "rejection-too-long",
+            "last_rejection of 501 characters",
+            edited(key, ("last_rejection",), "x" * 501),
+            "last_rejection",
+        ),
+        reject(
+            key,
+            "rotors-5",
+            "5 rotor speeds where 6 are expected",
+            edited(key, ("rotor_speeds_rad_s",), [700.0] * 5),
+            "rotor_speeds_rad_s",
+        ),
+    ]
+
+
+def objects_cases() -> list[Case]:
+    key = WorldObjects.KEY
+    sample = SAMPLES[key]
+    assert isinstance(sample, WorldObjects)
+    one = to_wire(sample.objects[0])
+    return [
+        valid(key),
+        accept(
+            key,
+            "no-objects",
+            "an empty objects array",
+            edited(key, ("objects",), []),
+            dataclasses.replace(sample, objects=()),
+        ),
+        reject(
+            key,
+            "too-many-objects",
+            f"{MAX_OBJECTS + 1} objects, at most {MAX_OBJECTS}",
+            edited(key, ("objects",), [one] * (MAX_OBJECTS + 1)),
+            "objects",
+        ),
+        reject(
+            key,
+            "object-quaternion-not-unit",
+            "an object's quaternion of norm 1.13",
+            edited(key, ("objects", 0, "orientation_xyzw"), [0.0, 0.0, 0.8, 0.8]),
+            "objects[0].orientation_xyzw",
+        ),
+        reject(
+            key,
+            "object-name-missing",
+            "an object without a name",
+            removed(key, ("objects", 0, "name")),
+            "objects[0].name",
+        ),
+        reject(
+            key,
+            "objects-not-an-array",
+            "objects is a map",
+            edited(key, ("objects",), {"payload": one}),
+            "objects",
+        ),
+    ]
+
+
+def model_cases() -> list[Case]:
+    key = RobotModel.KEY
+    sample = SAMPLES[key]
+    assert isinstance(sample, RobotModel)
+    wide = "é" * 64  # 64 characters, 128 bytes of UTF-8
+    return [
+        valid(key),
+        accept(
+            key,
+            "name-64-characters",
+            "a name of 64 characters (128 bytes): lengths count characters",
+            edited(key, ("name",), wide),
+            dataclasses.replace(sample, name=wide),
+        ),
+        reject(
+            key, "name-65-characters", "a name of 65 characters", edited(key, ("name",), wide + "é"), "name"
+        ),
+        reject(
+            key,
+            "urdf-too-long",
+            f"urdf_xml of {URDF_MAX_CHARS + 1:,} characters",
+            edited(key, ("urdf_xml",), " " * (URDF_MAX_CHARS + 1)),
+            "urdf_xml",
+        ),
+    ]
+
+
+def world_cases() -> list[Case]:
+    key = WorldDescription.KEY
+    sample = SAMPLES[key]
+    assert isinstance(sample, WorldDescription)
+    return [
+        valid(key),
+        accept(
+            key,
+            "empty",
+            "no bodies, no zones",
+            pack(wire_map(key) | {"bodies": [], "zones": []}),
+            dataclasses.replace(sample, bodies=(), zones=()),
+        ),
+        reject(
+            key,
+            "unknown-shape",
+            "a body of shape 'sphere'",
+            edited(key, ("bodies", 2, "shape"), "sphere"),
+            "bodies[2].shape",
+        ),
+        reject(
+            key,
+            "colour-256",
+            "a colour channel of 256, outside [0, 255]",
+            edited(key, ("bodies", 0, "color_rgb", 0), 256.0),
+            "bodies[0].color_rgb[0]",
+        ),
+        reject(
+            key,
+            "zone-size-negative",
+            "a zone of height -0.01 m",
+            edited(key, ("zones", 0, "size_m", 2), -0.01),
+            "zones[0].size_m[2]",
+        ),
+        reject(
+            key,
+            "mass-negative",
+            "a mass of -1 kg",
+            edited(key, ("bodies", 1, "mass_kg"), -1.0),
+            "bodies[1].mass_kg",
+        ),
+    ]
+
+
+CASE_MAKERS: tuple[Callable[[], list[Case]], ...] = (
+    setpoint_cases,
+    arm_cases,
+    mode_cases,
+    pose_cases,
+    joints_cases,
+    status_cases,
+    objects_cases,
+    model_cases,
+    world_cases,
+)
+
+
+def cases() -> list[Case]:
+    return [case for make in CASE_MAKERS for case in make()]
+
+
+def manifest(kit: list[Case]) -> str:
+    """JSON, one case a line (so a change to one case is a one-line diff)."""
+    about = (
+        "aerial-avatar conformance kit: decode each file as the message of its key; verdict 'accept': "
+        "the decoded message equals 'message'; 'reject': rejected, naming 'field' ('<payload>': the "
+        "payload as a whole). See schemas/README.md, 'Conformance kit'."
+    )
+    lines = [json.dumps(case.entry(), ensure_ascii=False, allow_nan=False) for case in kit]
+    return (
+        f'{{"about": {json.dumps(about)},\n "schema_version": {SCHEMA_VERSION},\n "cases": [\n  '
+        + ",\n  ".join(lines)
+        + "\n]}\n"
+    )
+
+
+def files() -> dict[str, bytes]:
+    """Every file of the kit, by its path relative to KIT_DIR."""
+    kit = cases()
+    out = {case.file: case.payload for case in kit}
+    assert len(out) == len(kit), "two cases share a file name"
+    return out | {MANIFEST: manifest(kit).encode()}
+
+
+def committed() -> dict[str, bytes]:
+    return {
+        str(path.relative_to(KIT_DIR)): path.read_bytes() for path in KIT_DIR.rglob("*") if path.is_file()
+    }
+
+
+def write(directory: Path = KIT_DIR) -> None:
+    wanted = files()
+    for path in directory.rglob("*.msgpack"):
+        if str(path.relative_to(directory)) not in wanted:
+            path.unlink()
+    for name, content in wanted.items():
+        target = directory / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(content)
+    for folder in sorted((p for p in directory.rglob("*") if p.is_dir()), reverse=True):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+
+
+if __name__ == "__main__":
+    write()
+    print(f"wrote {len(files())} files to {KIT_DIR}", file=sys.stderr)
