@@ -299,7 +299,7 @@ def setpoint_cases() -> list[Case]:
         reject(key, "version-0", "header.version 0", edited(key, ("header", "version"), 0), "header.version"),
         reject(
             key,
-            "version-2",
+            "version-next",
             f"header.version {SCHEMA_VERSION + 1}, a version this reader does not know",
             edited(key, ("header", "version"), SCHEMA_VERSION + 1),
             "header.version",
@@ -325,19 +325,6 @@ def setpoint_cases() -> list[Case]:
             "header.source of 65 characters",
             edited(key, ("header", "source"), "o" * 65),
             "header.source",
-        ),
-        reject(
-            key,
-            "too-large",
-            f"{MAX_PAYLOAD_BYTES + 1:,} bytes (padded by an unknown field)",
-            padded_to(key, MAX_PAYLOAD_BYTES + 1),
-            PAYLOAD,
-        ),
-        accept(
-            key,
-            "largest",
-            f"exactly {MAX_PAYLOAD_BYTES:,} bytes (padded by an unknown field)",
-            padded_to(key, MAX_PAYLOAD_BYTES),
         ),
     ]
 
@@ -689,6 +676,20 @@ def model_cases() -> list[Case]:
     wide = "é" * 64  # 64 characters, 128 bytes of UTF-8
     return [
         valid(key),
+        # On a key whose messages may be large (the URDF): commands may get a smaller cap some day.
+        reject(
+            key,
+            "too-large",
+            f"{MAX_PAYLOAD_BYTES + 1:,} bytes (padded by an unknown field)",
+            padded_to(key, MAX_PAYLOAD_BYTES + 1),
+            PAYLOAD,
+        ),
+        accept(
+            key,
+            "largest",
+            f"exactly {MAX_PAYLOAD_BYTES:,} bytes (padded by an unknown field)",
+            padded_to(key, MAX_PAYLOAD_BYTES),
+        ),
         accept(
             key,
             "name-64-characters",
