@@ -182,14 +182,19 @@ def removed(key: str, path: FieldPath) -> bytes:
     return pack(raw)
 
 
-def with_raw_field(key: str, name: str, packed_value: bytes) -> bytes:
-    """The sample with one more (unknown) field whose value is `packed_value`, raw msgpack bytes: how
-    values the Python packer will not write (ext types, invalid UTF-8, deep nesting) get in."""
+def with_raw_entry(key: str, packed_name: bytes, packed_value: bytes) -> bytes:
+    """The sample with one more map entry given as raw msgpack bytes: how what the Python packer will
+    not write (ext types, invalid UTF-8, deep nesting, an integer key) gets in."""
     raw = wire_map(key)
     entries = b"".join(pack(k) + pack(v) for k, v in raw.items())
     count = len(raw) + 1
-    assert count < 16, "fixmap header"
-    return bytes([0x80 | count]) + entries + pack(name) + packed_value
+    map_header = bytes([0x80 | count]) if count < 16 else b"\xde" + count.to_bytes(2, "big")
+    return map_header + entries + packed_name + packed_value
+
+
+def with_raw_field(key: str, name: str, packed_value: bytes) -> bytes:
+    """The sample with one more (unknown) field whose value is `packed_value`, raw msgpack bytes."""
+    return with_raw_entry(key, pack(name), packed_value)
 
 
 def padded_to(key: str, size: int) -> bytes:
@@ -360,7 +365,7 @@ def payload_cases() -> list[Case]:
             key,
             "integer-map-key",
             "a map key that is an integer, not a string",
-            _with_integer_key(key),
+            with_raw_entry(key, pack(7), pack(0)),
             PAYLOAD,
         ),
         reject(
@@ -425,12 +430,6 @@ def payload_cases() -> list[Case]:
             PAYLOAD,
         ),
     ]
-
-
-def _with_integer_key(key: str) -> bytes:
-    raw = wire_map(key)
-    entries = b"".join(pack(k) + pack(v) for k, v in raw.items())
-    return bytes([0x80 | (len(raw) + 1)]) + entries + pack(7) + pack(0)
 
 
 def pose_cases() -> list[Case]:
