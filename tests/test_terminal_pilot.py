@@ -71,8 +71,8 @@ def test_the_terminal_pilot_flies_by_the_documented_steps_and_shows_what_happene
     terminal = Terminal(command)
     try:
         assert wait_until(lambda: watch.update(), STARTUP_S), sim.log_text()
-        screen = terminal.wait_for("vehicle online", STARTUP_S)
-        assert "mode      disarmed" in screen and "keys" in screen, screen
+        screen = terminal.wait_for("mode      disarmed", STARTUP_S)  # online, and its first status
+        assert "vehicle online" in screen and "keys" in screen, screen
         terminal.keys("w")  # on the ground: not taken, and the pilot is told why
         screen = terminal.wait_for("not taken", 5.0)
         assert "t takes off" in screen, screen
