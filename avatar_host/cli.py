@@ -13,6 +13,7 @@ import rerun as rr
 
 from avatar_host.daemon import ROLE, AvatarConfig, AvatarHost, open_recording
 from avatar_host.web_viewer import (
+    DEFAULT_WEB_DRAW_RATE_HZ,
     DEFAULT_WEB_HOST,
     DEFAULT_WEB_MEMORY_LIMIT,
     DEFAULT_WEB_PORT,
@@ -88,6 +89,14 @@ def build_parser() -> argparse.ArgumentParser:
         "oldest flight data is dropped, so a late viewer gets the robot, the world, the layout and only "
         "the newest part of the flight (default: %(default)s, about 8 min at 200 Hz)",
     )
+    web.add_argument(
+        "--web-draw-rate-hz",
+        type=float,
+        default=DEFAULT_WEB_DRAW_RATE_HZ,
+        metavar="HZ",
+        help="the web viewer shows the newest state this often rather than every message (all are "
+        "still received and counted; --save keeps every one) (default: %(default)s)",
+    )
     parser.add_argument(
         "--stale-after-s",
         type=float,
@@ -145,9 +154,10 @@ def main(args: argparse.Namespace) -> int:
     web = None
     if args.serve_web is not None:
         try:  # first, while this process has no other threads (it forks)
-            web = serve_web(
-                WebViewerConfig(args.serve_web, args.web_host, args.web_memory_limit), options, config
+            viewer = WebViewerConfig(
+                args.serve_web, args.web_host, args.web_memory_limit, args.web_draw_rate_hz
             )
+            web = serve_web(viewer, options, config)
         except WebViewerError as error:
             log.error("%s", error)
             return 1

@@ -58,6 +58,10 @@ class AvatarConfig:
     trail_points: int = 300
     query_timeout_s: float = 3.0
     stats_json: Path | None = None
+    # 0: draw every message (the avatar that records). Above 0: wake at most this often and draw only
+    # the newest pose, joints, objects and commands of what came meanwhile (every one is still
+    # taken in, validated and counted; every status is handled, so no event is missed).
+    draw_rate_hz: float = 0.0
 
 
 def open_recording(save: Path | None, spawn: bool, viewer_urls: Sequence[str]) -> rr.RecordingStream:
@@ -182,9 +186,17 @@ class AvatarHost:
         self.recent_processing_ns.append(processing_ns)
         self.counted[key] += 1
 
+    def _drawn(self, messages: list[Received[M]], key: str | None = None) -> list[Received[M]]:
+        """What of a drained batch to draw: all of it, or its newest when the drawing is thinned
+        (those left out still count in the key's rate)."""
+        drawn = messages[-1:] if self.config.draw_rate_hz > 0 else messages
+        if key is not None:
+            self.counted[key] += len(messages) - len(drawn)
+        return drawn
+
     def _log_poses(self) -> int:
         messages = self.poses.drain()
-        for message in messages:
+        for message in self._drawn(messages, VehiclePose.KEY):
             self._begin(VehiclePose.KEY, message.header)
             log_base(self.rec, message.body, self.root_frame)
             scene.log_pose_plots(self.rec, message.body)
@@ -196,7 +208,7 @@ class AvatarHost:
 
     def _log_joints(self) -> int:
         messages = self.joints.drain()
-        for message in messages:
+        for message in self._drawn(messages, ArmJoints.KEY):
             self._begin(ArmJoints.KEY, message.header)
             if self.robot is not None:
                 self.robot.log_joints(message.body)
@@ -241,18 +253,18 @@ class AvatarHost:
 
     def _log_objects(self) -> int:
         messages = self.objects.drain()
-        for message in messages:
+        for message in self._drawn(messages, WorldObjects.KEY):
             self._begin(WorldObjects.KEY, message.header)
             log_objects(self.rec, message.body)
             self._done(WorldObjects.KEY, message)
         return len(messages)
 
     def _log_commands(self) -> None:
-        for setpoint in self.setpoints.drain():
+        for setpoint in self._drawn(self.setpoints.drain()):
             self._begin(Setpoint.KEY, setpoint.header)
             scene.log_setpoint(self.rec, setpoint.body)
             scene.end_message(self.rec, Setpoint.KEY)
-        for command in self.arm_commands.drain():
+        for command in self._drawn(self.arm_commands.drain()):
             self._begin(ArmCommand.KEY, command.header)
             scene.log_arm_command(self.rec, command.body)
             scene.end_message(self.rec, ArmCommand.KEY)
@@ -294,9 +306,13 @@ class AvatarHost:
         self.bus.announce()
         log.info("running")
         started_wall, started_cpu = time.monotonic(), time.process_time()
+        period_s = 1.0 / self.config.draw_rate_hz if self.config.draw_rate_hz > 0 else 0.0
         while not stop.is_set():
+            woken = time.monotonic()
             self.bus.wait_for_messages(IDLE_WAKE_S)
             self.poll()
+            if period_s:
+                stop.wait(max(0.0, woken + period_s - time.monotonic()))
         self.poll()
         self.summarise(time.process_time() - started_cpu, time.monotonic() - started_wall)
 

@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--port", type=int, required=True, help="the page's port; its data on the next")
     parser.add_argument("--web-host", required=True, help="the address both ports listen on")
     parser.add_argument("--web-memory-limit", required=True, help="the server's history, e.g. 128MiB")
+    parser.add_argument("--draw-rate-hz", type=float, required=True, help="draw the newest state this often")
     parser.add_argument("--stale-after-s", type=float, required=True)
     parser.add_argument("--trail-points", type=int, required=True)
     add_common_arguments(parser, WEB_AVATAR_ROLE)
@@ -48,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(args: argparse.Namespace) -> int:
     options = options_from(args)
     setup_logging(options.log_level)
-    config = WebViewerConfig(args.port, args.web_host, args.web_memory_limit)
+    config = WebViewerConfig(args.port, args.web_host, args.web_memory_limit, args.draw_rate_hz)
     stop = StopSignal()
     # First, while no other thread runs (it forks). Without its server this avatar has no purpose.
     server = Child(RERUN_SERVER, rerun_command(config), on_exit=stop.set)
@@ -57,7 +58,8 @@ def main(args: argparse.Namespace) -> int:
         rec = open_recording(None, False, [sdk_url(config)])
         with open_session(options) as session:
             bus = Bus(session, keyspace(options), WEB_AVATAR_ROLE, options.host_id)
-            AvatarHost(bus, rec, AvatarConfig(args.stale_after_s, args.trail_points)).run(stop)
+            avatar = AvatarConfig(args.stale_after_s, args.trail_points, draw_rate_hz=config.draw_rate_hz)
+            AvatarHost(bus, rec, avatar).run(stop)
             bus.close()
         rec.disconnect()  # no flush: a frozen viewer would hold it up, and nothing here is kept
     except WebViewerError as error:

@@ -38,6 +38,9 @@ DEFAULT_WEB_HOST = "127.0.0.1"  # loopback, as the other hosts' servers: 0.0.0.0
 # robot, the world and the layout are kept): it fills as fast as a --save file grows, about 15 MiB
 # a minute at 200 Hz, so about 8 minutes of flight. The server's RSS is about 100 MiB above it.
 DEFAULT_WEB_MEMORY_LIMIT = "128MiB"
+# The web viewer's avatar draws the newest state this often, not every 200 Hz message: a browser
+# shows it as smoothly, and it costs the machine (and the server's memory) a fraction.
+DEFAULT_WEB_DRAW_RATE_HZ = 30.0
 START_TIMEOUT_S = 30.0  # the web avatar starts Python, Zenoh and Rerun, then the server
 OUTPUT_LINES_KEPT = 50
 STOP_TIMEOUT_S = 3.0  # then SIGKILL: the web avatar keeps nothing, its server dies with it
@@ -64,6 +67,7 @@ class WebViewerConfig:
     port: int = DEFAULT_WEB_PORT
     host: str = DEFAULT_WEB_HOST
     memory_limit: str = DEFAULT_WEB_MEMORY_LIMIT
+    draw_rate_hz: float = DEFAULT_WEB_DRAW_RATE_HZ
 
     @property
     def data_port(self) -> int:
@@ -149,6 +153,7 @@ def web_avatar_command(config: WebViewerConfig, options: ZenohOptions, avatar: A
         f"--port={config.port}",
         f"--web-host={config.host}",
         f"--web-memory-limit={config.memory_limit}",
+        f"--draw-rate-hz={config.draw_rate_hz}",
         f"--stale-after-s={avatar.stale_after_s}",
         f"--trail-points={avatar.trail_points}",
     ]

@@ -28,8 +28,9 @@ from samples import SAMPLES
 from avatar_host.daemon import AvatarConfig, AvatarHost
 from avatar_host.recording import read_events, read_scalars, read_stamped_seqs, read_transforms, sequence_gaps
 from avatar_host.robot import BASE_ENTITY
-from avatar_host.scene import PROCESSING_PLOT
+from avatar_host.scene import PROCESSING_PLOT, rate_entity
 from avatar_host.web_viewer import (
+    DEFAULT_WEB_DRAW_RATE_HZ,
     RERUN_SERVER,
     WEB_AVATAR,
     WebViewerConfig,
@@ -45,7 +46,7 @@ from deploy.launch import (
     start_host,
     wait_for_hosts,
 )
-from schemas import KeySpace, VehicleStatus
+from schemas import KeySpace, VehiclePose, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import ZenohOptions
 from teleop_bench.headset import Headset, HeadsetError
@@ -215,7 +216,9 @@ def _drawn(page: Headset, screenshot: Path) -> bool:
 
 def test_the_page_at_the_logged_url_draws_the_flight_and_follows_it(web_run: WebRun) -> None:
     first, second = (read_transforms(path, f"/{BASE_ENTITY}")[0] for path in web_run.viewer_rrds)
-    assert len(first) > 50, "the page holds the vehicle's poses"
+    assert len(first) > 10, "the page holds the vehicle's poses"
+    interval_s = float(np.median(np.diff(np.sort(second)))) * 1e-9
+    assert interval_s > 0.6 / DEFAULT_WEB_DRAW_RATE_HZ, "drawn at the web draw rate, not at 200 Hz"
     assert second.max() > first.max() + 1e9, "and newer ones later"
     assert _ground_share(web_run.screenshot) > GROUND_SHARE
     assert png_pixels(web_run.screenshot).std() > 0.05
@@ -341,3 +344,24 @@ def test_the_web_avatar_joins_the_avatars_network_by_connecting() -> None:
     ]  # fmt: skip
     connecting = dataclasses.replace(listening, connect=("tcp/10.0.0.2:7447",), listen=(), mode="client")
     assert zenoh_flags(connecting)[:2] == ["--connect=tcp/10.0.0.2:7447", "--mode=client"]
+
+
+def test_a_thinned_avatar_draws_the_newest_state_and_counts_every_message(
+    session_pair: tuple[zenoh.Session, zenoh.Session], tmp_path: Path
+) -> None:
+    recording = tmp_path / "thinned.rrd"
+    rec = rr.RecordingStream("test-thinned")
+    rec.set_sinks(rr.FileSink(str(recording)))
+    bus = Bus(session_pair[0], KeySpace(), "test-avatar", "avatar")
+    host = AvatarHost(bus, rec, AvatarConfig(draw_rate_hz=30.0))
+    publisher = Bus(session_pair[1], KeySpace(), "test-sim", "sim").publisher(VehiclePose)
+    assert publisher.wait_matched(10.0)
+    sent = 20
+    for _ in range(sent):
+        publisher.publish(SAMPLES[VehiclePose])
+    assert wait_until(lambda: len(host.poses._arrivals) == sent, 10.0)  # all waiting: one poll takes them
+    assert host.poll() == sent
+    rec.flush(timeout_sec=10.0)
+    assert host.poses.stats.accepted == sent
+    assert read_scalars(recording, rate_entity(VehiclePose.KEY))[1].tolist() == [[sent / 1.0]]  # all counted
+    assert read_stamped_seqs(recording)[VehiclePose.KEY][:, 1].tolist() == [sent - 1]  # the newest alone
