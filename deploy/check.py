@@ -29,7 +29,7 @@ from schemas.cli import (
     setup_logging,
 )
 
-ROLES = ("sim-host", "operator-host", "avatar-host")
+ROLES = ("sim-host", "operator-host", "avatar-host", "avatar-web")
 log = logging.getLogger("aerial-avatar-check")
 
 

@@ -137,10 +137,10 @@ class Deployment:
             "sim-host", ["--zenoh-config", str(self.configs["vehicle"])], self.vehicle_site, "sim-host"
         )
 
-    def start_avatar(self, recording: Path) -> HostProcess:
+    def start_avatar(self, recording: Path, *extra: str) -> HostProcess:
         return self._start(
             "avatar-host",
-            [*self.ground_flags("avatar"), "--save", str(recording)],
+            [*self.ground_flags("avatar"), "--save", str(recording), *extra],
             self.ground_site,
             "avatar-host",
         )

@@ -36,6 +36,9 @@ ROUTER = "router"
 # Each certificate role and the host role (presence, clock) it speaks for; the monitor announces nothing.
 HOST_ROLE_OF = {"vehicle": "sim-host", "operator": "operator-host", "avatar": "avatar-host", "monitor": None}
 ROLES = tuple(HOST_ROLE_OF)
+# Host roles that run under another's certificate: avatar-host --serve-web's child, the web viewer's
+# avatar (avatar_host.web_viewer.WEB_AVATAR_ROLE), announces itself and answers its clock as avatar-web.
+COMPANION_ROLES = {"avatar-host": ("avatar-web",)}
 
 _STATE = ("vehicle/**", "arm/**", "world/**")
 _COMMANDS = ("cmd/**",)
@@ -152,11 +155,15 @@ def _rules(host_role: str | None) -> list[Rule]:
         Rule("deliver-clock-queries", ("query", "declare_queryable"), "egress", _ALL_CLOCKS),
     ]  # fmt: skip
     if host_role is not None:
+        own = (host_role, *COMPANION_ROLES.get(host_role, ()))
+        also = f" (and {', '.join(own[1:])}, its companion)" if own[1:] else ""
         rules += [
             Rule(f"{host_role}-presence", ("liveliness_token",), "ingress",
-                 (f"{HOSTS_PREFIX}/{host_role}/*",), f"A {host_role} announces itself and no other role."),
+                 tuple(f"{HOSTS_PREFIX}/{role}/*" for role in own),
+                 f"A {host_role}{also} announces itself and no other role."),
             Rule(f"{host_role}-clock", ("declare_queryable", "reply"), "ingress",
-                 (f"{CLOCK_PREFIX}/{host_role}/*",), f"It answers on its own clock/{host_role}/<id> only."),
+                 tuple(f"{CLOCK_PREFIX}/{role}/*" for role in own),
+                 f"It answers on its own clock/{host_role}/<id> only{also}."),
         ]  # fmt: skip
     return rules
 

@@ -16,6 +16,7 @@ from test_daemons import SHORT_MISSION
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.robot import BASE_ENTITY
 from avatar_host.scene import JOINTS_PLOT, delay_entity
+from avatar_host.web_viewer import DEFAULT_WEB_PORT
 from deploy import certs
 from deploy.check import LinkReport
 from deploy.layouts import LAYOUTS, Deployment, Site, config_files
@@ -75,6 +76,7 @@ class SecureTrial:
     other_ca: dict[str, object]
     plain_tcp: dict[str, object]
     intruder: dict[str, object]
+    at_start: LinkReport
     after_attack: LinkReport
     operator_code: int
     after_flight: LinkReport
@@ -133,9 +135,9 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> SecureTrial:
         attackers = intruder_configs(out, certs_dir, trial.configs["operator"], pair.vehicle_address)
         try:
             trial.start_vehicle()
-            avatar = trial.start_avatar(recording)
-            online, report = trial.wait_online(["sim-host", "avatar-host"])
-            assert online, f"{report.as_text()}\n{trial.logs()}"
+            avatar = trial.start_avatar(recording, "--serve-web", str(DEFAULT_WEB_PORT))  # a fresh namespace
+            online, at_start = trial.wait_online(["sim-host", "avatar-host", "avatar-web"])
+            assert online, f"{at_start.as_text()}\n{trial.logs()}"
             endpoint = trial.ground_endpoint
             no_certificate = probe(pair, attackers["no-cert"], endpoint)
             other_ca = probe(pair, attackers["other-ca"], endpoint)
@@ -150,7 +152,7 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> SecureTrial:
             stopped = trial.stop()
     return SecureTrial(
         mission, recording, no_certificate, other_ca, plain_tcp, intruder,
-        after_attack, operator_code, after_flight, avatar.log_text(), stopped, logs,
+        at_start, after_attack, operator_code, after_flight, avatar.log_text(), stopped, logs,
     )  # fmt: skip
 
 
@@ -189,6 +191,14 @@ def test_secure_layout_another_name_connects_but_its_commands_never_reach_the_si
     assert report.position_enu_m is not None and report.position_enu_m[2] < ON_ITS_LEGS_M
     assert np.linalg.norm(np.array(report.position_enu_m[:2])) < 0.01
     assert np.linalg.norm(np.array(report.position_enu_m) - ATTACK_TARGET_ENU_M) > 5.0
+
+
+def test_secure_layout_the_web_viewers_avatar_announces_itself_under_the_avatars_certificate(
+    secure: SecureTrial,
+) -> None:
+    web_avatars = secure.at_start.online.get("avatar-web", [])
+    assert len(web_avatars) == 1 and web_avatars[0].endswith("-web"), secure.at_start.online
+    assert "web viewer: open " in secure.avatar_log
 
 
 def test_secure_layout_the_avatar_sees_everything_and_nothing_from_the_intruder(secure: SecureTrial) -> None:
