@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SIZE",
         help="history the server keeps for viewers that connect later, e.g. 64MiB or 1GiB; past it the "
         "oldest flight data is dropped, so a late viewer gets the robot, the world, the layout and only "
-        "the newest part of the flight (default: %(default)s, about 8 min at 200 Hz)",
+        "the newest part of the flight (default: %(default)s, about 6 min)",
     )
     web.add_argument(
         "--web-draw-rate-hz",

@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="avatar-web", description=__doc__)
     parser.add_argument("--port", type=int, required=True, help="the page's port; its data on the next")
     parser.add_argument("--web-host", required=True, help="the address both ports listen on")
-    parser.add_argument("--web-memory-limit", required=True, help="the server's history, e.g. 128MiB")
+    parser.add_argument("--web-memory-limit", required=True, help="the server's history, e.g. 16MiB")
     parser.add_argument("--draw-rate-hz", type=float, required=True, help="draw the newest state this often")
     parser.add_argument("--stale-after-s", type=float, required=True)
     parser.add_argument("--trail-points", type=int, required=True)

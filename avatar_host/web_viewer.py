@@ -35,9 +35,11 @@ from schemas.cli import ZenohOptions
 DEFAULT_WEB_PORT = 9090  # the page; its data on the next port
 DEFAULT_WEB_HOST = "127.0.0.1"  # loopback, as the other hosts' servers: 0.0.0.0 opens it to the LAN
 # What the server keeps to replay to a viewer that connects later (the oldest data goes first; the
-# robot, the world and the layout are kept): it fills as fast as a --save file grows, about 15 MiB
-# a minute at 200 Hz, so about 8 minutes of flight. The server's RSS is about 100 MiB above it.
-DEFAULT_WEB_MEMORY_LIMIT = "128MiB"
+# robot, the world and the layout are kept). Rerun gives a quarter of it to its queue to viewers and
+# the rest to that history, which fills at about 2 MiB a minute with the web avatar drawing at 30 Hz:
+# about 6 minutes of flight. Measured: the server's RSS levels off about 2.5 x its limit above its
+# 35 MiB at start (113 MiB with 32MiB, full after 13 min), and keeps growing without one.
+DEFAULT_WEB_MEMORY_LIMIT = "16MiB"
 # The web viewer's avatar draws the newest state this often, not every 200 Hz message: a browser
 # shows it as smoothly, and it costs the machine (and the server's memory) a fraction.
 DEFAULT_WEB_DRAW_RATE_HZ = 30.0

@@ -12,12 +12,14 @@ import os
 import re
 import signal
 import socket
+import subprocess
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 import rerun as rr
 import zenoh
@@ -33,9 +35,12 @@ from avatar_host.web_viewer import (
     DEFAULT_WEB_DRAW_RATE_HZ,
     RERUN_SERVER,
     WEB_AVATAR,
+    Child,
     WebViewerConfig,
     outward_address,
     page_url,
+    rerun_command,
+    sdk_url,
     zenoh_flags,
 )
 from deploy.launch import (
@@ -365,3 +370,33 @@ def test_a_thinned_avatar_draws_the_newest_state_and_counts_every_message(
     assert host.poses.stats.accepted == sent
     assert read_scalars(recording, rate_entity(VehiclePose.KEY))[1].tolist() == [[sent / 1.0]]  # all counted
     assert read_stamped_seqs(recording)[VehiclePose.KEY][:, 1].tolist() == [sent - 1]  # the newest alone
+
+
+def _server_rss_mib(process: subprocess.Popen[str]) -> float:
+    return float(psutil.Process(process.pid).memory_info().rss) / 2**20
+
+
+def test_the_web_server_keeps_no_more_than_its_memory_limit(tmp_path: Path) -> None:
+    """Fed 5 MiB a second for 20 s, Rerun's server with a 4MiB limit stays within a few times that
+    (its RSS is about 2.5 x the limit above its base: measured), where it would keep 100 MiB."""
+    config = WebViewerConfig(free_port_pair(), "127.0.0.1", "4MiB")
+    server = Child(RERUN_SERVER, rerun_command(config))
+    try:
+        server.wait_for_ports("127.0.0.1", (config.port, config.data_port), 30.0)
+        base_mib = _server_rss_mib(server.process)
+        rec = rr.RecordingStream("test-server-limit")
+        rec.set_sinks(rr.GrpcSink(sdk_url(config)))
+        points = np.random.default_rng(0).random((8_000, 3), dtype=np.float32)  # ≈ 100 KB a log
+        highest_mib, started = base_mib, time.monotonic()
+        for frame in range(1_000):  # 50 Hz for 20 s: ≈ 100 MB in all
+            rec.set_time("frame", sequence=frame)
+            rec.log("cloud", rr.Points3D(points + frame))
+            if frame % 50 == 0:
+                highest_mib = max(highest_mib, _server_rss_mib(server.process))
+            time.sleep(max(0.0, started + (frame + 1) / 50 - time.monotonic()))
+        rec.flush(timeout_sec=30.0)
+        highest_mib = max(highest_mib, _server_rss_mib(server.process))
+        assert server.process.poll() is None, server.output
+        assert highest_mib - base_mib < 40.0, (base_mib, highest_mib)
+    finally:
+        server.stop()
