@@ -29,7 +29,7 @@ from schemas import (
     WorldDescription,
     WorldObjects,
 )
-from schemas.bus import Bus, Inbox, Received
+from schemas.bus import Bus, Inbox, InboxStats, Received
 from schemas.cli import (
     StopSignal,
 )
@@ -96,6 +96,7 @@ class AvatarHost:
         self.delays = {key: DelayStats() for key in STATE_KEYS}
         self.processing = DelayStats()
         self.counted = dict.fromkeys(STATE_KEYS, 0)
+        self.reported_losses = dict.fromkeys(STATE_KEYS, (0, 0, 0))  # (gaps, missed, restarts) told so far
         self.vehicle_mode = ""
         self.failsafe = "none"
         self.rejected = 0  # the vehicle's total count of rejected messages, from its status
@@ -283,11 +284,25 @@ class AvatarHost:
                 self.rec.log(scene.rate_entity(key), rr.Scalars([self.counted[key] / RATE_PERIOD_S]))
                 self.rec.log(scene.gaps_entity(key), rr.Scalars([inbox.stats.gaps]))
                 self.counted[key] = 0
+                self._loss_events(key, inbox.stats)
             if self.recent_processing_ns:
                 self.rec.log(
                     scene.PROCESSING_PLOT, rr.Scalars(scene.processing_ms(self.recent_processing_ns))
                 )
                 self.recent_processing_ns = []
+
+    def _loss_events(self, key: str, stats: InboxStats) -> None:
+        """An event when messages went missing (by seq, or as Zenoh detected) or the sim restarted."""
+        gaps, missed, restarts = self.reported_losses[key]
+        if stats.gaps > gaps or stats.missed > missed:
+            self.event(
+                f"{key}: {stats.gaps - gaps} lost by sequence, {stats.missed - missed} missed as Zenoh "
+                f"detected (in all {stats.gaps} and {stats.missed})",
+                "WARN",
+            )
+        if stats.restarts > restarts:
+            self.event(f"{key}: the publisher restarted (a new epoch): its seqs start again, not a loss")
+        self.reported_losses[key] = (stats.gaps, stats.missed, stats.restarts)
 
     def run(self, stop: StopSignal) -> None:
         scene.log_series_styles(self.rec)
@@ -315,14 +330,18 @@ class AvatarHost:
                 "accepted": stats.accepted,
                 "rejected": stats.rejected,
                 "gaps": stats.gaps,
+                "missed": stats.missed,
+                "restarts": stats.restarts,
                 "overflowed": stats.overflowed,
             }
             log.info(
-                "%s; accepted %d, rejected %d, sequence gaps %d, overflowed %d",
+                "%s; accepted %d, rejected %d, sequence gaps %d, missed %d, restarts %d, overflowed %d",
                 format_summary(key, self.delays[key].summary_ms()),
                 stats.accepted,
                 stats.rejected,
                 stats.gaps,
+                stats.missed,
+                stats.restarts,
                 stats.overflowed,
             )
         for commands in (self.setpoints, self.arm_commands):
@@ -331,6 +350,7 @@ class AvatarHost:
                 "accepted": counts.accepted,
                 "rejected": counts.rejected,
                 "gaps": counts.gaps,
+                "restarts": counts.restarts,
                 "overflowed": counts.overflowed,
             }
         summary["keys"] = keys

@@ -36,7 +36,7 @@ READY_TIMEOUT_S = 30.0
 
 def payload() -> bytes:
     """The protocol document's example setpoint: what the operator streams at 50 Hz."""
-    header = Header(1042, 1_765_530_000_123_456_789, "operator-host-ground1", 1)
+    header = Header(1042, 1_765_530_000_123_456_789, "operator-host-ground1", 2, 1_765_529_990_000_000_000)
     return encode(Setpoint((1.0, 0.5, 1.5), (0.0, 0.0, 0.0), 0.5), header)
 
 

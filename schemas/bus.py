@@ -55,18 +55,20 @@ class Received(Generic[M]):
 
 
 class Publisher(Generic[M]):
-    """Publishes one message type; fills in the header (seq, wall-clock stamp, source, version)."""
+    """Publishes one message type; fills in the header (seq, wall-clock stamp, source, version and
+    the process's epoch)."""
 
-    def __init__(self, publisher: zenoh.Publisher, message_type: type[M], source: str) -> None:
+    def __init__(self, publisher: zenoh.Publisher, message_type: type[M], source: str, epoch_ns: int) -> None:
         self._publisher = publisher
         self._message_type = message_type
         self._source = source
+        self._epoch_ns = epoch_ns
         self._next_seq = 0
 
     def publish(self, body: M) -> Header:
         if not isinstance(body, self._message_type):
             raise TypeError(f"publisher of {self._message_type.__name__} got {type(body).__name__}")
-        header = Header(self._next_seq, time.time_ns(), self._source, SCHEMA_VERSION)
+        header = Header(self._next_seq, time.time_ns(), self._source, SCHEMA_VERSION, self._epoch_ns)
         self._next_seq += 1
         self._publisher.put(encode(body, header))
         return header
@@ -81,15 +83,40 @@ class Publisher(Generic[M]):
         return True
 
 
+@dataclass(frozen=True, slots=True)
+class SeqMark:
+    """Where one source's stream stands: its run (header.epoch) and the newest seq seen in it."""
+
+    epoch: int
+    seq: int
+
+
+def sequence_step(last: SeqMark | None, header: Header) -> tuple[int, bool]:
+    """(messages missing just before `header`'s, whether it starts a new run of its source).
+
+    A new epoch from a source is a restart: its seqs start again, and nothing is counted missing
+    (whatever it published before this receiver saw it, as for a source seen for the first time).
+    Within a run a step of n > 1 misses n - 1; a seq that does not increase misses nothing. Version-1
+    headers have epoch 0 throughout, so their restarts look like a seq that went back (no gap).
+    """
+    if last is None:
+        return 0, False
+    if header.epoch != last.epoch:
+        return 0, True
+    return max(0, header.seq - last.seq - 1), False
+
+
 @dataclass(slots=True)
 class InboxStats:
     accepted: int = 0
     rejected: int = 0
-    gaps: int = 0
+    gaps: int = 0  # messages missing by their seqs, within each run of each source
+    restarts: int = 0  # a source seen again under a new epoch (a restarted host): not gaps
+    missed: int = 0  # samples Zenoh detected as lost and could not recover (advanced subscribers)
     overflowed: int = 0  # arrivals dropped because the consumer fell a whole capacity behind
     last_rejection: str = ""
     last_rejection_ns: int = 0  # received_ns of the newest rejected payload (to order it among others)
-    last_seq_by_source: dict[str, int] = field(default_factory=dict)
+    last_seq_by_source: dict[str, SeqMark] = field(default_factory=dict)
 
 
 class Inbox(Generic[M]):
@@ -164,10 +191,17 @@ class Inbox(Generic[M]):
             self._reject(str(error), received_ns)
             return None
         header = envelope.header
-        last_seq = self.stats.last_seq_by_source.get(header.source)
-        if last_seq is not None and header.seq > last_seq + 1:
-            self.stats.gaps += header.seq - last_seq - 1
-        self.stats.last_seq_by_source[header.source] = header.seq
+        last = self.stats.last_seq_by_source.get(header.source)
+        missing, restarted = sequence_step(last, header)
+        self.stats.gaps += missing
+        if restarted:
+            assert last is not None
+            self.stats.restarts += 1
+            log.info(
+                "%s: %s restarted (epoch %d, was %d; seq %d, was %d): a restart, not a gap",
+                self.key, header.source, header.epoch, last.epoch, header.seq, last.seq,
+            )  # fmt: skip
+        self.stats.last_seq_by_source[header.source] = SeqMark(header.epoch, header.seq)
         self.stats.accepted += 1
         return Received(header, envelope.body, received_ns, payload)
 
@@ -241,11 +275,15 @@ class Presence:
 class Bus:
     """One host's view of the network: typed publishers, inboxes, presence and its own token."""
 
-    def __init__(self, session: zenoh.Session, keys: KeySpace, role: str, host_id: str) -> None:
+    def __init__(
+        self, session: zenoh.Session, keys: KeySpace, role: str, host_id: str, epoch_ns: int | None = None
+    ) -> None:
         self.session = session
         self.keys = keys
         self.role = role
         self.host_id = check_host_id(host_id)
+        # This run of the host: every header it sends carries it, so a restart is told from a loss.
+        self.epoch_ns = time.time_ns() if epoch_ns is None else epoch_ns
         self.doorbell = threading.Event()
         self._token: zenoh.LivelinessToken | None = None
         self._queryables: list[zenoh.Queryable[None]] = []
@@ -256,7 +294,7 @@ class Bus:
         if self._token is None:
             clock_key = self.keys.clock(self.role, self.host_id)
             self._queryables.append(
-                self.session.declare_queryable(clock_key, ClockAnswer(clock_key, self.host_id))
+                self.session.declare_queryable(clock_key, ClockAnswer(clock_key, self.host_id, self.epoch_ns))
             )
             self._token = self.session.liveliness().declare_token(
                 self.keys.host_token(self.role, self.host_id)
@@ -278,7 +316,7 @@ class Bus:
             congestion_control=zenoh.CongestionControl.DROP,
             express=False,
         )
-        return Publisher(zenoh_publisher, message_type, self.host_id)
+        return Publisher(zenoh_publisher, message_type, self.host_id, self.epoch_ns)
 
     def inbox(self, message_type: type[M], capacity: int = 16_384, stamp_arrival: bool = False) -> Inbox[M]:
         """Subscribe to `message_type`; `capacity` messages may wait between two drains.
@@ -301,7 +339,7 @@ class Bus:
         """Answer every query on message_type's key with `body` (e.g. the robot model, the world).
 
         The payload is encoded once; the header's stamp is when the answer was made."""
-        header = Header(0, time.time_ns(), self.host_id, SCHEMA_VERSION)
+        header = Header(0, time.time_ns(), self.host_id, SCHEMA_VERSION, self.epoch_ns)
         payload = encode(body, header)
         key = self.keys.full(message_type.KEY)
 
@@ -339,17 +377,19 @@ class ClockAnswer:
     """Answers clock queries on the host's own key `clock/<role>/<host_id>` (whatever key the query
     used, e.g. `clock/**`), so a client sees which host answered: a msgpack map of the host's wall
     clock `time_ns`, the query's payload as `echo` (up to MAX_PAYLOAD_BYTES, so the same query serves
-    as a round-trip probe of that size) and a `header` like every message's (seq +1 per reply)."""
+    as a round-trip probe of that size) and a `header` like every message's (seq +1 per reply, the
+    host's epoch)."""
 
-    def __init__(self, key: str, source: str) -> None:
+    def __init__(self, key: str, source: str, epoch_ns: int) -> None:
         self._key = key
         self._source = source
+        self._epoch_ns = epoch_ns
         self._seqs = itertools.count()  # next() is atomic: queries may be answered on several threads
 
     def __call__(self, query: zenoh.Query) -> None:
         now_ns = time.time_ns()
         echo = query.payload.to_bytes() if query.payload is not None else b""
-        header = Header(next(self._seqs), now_ns, self._source, SCHEMA_VERSION)
+        header = Header(next(self._seqs), now_ns, self._source, SCHEMA_VERSION, self._epoch_ns)
         reply = {
             "time_ns": now_ns,
             "echo": echo if len(echo) <= MAX_PAYLOAD_BYTES else b"",

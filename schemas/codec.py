@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -10,8 +11,8 @@ from typing import Generic, TypeVar
 
 import msgpack
 
-from schemas.fields import FieldError, MessageError, check_struct, to_wire
-from schemas.messages import SCHEMA_VERSION, Header, Message
+from schemas.fields import FieldError, MessageError, check_fields, check_struct, since_version, to_wire
+from schemas.messages import READABLE_VERSIONS, SCHEMA_VERSION, Header, Message
 
 MAX_PAYLOAD_BYTES = 64 * 1024
 MAX_CONTAINER_ITEMS = 1024
@@ -30,10 +31,36 @@ class Envelope(Generic[M]):
     body: M
 
 
+_HEADER_FIELDS = dataclasses.fields(Header)
+_V1_HEADER_FIELDS = tuple(field for field in _HEADER_FIELDS if since_version(field) == 1)
+
+
+def check_header(value: object) -> Header:
+    """The header's version-1 fields in table order, then the version, then the fields that version
+    added: a version-1 header (no `epoch`) is read with those at their defaults."""
+    arguments = check_fields(value, "header", _V1_HEADER_FIELDS)
+    version = arguments["version"]
+    if version not in READABLE_VERSIONS:
+        known = " and ".join(str(v) for v in READABLE_VERSIONS)
+        raise FieldError("header.version", f"version {version} unknown, this reader knows {known}")
+    assert isinstance(version, int)
+    later = tuple(field for field in _HEADER_FIELDS if 1 < since_version(field) <= version)
+    arguments |= check_fields(value, "header", later)
+    return Header(**arguments)  # type: ignore[arg-type]
+
+
+def header_wire(header: Header) -> dict[str, object]:
+    """The header's map as its version has it (a version-1 header is written without `epoch`)."""
+    wire = to_wire(header)
+    if header.version >= SCHEMA_VERSION:
+        return wire
+    return {f.name: wire[f.name] for f in _HEADER_FIELDS if since_version(f) <= header.version}
+
+
 def encode(body: Message, header: Header) -> bytes:
     """The msgpack map of `body` with `header` under the key "header"."""
     payload = to_wire(body)
-    payload["header"] = to_wire(header)
+    payload["header"] = header_wire(header)
     packed: bytes = msgpack.packb(payload, use_bin_type=True)
     return packed
 
@@ -97,13 +124,7 @@ def _decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M] | Me
     try:
         if "header" not in raw:
             raise FieldError("header", "missing")
-        header = check_struct(Header, raw["header"], "header")
-        assert isinstance(header, Header)
-        if header.version != SCHEMA_VERSION:
-            raise FieldError(
-                "header.version",
-                f"version {header.version} unknown, this reader knows {SCHEMA_VERSION}",
-            )
+        header = check_header(raw["header"])
         body = check_struct(message_type, raw, "")
     except FieldError as error:
         return MessageError(key, error.path, error.reason)

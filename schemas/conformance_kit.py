@@ -52,7 +52,13 @@ PAYLOAD = "<payload>"
 Wire = dict[str, Any]
 FieldPath = tuple[str | int, ...]
 
-HEADER_SAMPLE = Header(seq=1042, stamp_ns=1_765_530_000_123_456_789, source="", version=SCHEMA_VERSION)
+HEADER_SAMPLE = Header(
+    seq=1042,
+    stamp_ns=1_765_530_000_123_456_789,
+    source="",
+    version=SCHEMA_VERSION,
+    epoch=1_765_529_990_000_000_000,  # the publisher started 10 s before
+)
 SOURCES = {"cmd": "operator-host-ground1"}
 STATE_SOURCE = "sim-host-vehicle1"
 
@@ -309,6 +315,13 @@ def setpoint_cases() -> list[Case]:
             edited(key, ("header", "version"), SCHEMA_VERSION + 1),
             "header.version",
         ),
+        *_version_1_cases(key),
+        reject(key, "epoch-missing", "a version-2 header without epoch", removed(key, ("header", "epoch")),
+               "header.epoch"),
+        reject(key, "epoch-negative", "header.epoch -1", edited(key, ("header", "epoch"), -1),
+               "header.epoch"),
+        reject(key, "epoch-float", "header.epoch as a float", edited(key, ("header", "epoch"), 1.5e18),
+               "header.epoch"),
         reject(key, "seq-negative", "header.seq -1", edited(key, ("header", "seq"), -1), "header.seq"),
         reject(
             key,
@@ -332,6 +345,20 @@ def setpoint_cases() -> list[Case]:
             "header.source",
         ),
     ]
+
+
+def _version_1_cases(key: str) -> list[Case]:
+    """Version-1 headers, which a version-2 reader takes: no epoch (read as 0), or one it ignores."""
+    v1 = dataclasses.replace(header(key), version=1, epoch=0)
+    message = json.loads(json.dumps(to_wire(SAMPLES[key]) | {"header": to_wire(v1)}))
+    with_epoch = pack(wire_map(key) | {"header": to_wire(v1) | {"epoch": HEADER_SAMPLE.epoch}})
+    return [
+        Case(key, "version-1", "a version-1 header (no epoch): read, with epoch 0",
+             encode(SAMPLES[key], v1), message=message),
+        Case(key, "version-1-with-epoch",
+             "a version-1 header holding an epoch: a field version 1 does not know, ignored (epoch 0)",
+             with_epoch, message=message),
+    ]  # fmt: skip
 
 
 def _integers_payload(key: str) -> bytes:

@@ -243,9 +243,21 @@ class Items:
         return f"array of at most {self.max_items} items, each {self.inner.describe()}"
 
 
-def wire(spec: Spec, doc: str) -> Any:
-    """Declare a dataclass field: its validator and its one-line protocol description."""
-    return dataclasses.field(metadata={"spec": spec, "doc": doc})
+_NO_DEFAULT: Any = dataclasses.MISSING
+
+
+def wire(spec: Spec, doc: str, since_version: int = 1, default: Any = _NO_DEFAULT) -> Any:
+    """Declare a dataclass field: its validator and its one-line protocol description; a field added
+    in a later schema version says since which (a reader of an older message gives it `default`)."""
+    metadata = {"spec": spec, "doc": doc, "since_version": since_version}
+    if default is _NO_DEFAULT:
+        return dataclasses.field(metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def since_version(field: dataclasses.Field[Any]) -> int:
+    since: int = field.metadata.get("since_version", 1)
+    return since
 
 
 def spec_of(field: dataclasses.Field[Any]) -> Spec:
@@ -255,15 +267,20 @@ def spec_of(field: dataclasses.Field[Any]) -> Spec:
 
 def check_struct(struct: type, value: object, path: str) -> object:
     """Validate a decoded map against every field of `struct`; unknown keys are ignored."""
+    return struct(**check_fields(value, path, dataclasses.fields(struct)))
+
+
+def check_fields(value: object, path: str, fields: tuple[dataclasses.Field[Any], ...]) -> dict[str, object]:
+    """Validate the given fields of `struct` in a decoded map, in order; their checked values by name."""
     if not isinstance(value, dict):
         raise FieldError(path or "<payload>", f"expected a map, got {_type_name(value)}")
     arguments: dict[str, object] = {}
-    for field in dataclasses.fields(struct):
+    for field in fields:
         field_path = f"{path}.{field.name}" if path else field.name
         if field.name not in value:
             raise FieldError(field_path, "missing")
         arguments[field.name] = spec_of(field).check(value[field.name], field_path)
-    return struct(**arguments)
+    return arguments
 
 
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}

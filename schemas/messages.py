@@ -25,7 +25,9 @@ from schemas.fields import (
     wire,
 )
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+# What this reader takes in: version 1 (no `epoch` in the header, read as 0) and this version.
+READABLE_VERSIONS = (1, 2)
 MAX_STAMP_NS = 2**63 - 1
 MAX_SEQ = 2**63 - 1
 WORLD_LIMIT_M = 10_000.0
@@ -46,10 +48,20 @@ URDF_MAX_CHARS = 60_000
 class Header:
     """Carried by every message under the key "header"."""
 
-    seq: int = wire(Int(0, MAX_SEQ), "per key and publishing host: +1 per message, from 0")
+    seq: int = wire(Int(0, MAX_SEQ), "per key, publishing host and epoch: +1 per message, from 0")
     stamp_ns: int = wire(Int(0, MAX_STAMP_NS), "publisher wall clock at publish, ns since Unix epoch")
     source: str = wire(Text(HOST_ID_MAX_CHARS), "id of the publishing host, e.g. 'sim-host-vehicle1'")
-    version: int = wire(Int(0, 255), f"schema version of this message type (now {SCHEMA_VERSION})")
+    version: int = wire(
+        Int(0, 255), f"schema version of this message (now {SCHEMA_VERSION}; readers take 1 and 2)"
+    )
+    epoch: int = wire(
+        Int(0, MAX_STAMP_NS),
+        "the publishing process's run: its wall clock when it started, ns since Unix epoch; a new "
+        "value from the same source is a restart (seq from 0 again), not a loss. Since version 2 "
+        "(a version-1 header has none and reads as 0: 'not given')",
+        since_version=2,
+        default=0,
+    )
 
 
 @dataclass(frozen=True, slots=True)

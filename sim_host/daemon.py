@@ -259,6 +259,7 @@ class SimHost:
                 "invalid": stats.rejected,
                 "refused": self.refused[inbox.key],
                 "gaps": stats.gaps,
+                "restarts": stats.restarts,
                 "last_rejection": stats.last_rejection,
             }
         return {

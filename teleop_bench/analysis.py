@@ -157,10 +157,20 @@ def state_hop(rows: Ints, receipts: Receipts, clocks: Clocks, window: Window) ->
     if len(stamps):
         # The probe saw the sim's sequence numbers: how many were published in the window received.
         seen = rows[(rows[:, STAMP] >= stamps.min()) & (rows[:, STAMP] <= stamps.max())]
-        if len(seen):
-            published = int(seen[:, SEQ].max() - seen[:, SEQ].min() + 1)
-            lost = max(0, published - len(stamps))
+        lost = max(0, published_in(seen[:, SEQ]) - len(stamps))
     return delays, lost, _rate_hz(stamps)
+
+
+def published_in(seqs: Ints) -> int:
+    """How many messages a publisher sent from the first to the last of `seqs` (in publish order):
+    per run, its last seq - its first + 1. A seq that does not increase starts a new run (a restarted
+    sim: a new header.epoch, seqs from 0 again), so a restart is not counted as lost messages."""
+    if len(seqs) == 0:
+        return 0
+    starts = np.flatnonzero(np.diff(seqs) <= 0) + 1
+    firsts = seqs[np.concatenate(([0], starts))]
+    lasts = seqs[np.concatenate((starts - 1, [len(seqs) - 1]))]
+    return int((lasts - firsts + 1).sum())
 
 
 def end_to_end(

@@ -148,7 +148,8 @@ class Probe:
         return chunk
 
     def result(self) -> dict[str, Any]:
-        gaps = {inbox.key: inbox.stats.gaps for inbox in (self.poses, self.joints, self.status)}
+        state = (self.poses, self.joints, self.status)
+        gaps = {inbox.key: inbox.stats.gaps for inbox in state}
         return {
             "columns": ROW_COLUMNS,
             "rows": self.rows,
@@ -159,7 +160,9 @@ class Probe:
             "mode_changes": self.mode_changes,
             "sources": self.sources,
             "reflected_sources": self.reflected_sources,
-            "gaps": gaps,
+            "gaps": gaps,  # lost within a run of the sim, by seq
+            "restarts": {inbox.key: inbox.stats.restarts for inbox in state},  # new epochs: not losses
+            "missed": {inbox.key: inbox.stats.missed for inbox in state},  # lost, as Zenoh detected
             "hosts": self.hosts,
             "status": self.status_body,
         }

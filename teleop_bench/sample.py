@@ -19,4 +19,4 @@ def representative_pose() -> tuple[VehiclePose, Header]:
         12.345,
         ref,
     )
-    return pose, Header(234_567, now_ns, source, SCHEMA_VERSION)
+    return pose, Header(234_567, now_ns, source, SCHEMA_VERSION, now_ns - 3_600_000_000_000)  # an hour's run

@@ -13,7 +13,7 @@ from conftest import wait_until
 from operator_host.mission import load_mission
 from schemas import KeySpace, VehiclePose
 from schemas.bus import Bus
-from teleop_bench.analysis import Clocks, Receipts, Window, commands_lost, end_to_end
+from teleop_bench.analysis import Clocks, Receipts, Window, commands_lost, end_to_end, published_in
 from teleop_bench.clock import Exchange, estimate_offset, measure_offset
 from teleop_bench.run import mission_toml
 from teleop_bench.stats import delay_stats
@@ -106,3 +106,10 @@ def test_an_arrival_stamped_inbox_rings_the_doorbell_and_stamps_on_arrival(
     (message,) = inbox.drain()
     assert message.header == header and header.stamp_ns <= message.received_ns < drained_ns - 40_000_000
     inbox.close()
+
+
+def test_a_restarted_sim_s_seqs_count_what_each_run_published_not_a_loss() -> None:
+    seqs = np.array([40, 41, 43, 0, 1, 2], dtype=np.int64)  # one lost in the first run, then a restart
+    assert published_in(seqs) == 4 + 3
+    assert published_in(np.array([5, 6, 7], dtype=np.int64)) == 3
+    assert published_in(np.zeros(0, dtype=np.int64)) == 0

@@ -238,3 +238,61 @@ def test_clock_replies_come_on_each_hosts_own_key_with_a_header(
         assert third[key]["header"]["seq"] == second[key]["header"]["seq"] + 1  # type: ignore[index]
     for host in hosts:
         host.close()
+
+
+def test_a_restarted_publisher_counts_as_a_restart_and_a_lost_message_as_a_gap(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """The same host id twice, as a host restarted (seq from 0 again, a new epoch): a restart, no
+    gap; then a message lost within the new run (seq 3 never sent): one gap; then a version-1 writer
+    under another id, whose epoch 0 never reads as a restart."""
+    import msgpack
+
+    from schemas import Header, encode
+
+    receiver = Bus(session_pair[1], KeySpace(), "avatar-host", "avatar")
+    inbox = receiver.inbox(VehiclePose, stamp_arrival=True)
+    received: list[Received[VehiclePose]] = []
+    first = Bus(session_pair[0], KeySpace(), "sim-host", "sim", epoch_ns=1_000)
+    publisher = first.publisher(VehiclePose)
+    assert publisher.wait_matched(5.0)
+    for _ in range(5):
+        publisher.publish(SAMPLES[VehiclePose])
+    assert wait_until(lambda: len(received.__iadd__(inbox.drain())) >= 5, 5.0)
+    again = Bus(session_pair[0], KeySpace(), "sim-host", "sim", epoch_ns=2_000)
+    assert again.epoch_ns != first.epoch_ns
+    restarted = again.publisher(VehiclePose)
+    for _ in range(3):
+        restarted.publish(SAMPLES[VehiclePose])
+    assert wait_until(lambda: len(received.__iadd__(inbox.drain())) >= 8, 5.0)
+    assert [(r.header.epoch, r.header.seq) for r in received] == [(1_000, s) for s in range(5)] + [
+        (2_000, s) for s in range(3)
+    ]
+    assert (inbox.stats.restarts, inbox.stats.gaps) == (1, 0), inbox.stats
+    raw = session_pair[0].declare_publisher("vehicle/pose")
+    raw.put(encode(SAMPLES[VehiclePose], Header(4, time.time_ns(), "sim", SCHEMA_VERSION, 2_000)))
+    for seq in (7, 8, 0, 1):  # a version-1 writer: no epoch; its seq going back is no gap, no restart
+        v1 = msgpack.unpackb(encode(SAMPLES[VehiclePose], Header(seq, time.time_ns(), "old-sim", 1)))
+        assert "epoch" not in v1["header"]
+        raw.put(msgpack.packb(v1))
+    assert wait_until(lambda: len(received.__iadd__(inbox.drain())) >= 13, 5.0)
+    assert (inbox.stats.restarts, inbox.stats.gaps, inbox.stats.accepted) == (1, 1, 13), inbox.stats
+    for bus in (first, again, receiver):
+        bus.close()
+
+
+def test_sequence_steps_tell_restarts_from_losses() -> None:
+    from schemas import Header
+    from schemas.bus import SeqMark, sequence_step
+
+    def at(seq: int, epoch: int) -> Header:
+        return Header(seq, 1, "sim", SCHEMA_VERSION, epoch)
+
+    assert sequence_step(None, at(40, 5)) == (0, False)  # first seen: nothing inferred
+    assert sequence_step(SeqMark(5, 40), at(41, 5)) == (0, False)
+    assert sequence_step(SeqMark(5, 40), at(44, 5)) == (3, False)
+    assert sequence_step(SeqMark(5, 40), at(40, 5)) == (0, False)  # a duplicate misses nothing
+    assert sequence_step(SeqMark(5, 40), at(0, 6)) == (0, True)
+    assert sequence_step(SeqMark(5, 40), at(9, 6)) == (0, True)  # a new run: not a gap either
+    assert sequence_step(SeqMark(6, 0), at(7, 5)) == (0, True)  # epochs compare for equality only
+    assert sequence_step(SeqMark(0, 9), at(0, 0)) == (0, False)  # version 1 (epoch 0): as before

@@ -22,7 +22,9 @@ from schemas import (
 )
 from schemas.fields import FieldError, check_struct, to_wire
 
-HEADER = Header(seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=1)
+HEADER = Header(
+    seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=2, epoch=1_764_999_000_000_000_000
+)
 
 
 def wire_map(message_type: type) -> dict[str, Any]:
@@ -53,7 +55,7 @@ def test_round_trip_returns_the_same_message_and_header(message_type: type) -> N
 def test_payload_is_a_map_with_string_keys(message_type: type) -> None:
     raw = msgpack.unpackb(encode(SAMPLES[message_type], HEADER))
     assert isinstance(raw, dict) and all(isinstance(k, str) for k in raw)
-    assert set(raw["header"]) == {"seq", "stamp_ns", "source", "version"}
+    assert set(raw["header"]) == {"seq", "stamp_ns", "source", "version", "epoch"}
 
 
 @pytest.mark.parametrize("message_type", MESSAGE_TYPES, ids=lambda t: t.KEY)
@@ -139,12 +141,47 @@ def test_nested_command_reference_is_validated() -> None:
     assert rejection(VehiclePose, payload).field == "reflects.seq"
 
 
-@pytest.mark.parametrize("version", [0, 2, 99])
+@pytest.mark.parametrize("version", [0, 3, 99])
 def test_unknown_schema_version_is_rejected(version: int) -> None:
     payload = wire_map(Setpoint)
     payload["header"]["version"] = version
     error = rejection(Setpoint, payload)
     assert error.field == "header.version" and "unknown" in error.reason
+
+
+def test_a_version_1_message_is_read_with_epoch_0_and_its_epoch_field_ignored() -> None:
+    payload = wire_map(Setpoint)
+    payload["header"]["version"] = 1
+    del payload["header"]["epoch"]
+    envelope = decode(Setpoint, msgpack.packb(payload), Setpoint.KEY)
+    assert envelope.header == Header(7, HEADER.stamp_ns, "sim-host-a", 1, epoch=0)
+    payload["header"]["epoch"] = "not a number: version 1 has no such field"
+    assert decode(Setpoint, msgpack.packb(payload), Setpoint.KEY).header.epoch == 0
+
+
+def test_a_version_1_header_is_written_without_an_epoch() -> None:
+    v1 = Header(7, HEADER.stamp_ns, "sim-host-a", 1)
+    raw = msgpack.unpackb(encode(SAMPLES[Setpoint], v1))
+    assert set(raw["header"]) == {"seq", "stamp_ns", "source", "version"}
+    assert decode(Setpoint, encode(SAMPLES[Setpoint], v1), Setpoint.KEY).header == v1
+
+
+@pytest.mark.parametrize("epoch", [None, -1, 1.5, "1"])
+def test_a_version_2_header_needs_a_valid_epoch(epoch: object) -> None:
+    payload = wire_map(Setpoint)
+    if epoch is None:
+        del payload["header"]["epoch"]
+    else:
+        payload["header"]["epoch"] = epoch
+    error = rejection(Setpoint, payload)
+    assert error.field == "header.epoch", error
+
+
+def test_the_version_is_checked_before_the_fields_it_adds() -> None:
+    payload = wire_map(Setpoint)
+    payload["header"]["version"] = 3
+    del payload["header"]["epoch"]
+    assert rejection(Setpoint, payload).field == "header.version"
 
 
 def test_negative_sequence_number_is_rejected() -> None:
@@ -174,7 +211,8 @@ def test_protocol_document_example_decodes() -> None:
     hex_block = readme.split("and its msgpack bytes in hex:\n\n```\n")[1].split("```")[0]
     envelope = decode(Setpoint, bytes.fromhex("".join(hex_block.split())), "cmd/setpoint")
     assert envelope.body == Setpoint((1.0, 0.5, 1.5), (0.0, 0.0, 0.0), 0.5)
-    assert envelope.header == Header(1042, 1765530000123456789, "operator-host-ground1", 1)
+    epoch = 1765529990000000000
+    assert envelope.header == Header(1042, 1765530000123456789, "operator-host-ground1", 2, epoch)
 
 
 def test_a_decoded_quaternion_decodes_again_to_the_same_value() -> None:

@@ -311,7 +311,12 @@ def test_a_restarted_sim_gets_commands_and_is_drawn_again_within_2_s(rig: Rig) -
     live_ns = first_log_ns(avatar, "live again", lost_ns, 10.0)
     assert wait_until(lambda: avatar.log_text().count(WORLD_RECEIVED) == 2, 10.0), avatar.log_text()
     assert wait_until(lambda: rig.watch.poses_after(live_ns) > 200, 10.0)
+    # The new sim's seqs start from 0 again under a new epoch: the avatar tells a restart, not a loss.
+    first_log_ns(avatar, "vehicle/pose: the publisher restarted", lost_ns, 5.0)
     assert avatar.stop() == 0, avatar.log_text()
+    pose_summary = r"vehicle/pose\b.*sequence gaps (\d+), missed (\d+), restarts (\d+)"
+    summary = re.search(pose_summary, avatar.log_text())
+    assert summary is not None and summary.group(3) == "1", avatar.log_text()[-3000:]
 
     stream_s = seconds(reached.received_ns, announced_ns)
     back_ns = min(announced_ns, operator_back_ns)

@@ -59,6 +59,7 @@ from schemas import (
     encode,
 )
 from schemas.fields import FieldError, Float, Int, Nested, UnitQuaternion, check_struct, to_wire
+from schemas.messages import READABLE_VERSIONS
 
 FUZZED_TYPES = message_types()
 # Generous: a decode of at most 64 KiB takes well under 10 ms; this only catches a hang or a slow path.
@@ -293,7 +294,7 @@ def test_unknown_fields_anywhere_are_ignored(message_type: MessageType, data: st
 
 @each_type
 @shared_among_types
-@given(data=st.data(), version=st.integers(-(2**63), 2**64 - 1).filter(lambda v: v != SCHEMA_VERSION))
+@given(data=st.data(), version=st.integers(-(2**63), 2**64 - 1).filter(lambda v: v not in READABLE_VERSIONS))
 def test_an_unknown_header_version_is_rejected(
     message_type: MessageType, data: st.DataObject, version: int
 ) -> None:
