@@ -25,6 +25,7 @@ from pathlib import Path
 
 from schemas import ArmJoints, RobotModel, VehiclePose, VehicleStatus, WorldDescription, WorldObjects
 from schemas.keys import CLOCK_PREFIX, HOSTS_PREFIX, KeySpace
+from schemas.messages import STATE_TYPES
 
 PORT = 7447
 INSTALLED_TLS_DIR = Path("/etc/aerial-avatar/tls")  # where the shipped configs read the certificates
@@ -41,6 +42,10 @@ _STATE = ("vehicle/**", "arm/**", "world/**")
 _COMMANDS = ("cmd/**",)
 _PAGE_STREAMS = tuple(t.KEY for t in (VehiclePose, VehicleStatus, ArmJoints, WorldObjects))
 _PAGE_QUERIES = tuple(t.KEY for t in (RobotModel, WorldDescription))
+# Zenoh's advanced pub/sub on the state keys (schemas/bus.py) speaks under <key>/@adv/pub/...: the
+# publishers' heartbeats, cache queryables and liveliness tokens. `vehicle/**` does not include
+# them (a wildcard never matches a chunk starting with '@'), so they have rules of their own.
+_STATE_HISTORY = tuple(f"{t.KEY}/@adv/pub/**" for t in STATE_TYPES)
 _ALL_HOSTS = (f"{HOSTS_PREFIX}/**",)
 _ALL_CLOCKS = (f"{CLOCK_PREFIX}/**",)
 _PRESENCE = ("liveliness_token", "declare_liveliness_subscriber", "liveliness_query", "reply")
@@ -131,6 +136,15 @@ def _rules(host_role: str | None) -> list[Rule]:
         Rule("publish-state", ("put", "declare_queryable", "reply"), "ingress", _STATE,
              "Only the vehicle puts state, declares a queryable or answers a query there."),
         Rule("read-state", ("declare_subscriber", "query"), "ingress", _STATE),
+        Rule("publish-state-history", ("put", "declare_queryable", "reply", "liveliness_token"), "ingress",
+             _STATE_HISTORY, "Only the vehicle's state publishers keep a cache: their heartbeats, cache "
+             "queryables and replies, publisher tokens."),
+        Rule("read-state-history", ("declare_subscriber", "query", "declare_liveliness_subscriber",
+             "liveliness_query"), "ingress", _STATE_HISTORY,
+             "A reader of the state streams asks the caches for the newest state and what it missed."),
+        Rule("deliver-state-history", ("put", "reply", "query", "declare_queryable", "declare_subscriber",
+             "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"), "egress",
+             _STATE_HISTORY),
         Rule("deliver-state", ("put", "reply"), "egress", _STATE),
         Rule("pilot-view-streams", ("declare_subscriber",), "ingress", _PAGE_STREAMS,
              "What the pilot's headset page draws, and nothing else under vehicle/, arm/, world/."),
@@ -164,17 +178,21 @@ def _rules(host_role: str | None) -> list[Rule]:
 _HOST = ("watch-presence", "deliver-presence", "ask-clocks", "deliver-clock-replies", "deliver-clock-queries")
 POLICIES = {
     "vehicle": ("the vehicle publishes state, answers its queries, takes commands",
-                ("publish-state", "take-commands", "deliver-commands", "query-vehicle", "see-declarations",
+                ("publish-state", "publish-state-history", "deliver-state-history", "take-commands",
+                 "deliver-commands", "query-vehicle", "see-declarations",
                  "sim-host-presence", "sim-host-clock", *_HOST)),
     "operator": ("only the pilot commands, and sees what its page draws",
-                 ("command", "pilot-view-streams", "pilot-view-queries", "deliver-pilot-view-streams",
+                 ("command", "pilot-view-streams", "read-state-history", "deliver-state-history",
+                  "pilot-view-queries", "deliver-pilot-view-streams",
                   "deliver-pilot-view-replies", "see-command-takers", "operator-host-presence",
                   "operator-host-clock", *_HOST)),
     "avatar": ("the avatar only subscribes and queries",
-               ("read-state", "deliver-state", "see-declarations", "avatar-host-presence",
+               ("read-state", "read-state-history", "deliver-state-history", "deliver-state",
+                "see-declarations", "avatar-host-presence",
                 "avatar-host-clock", *_HOST)),
     "monitor": ("a monitor only watches and asks the time: it puts, announces and answers nothing",
-                ("read-everything", "deliver-state", "deliver-commands", "see-declarations", "watch-presence",
+                ("read-everything", "read-state-history", "deliver-state-history", "deliver-state",
+                 "deliver-commands", "see-declarations", "watch-presence",
                  "deliver-presence", "ask-clocks", "deliver-clock-replies")),
 }  # fmt: skip
 

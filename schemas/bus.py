@@ -8,20 +8,32 @@ import re
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Generic
 
 import msgpack
 import zenoh
+import zenoh.ext
 
 from schemas.codec import MAX_PAYLOAD_BYTES, M, decode, encode
 from schemas.fields import MessageError, to_wire
 from schemas.keys import KeySpace
-from schemas.messages import SCHEMA_VERSION, Header
+from schemas.messages import SCHEMA_VERSION, STATE_TYPES, Header
 
 _HOST_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 _LOG_FIRST_REJECTIONS = 10
 _LOG_EVERY_NTH_REJECTION = 100
+# The state keys (STATE_TYPES) use Zenoh's advanced pub/sub. The publisher keeps its newest
+# CACHE_SAMPLES samples (0.3 s of a 200 Hz stream) for late joiners and for recovering a loss, and
+# numbers its samples; a heartbeat every HEARTBEAT_S says what it published last, so a subscriber
+# notices the loss of a stream's last samples too. A subscriber asks each publisher, as it joins or
+# as a publisher appears, for its newest HISTORY_SAMPLES (the newest state, at once), and asks the
+# cache again for what it misses; what the cache no longer holds is reported as missed.
+CACHE_SAMPLES = 64
+HEARTBEAT_S = 0.5
+HISTORY_SAMPLES = 1
+_SampleFifo = zenoh.Handler[zenoh.Sample]
 
 log = logging.getLogger(__name__)
 
@@ -56,10 +68,19 @@ class Received(Generic[M]):
 
 class Publisher(Generic[M]):
     """Publishes one message type; fills in the header (seq, wall-clock stamp, source, version and
-    the process's epoch)."""
+    the process's epoch). `matching` is a plain publisher on the same key, never put to, that tells
+    whether a subscriber matches (an advanced publisher does not say)."""
 
-    def __init__(self, publisher: zenoh.Publisher, message_type: type[M], source: str, epoch_ns: int) -> None:
+    def __init__(
+        self,
+        publisher: zenoh.Publisher | zenoh.ext.AdvancedPublisher,
+        message_type: type[M],
+        source: str,
+        epoch_ns: int,
+        matching: zenoh.Publisher | None = None,
+    ) -> None:
         self._publisher = publisher
+        self._matching = matching
         self._message_type = message_type
         self._source = source
         self._epoch_ns = epoch_ns
@@ -76,7 +97,9 @@ class Publisher(Generic[M]):
     def wait_matched(self, timeout_s: float) -> bool:
         """Wait until at least one subscriber on the network matches this publisher's key."""
         deadline = time.monotonic() + timeout_s
-        while not _is_matched(self._publisher):
+        publisher = self._matching if self._matching is not None else self._publisher
+        assert isinstance(publisher, zenoh.Publisher)
+        while not _is_matched(publisher):
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.005)
@@ -130,6 +153,10 @@ class Inbox(Generic[M]):
     so it includes the wait for the next drain. Given a `doorbell`, a tiny callback stamps each
     sample's arrival time, queues it and rings the doorbell, so the consumer can block on the
     doorbell instead of polling and `received_ns` is the true arrival time in this process.
+
+    `advanced`: a Zenoh advanced subscriber (for the state keys, whose publishers keep a cache): it
+    gets each publisher's newest sample at once, recovers lost samples from the cache, delivers in
+    order, and reports what it could not recover, counted in `stats.missed` and logged.
     """
 
     def __init__(
@@ -140,33 +167,65 @@ class Inbox(Generic[M]):
         relative_key: str,
         capacity: int,
         doorbell: threading.Event | None = None,
+        advanced: bool = False,
     ) -> None:
         self._message_type = message_type
         self.key = relative_key
         self.stats = InboxStats()
         self._fifo: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
-        self._callback: zenoh.Subscriber[None] | None = None
+        self._advanced_fifo: zenoh.ext.AdvancedSubscriber[_SampleFifo] | None = None
+        self._subscriptions: list[zenoh.Subscriber[None] | zenoh.ext.AdvancedSubscriber[None]] = []
+        self._miss_listener: zenoh.ext.SampleMissListener[None] | None = None
         self._arrivals: deque[tuple[int, bytes]] = deque(maxlen=capacity)
-        if doorbell is None:
-            self._fifo = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+        self._misses: deque[tuple[str, int]] = deque()  # (publisher's Zenoh id, samples missed)
+        on_sample = None if doorbell is None else self._arrival_callback(capacity, doorbell)
+        if not advanced:
+            if on_sample is None:
+                self._fifo = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+            else:
+                self._subscriptions.append(session.declare_subscriber(key, on_sample))
+            return
+        history = zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=HISTORY_SAMPLES)
+        recovery = zenoh.ext.RecoveryConfig(heartbeat=True, periodic_queries=None)
+        subscriber: zenoh.ext.AdvancedSubscriber[None] | zenoh.ext.AdvancedSubscriber[_SampleFifo]
+        if on_sample is None:
+            subscriber = self._advanced_fifo = zenoh.ext.declare_advanced_subscriber(
+                session, key, zenoh.handlers.FifoChannel(capacity), history=history, recovery=recovery
+            )
         else:
-            arrivals, stats = self._arrivals, self.stats
+            callback_subscriber = zenoh.ext.declare_advanced_subscriber(
+                session, key, on_sample, history=history, recovery=recovery
+            )
+            self._subscriptions.append(callback_subscriber)
+            subscriber = callback_subscriber
+        misses = self._misses
 
-            def on_sample(sample: zenoh.Sample) -> None:
-                # Runs on Zenoh's callback thread and needs the GIL: stamp, queue, ring; nothing else.
-                if len(arrivals) == capacity:
-                    stats.overflowed += 1  # the deque drops its oldest: say so, never silently
-                arrivals.append((time.time_ns(), sample.payload.to_bytes()))
-                doorbell.set()
+        def on_miss(miss: zenoh.ext.Miss) -> None:
+            misses.append((str(miss.source.zid), miss.nb))  # counted and logged by drain()
 
-            self._callback = session.declare_subscriber(key, on_sample)
+        self._miss_listener = subscriber.sample_miss_listener(on_miss)
+
+    def _arrival_callback(self, capacity: int, doorbell: threading.Event) -> Callable[[zenoh.Sample], None]:
+        arrivals, stats = self._arrivals, self.stats
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            # Runs on Zenoh's callback thread and needs the GIL: stamp, queue, ring; nothing else.
+            if len(arrivals) == capacity:
+                stats.overflowed += 1  # the deque drops its oldest: say so, never silently
+            arrivals.append((time.time_ns(), sample.payload.to_bytes()))
+            doorbell.set()
+
+        return on_sample
 
     def drain(self, limit: int = 100_000) -> list[Received[M]]:
-        """Every valid message waiting now, oldest first; invalid ones are counted and logged."""
+        """Every valid message waiting now, oldest first; invalid ones are counted and logged, and
+        so are samples Zenoh reported missed."""
+        self._count_misses()
+        fifo = self._fifo if self._fifo is not None else self._advanced_fifo
         out: list[Received[M]] = []
         for _ in range(limit):
-            if self._fifo is not None:
-                sample = self._fifo.try_recv()
+            if fifo is not None:
+                sample = fifo.try_recv()
                 if sample is None:
                     break
                 arrival = (time.time_ns(), sample.payload.to_bytes())
@@ -178,6 +237,15 @@ class Inbox(Generic[M]):
             if received is not None:
                 out.append(received)
         return out
+
+    def _count_misses(self) -> None:
+        while self._misses:
+            publisher, count = self._misses.popleft()
+            self.stats.missed += count
+            log.warning(
+                "%s: %d samples from publisher %s missed (lost, and no longer in its cache); %d in all",
+                self.key, count, publisher, self.stats.missed,
+            )  # fmt: skip
 
     def newest(self) -> Received[M] | None:
         """The newest valid message waiting now (older ones are counted and dropped)."""
@@ -214,10 +282,11 @@ class Inbox(Generic[M]):
             log.warning("rejected message #%d on %s: %s", count, self.key, reason)
 
     def close(self) -> None:
-        if self._fifo is not None:
-            self._fifo.undeclare()
-        if self._callback is not None:
-            self._callback.undeclare()
+        # zenoh.ext's stub leaves some undeclare() untyped.
+        for subscription in (self._miss_listener, self._fifo, self._advanced_fifo, *self._subscriptions):
+            if subscription is not None:
+                subscription.undeclare()  # type: ignore[no-untyped-call, unused-ignore]
+        self._subscriptions.clear()
 
 
 @dataclass(frozen=True, slots=True)
@@ -311,12 +380,23 @@ class Bus:
         thousands of messages rather than 16. When the sender's Zenoh threads get no CPU for a while
         (a busy machine) while its loop keeps publishing, express messages were dropped after 16;
         batched ones wait. An idle link still sends each message at once (same latency, measured)."""
+        key = self.keys.full(message_type.KEY)
         zenoh_publisher = self.session.declare_publisher(
-            self.keys.full(message_type.KEY),
+            key, congestion_control=zenoh.CongestionControl.DROP, express=False
+        )
+        if message_type not in STATE_TYPES:
+            return Publisher(zenoh_publisher, message_type, self.host_id, self.epoch_ns)
+        miss_detection = zenoh.ext.MissDetectionConfig(heartbeat=HEARTBEAT_S, sporadic_heartbeat=None)
+        advanced = zenoh.ext.declare_advanced_publisher(
+            self.session,
+            key,
             congestion_control=zenoh.CongestionControl.DROP,
             express=False,
+            cache=zenoh.ext.CacheConfig(max_samples=CACHE_SAMPLES),
+            sample_miss_detection=miss_detection,
+            publisher_detection=True,
         )
-        return Publisher(zenoh_publisher, message_type, self.host_id, self.epoch_ns)
+        return Publisher(advanced, message_type, self.host_id, self.epoch_ns, matching=zenoh_publisher)
 
     def inbox(self, message_type: type[M], capacity: int = 16_384, stamp_arrival: bool = False) -> Inbox[M]:
         """Subscribe to `message_type`; `capacity` messages may wait between two drains.
@@ -330,6 +410,7 @@ class Bus:
             message_type.KEY,
             capacity,
             self.doorbell if stamp_arrival else None,
+            advanced=message_type in STATE_TYPES,
         )
 
     def presence(self) -> Presence:

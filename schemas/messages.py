@@ -298,3 +298,10 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     RobotModel,
     WorldDescription,
 )
+# The streamed state: the newest message of each is what a joiner needs at once (see the bus).
+STATE_TYPES: tuple[type[VehiclePose | ArmJoints | VehicleStatus | WorldObjects], ...] = (
+    VehiclePose,
+    ArmJoints,
+    VehicleStatus,
+    WorldObjects,
+)

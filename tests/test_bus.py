@@ -296,3 +296,42 @@ def test_sequence_steps_tell_restarts_from_losses() -> None:
     assert sequence_step(SeqMark(5, 40), at(9, 6)) == (0, True)  # a new run: not a gap either
     assert sequence_step(SeqMark(6, 0), at(7, 5)) == (0, True)  # epochs compare for equality only
     assert sequence_step(SeqMark(0, 9), at(0, 0)) == (0, False)  # version 1 (epoch 0): as before
+
+
+def test_state_inboxes_get_the_newest_state_at_once_and_report_what_zenoh_could_not_recover(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """A joiner gets the newest state from the publisher's cache without waiting for the next one;
+    a receiver that stalls Zenoh's receive thread (a full FIFO, never drained) makes the sender drop
+    samples: those still in the cache are recovered, the older ones are reported missed (counted and
+    told apart from seq gaps, which count them too)."""
+    from schemas import VehicleStatus
+
+    sender = Bus(session_pair[0], KeySpace(), "sim-host", "sim")
+    status = sender.publisher(VehicleStatus)
+    published = [status.publish(SAMPLES[VehicleStatus]) for _ in range(3)]
+    joiner = Bus(session_pair[1], KeySpace(), "avatar-host", "late").inbox(VehicleStatus)
+    newest: list[Received[VehicleStatus]] = []
+    assert wait_until(lambda: bool(newest.__iadd__(joiner.drain())), 5.0), "no history from the cache"
+    # The newest state at once (with, when Zenoh found the publisher after the joiner's first query,
+    # the older samples its cache still holds, in order).
+    seqs = [m.header.seq for m in newest]
+    assert seqs[-1] == published[-1].seq and seqs == list(range(seqs[0], seqs[-1] + 1)), seqs
+    assert joiner.stats.gaps == 0 and joiner.stats.missed == 0
+
+    poses = sender.publisher(VehiclePose)
+    stalled = Bus(session_pair[1], KeySpace(), "avatar-host", "stalled").inbox(VehiclePose, capacity=2)
+    assert poses.wait_matched(5.0)
+    count = 40_000  # ≈ 16 MB: more than the socket buffers and the transmit queue hold
+    for _ in range(count):
+        poses.publish(SAMPLES[VehiclePose])
+    received: list[Received[VehiclePose]] = []
+    assert wait_until(
+        lambda: bool(received.__iadd__(stalled.drain())) and received[-1].header.seq == count - 1, 20.0
+    ), stalled.stats
+    stats = stalled.stats
+    # Zenoh reports a miss once its recovery query has come back without the samples: maybe later.
+    assert wait_until(lambda: not stalled.drain() and stats.missed >= stats.gaps > 0, 10.0), stats
+    print(f"\n{count} published, {len(received)} received; gaps {stats.gaps}, missed {stats.missed}")
+    assert [m.header.seq for m in received] == sorted({m.header.seq for m in received})  # in order
+    assert stats.missed > 0 and len(received) + stats.gaps == count, stats

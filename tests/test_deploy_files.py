@@ -358,3 +358,23 @@ def test_certificate_tool_writes_configs_for_a_chosen_port_and_address(
     assert tls["connect_certificate"] == str(certs_dir.resolve() / "v1" / "monitor.pem")
     assert certs.main([*arguments, "--port", "70000"]) == 1
     assert "not a TCP port" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("key", ["vehicle/pose", "vehicle/status", "arm/joints", "world/objects"])
+def test_policy_only_the_vehicle_keeps_the_state_caches_and_every_reader_may_ask_them(key: str) -> None:
+    """Zenoh's advanced pub/sub under <key>/@adv/pub/<zid>/<eid>/_ (which `vehicle/**` does not
+    include): the vehicle's heartbeats, cache queryable, replies and publisher token; the readers'
+    heartbeat subscriptions, cache queries and publisher detection."""
+    adv = f"{key}/@adv/pub/0123456789abcdef/7/_"
+    assert not zenoh.KeyExpr("vehicle/**").includes(zenoh.KeyExpr(adv))
+    for message in ("put", "declare_queryable", "reply", "liveliness_token"):
+        assert _allowed("vehicle", message, "ingress", adv), message
+        for subject in ("operator", "avatar", "monitor", "intruder"):
+            assert not _allowed(subject, message, "ingress", adv), (subject, message)
+    for subject in ("operator", "avatar", "monitor"):
+        for message in ("declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"):
+            assert _allowed(subject, message, "ingress", f"{key}/@adv/pub/**"), (subject, message)
+        for message in ("put", "reply", "liveliness_token"):
+            assert _allowed(subject, message, "egress", adv), (subject, message)
+    assert not _allowed("intruder", "query", "ingress", f"{key}/@adv/pub/**")
+    assert not _allowed("operator", "query", "ingress", "vehicle/other/@adv/pub/**")
