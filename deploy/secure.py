@@ -46,6 +46,7 @@ _PAGE_QUERIES = tuple(t.KEY for t in (RobotModel, WorldDescription))
 # publishers' heartbeats, cache queryables and liveliness tokens. `vehicle/**` does not include
 # them (a wildcard never matches a chunk starting with '@'), so they have rules of their own.
 _STATE_HISTORY = tuple(f"{t.KEY}/@adv/pub/**" for t in STATE_TYPES)
+_STREAMS = tuple(t.KEY for t in STATE_TYPES)
 _ALL_HOSTS = (f"{HOSTS_PREFIX}/**",)
 _ALL_CLOCKS = (f"{CLOCK_PREFIX}/**",)
 _PRESENCE = ("liveliness_token", "declare_liveliness_subscriber", "liveliness_query", "reply")
@@ -145,6 +146,8 @@ def _rules(host_role: str | None) -> list[Rule]:
         Rule("deliver-state-history", ("put", "reply", "query", "declare_queryable", "declare_subscriber",
              "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"), "egress",
              _STATE_HISTORY),
+        Rule("deliver-cached-state", ("reply",), "egress", _STREAMS,
+             "The caches reply on the stream's own key (an operator gets no other replies there)."),
         Rule("deliver-state", ("put", "reply"), "egress", _STATE),
         Rule("pilot-view-streams", ("declare_subscriber",), "ingress", _PAGE_STREAMS,
              "What the pilot's headset page draws, and nothing else under vehicle/, arm/, world/."),
@@ -183,6 +186,7 @@ POLICIES = {
                  "sim-host-presence", "sim-host-clock", *_HOST)),
     "operator": ("only the pilot commands, and sees what its page draws",
                  ("command", "pilot-view-streams", "read-state-history", "deliver-state-history",
+                  "deliver-cached-state",
                   "pilot-view-queries", "deliver-pilot-view-streams",
                   "deliver-pilot-view-replies", "see-command-takers", "operator-host-presence",
                   "operator-host-clock", *_HOST)),

@@ -376,5 +376,6 @@ def test_policy_only_the_vehicle_keeps_the_state_caches_and_every_reader_may_ask
             assert _allowed(subject, message, "ingress", f"{key}/@adv/pub/**"), (subject, message)
         for message in ("put", "reply", "liveliness_token"):
             assert _allowed(subject, message, "egress", adv), (subject, message)
+        assert _allowed(subject, "reply", "egress", key), subject  # the cache replies on the stream's key
     assert not _allowed("intruder", "query", "ingress", f"{key}/@adv/pub/**")
     assert not _allowed("operator", "query", "ingress", "vehicle/other/@adv/pub/**")

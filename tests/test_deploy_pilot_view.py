@@ -187,3 +187,36 @@ def test_secure_operator_certificate_cannot_answer_queries_for_the_sim(
         assert [e.header.source for e in every_reply(operator, RobotModel)].count(IMPOSTOR_ID) == 1
     assert sources[IMPOSTOR_ID] == 0, sources
     assert set(sources) == {SIM_ID}
+
+
+@pytest.mark.parametrize("role", ["avatar", "operator", "monitor"])
+def test_secure_readers_get_the_state_caches_through_the_router(
+    role: str, vehicle_side: Callable[[str], VehicleSide]
+) -> None:
+    """The advanced pub/sub's traffic under <key>/@adv/pub/** passes the router's policy: a reader's
+    certificate sees the sim's publisher tokens and gets the cached state from its queryables (what
+    an advanced subscriber asks for when it joins or misses a sample), and its state inboxes take
+    the newest status in (tests/test_deploy_files.py checks that other names are refused)."""
+    side = vehicle_side("secure")
+    with side.session(role) as session:
+        bus = Bus(session, KeySpace(), "avatar-host", f"{role}-cache-reader")
+        status = bus.inbox(VehicleStatus)
+        assert bus.presence().wait_for("sim-host", START_TIMEOUT_S), side.logs()
+        cached: list[Envelope[VehicleStatus]] = []
+
+        def cache_answers() -> bool:
+            # The cache replies on the samples' own key, as it does to an advanced subscriber.
+            replies = session.get(
+                f"{VehicleStatus.KEY}/@adv/pub/**", timeout=2.0, accept_replies=zenoh.ReplyKeyExpr.ANY
+            )
+            payloads = [reply.ok.payload.to_bytes() for reply in replies if reply.ok is not None]
+            cached.extend(decode(VehicleStatus, payload, VehicleStatus.KEY) for payload in payloads)
+            return bool(cached)
+
+        assert wait_until(cache_answers, ARRIVAL_TIMEOUT_S), side.logs()
+        assert {envelope.header.source for envelope in cached} == {SIM_ID}
+        answers = session.liveliness().get(f"{VehiclePose.KEY}/@adv/pub/**", timeout=2.0)
+        tokens = [str(answer.ok.key_expr) for answer in answers if answer.ok is not None]
+        assert tokens and all(t.startswith(f"{VehiclePose.KEY}/@adv/pub/") for t in tokens), tokens
+        assert wait_until(lambda: bool(status.drain()), ARRIVAL_TIMEOUT_S)
+        assert status.stats.missed == 0 and status.stats.rejected == 0
