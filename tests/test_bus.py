@@ -238,3 +238,100 @@ def test_clock_replies_come_on_each_hosts_own_key_with_a_header(
         assert third[key]["header"]["seq"] == second[key]["header"]["seq"] + 1  # type: ignore[index]
     for host in hosts:
         host.close()
+
+
+def test_a_restarted_publisher_counts_as_a_restart_and_a_lost_message_as_a_gap(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """The same host id twice, as a host restarted (seq from 0 again, a new epoch): a restart, no
+    gap; then a message lost within the new run (seq 3 never sent): one gap; then a version-1 writer
+    under another id, whose epoch 0 never reads as a restart."""
+    import msgpack
+
+    from schemas import Header, encode
+
+    receiver = Bus(session_pair[1], KeySpace(), "avatar-host", "avatar")
+    inbox = receiver.inbox(VehiclePose, stamp_arrival=True)
+    received: list[Received[VehiclePose]] = []
+    first = Bus(session_pair[0], KeySpace(), "sim-host", "sim", epoch_ns=1_000)
+    publisher = first.publisher(VehiclePose)
+    assert publisher.wait_matched(5.0)
+    for _ in range(5):
+        publisher.publish(SAMPLES[VehiclePose])
+    assert wait_until(lambda: len(received.__iadd__(inbox.drain())) >= 5, 5.0)
+    again = Bus(session_pair[0], KeySpace(), "sim-host", "sim", epoch_ns=2_000)
+    assert again.epoch_ns != first.epoch_ns
+    restarted = again.publisher(VehiclePose)
+    for _ in range(3):
+        restarted.publish(SAMPLES[VehiclePose])
+    assert wait_until(lambda: len(received.__iadd__(inbox.drain())) >= 8, 5.0)
+    assert [(r.header.epoch, r.header.seq) for r in received] == [(1_000, s) for s in range(5)] + [
+        (2_000, s) for s in range(3)
+    ]
+    assert (inbox.stats.restarts, inbox.stats.gaps) == (1, 0), inbox.stats
+    raw = session_pair[0].declare_publisher("vehicle/pose")
+    raw.put(encode(SAMPLES[VehiclePose], Header(4, time.time_ns(), "sim", SCHEMA_VERSION, 2_000)))
+    for seq in (7, 8, 0, 1):  # a version-1 writer: no epoch; its seq going back is no gap, no restart
+        v1 = msgpack.unpackb(encode(SAMPLES[VehiclePose], Header(seq, time.time_ns(), "old-sim", 1)))
+        assert "epoch" not in v1["header"]
+        raw.put(msgpack.packb(v1))
+    assert wait_until(lambda: len(received.__iadd__(inbox.drain())) >= 13, 5.0)
+    assert (inbox.stats.restarts, inbox.stats.gaps, inbox.stats.accepted) == (1, 1, 13), inbox.stats
+    for bus in (first, again, receiver):
+        bus.close()
+
+
+def test_sequence_steps_tell_restarts_from_losses() -> None:
+    from schemas import Header
+    from schemas.bus import SeqMark, sequence_step
+
+    def at(seq: int, epoch: int) -> Header:
+        return Header(seq, 1, "sim", SCHEMA_VERSION, epoch)
+
+    assert sequence_step(None, at(40, 5)) == (0, False)  # first seen: nothing inferred
+    assert sequence_step(SeqMark(5, 40), at(41, 5)) == (0, False)
+    assert sequence_step(SeqMark(5, 40), at(44, 5)) == (3, False)
+    assert sequence_step(SeqMark(5, 40), at(40, 5)) == (0, False)  # a duplicate misses nothing
+    assert sequence_step(SeqMark(5, 40), at(0, 6)) == (0, True)
+    assert sequence_step(SeqMark(5, 40), at(9, 6)) == (0, True)  # a new run: not a gap either
+    assert sequence_step(SeqMark(6, 0), at(7, 5)) == (0, True)  # epochs compare for equality only
+    assert sequence_step(SeqMark(0, 9), at(0, 0)) == (0, False)  # version 1 (epoch 0): as before
+
+
+def test_state_inboxes_get_the_newest_state_at_once_and_report_what_zenoh_could_not_recover(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """A joiner gets the newest state from the publisher's cache without waiting for the next one;
+    a receiver that stalls Zenoh's receive thread (a full FIFO, never drained) makes the sender drop
+    samples: those still in the cache are recovered, the older ones are reported missed (counted and
+    told apart from seq gaps, which count them too)."""
+    from schemas import VehicleStatus
+
+    sender = Bus(session_pair[0], KeySpace(), "sim-host", "sim")
+    status = sender.publisher(VehicleStatus)
+    published = [status.publish(SAMPLES[VehicleStatus]) for _ in range(3)]
+    joiner = Bus(session_pair[1], KeySpace(), "avatar-host", "late").inbox(VehicleStatus)
+    newest: list[Received[VehicleStatus]] = []
+    assert wait_until(lambda: bool(newest.__iadd__(joiner.drain())), 5.0), "no history from the cache"
+    # The newest state at once (with, when Zenoh found the publisher after the joiner's first query,
+    # the older samples its cache still holds, in order).
+    seqs = [m.header.seq for m in newest]
+    assert seqs[-1] == published[-1].seq and seqs == list(range(seqs[0], seqs[-1] + 1)), seqs
+    assert joiner.stats.gaps == 0 and joiner.stats.missed == 0
+
+    poses = sender.publisher(VehiclePose)
+    stalled = Bus(session_pair[1], KeySpace(), "avatar-host", "stalled").inbox(VehiclePose, capacity=2)
+    assert poses.wait_matched(5.0)
+    count = 40_000  # ≈ 16 MB: more than the socket buffers and the transmit queue hold
+    for _ in range(count):
+        poses.publish(SAMPLES[VehiclePose])
+    received: list[Received[VehiclePose]] = []
+    assert wait_until(
+        lambda: bool(received.__iadd__(stalled.drain())) and received[-1].header.seq == count - 1, 20.0
+    ), stalled.stats
+    stats = stalled.stats
+    # Zenoh reports a miss once its recovery query has come back without the samples: maybe later.
+    assert wait_until(lambda: not stalled.drain() and stats.missed >= stats.gaps > 0, 10.0), stats
+    print(f"\n{count} published, {len(received)} received; gaps {stats.gaps}, missed {stats.missed}")
+    assert [m.header.seq for m in received] == sorted({m.header.seq for m in received})  # in order
+    assert stats.missed > 0 and len(received) + stats.gaps == count, stats
