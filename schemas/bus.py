@@ -14,7 +14,7 @@ from typing import Generic
 import msgpack
 import zenoh
 
-from schemas.codec import MAX_PAYLOAD_BYTES, M, decode, encode
+from schemas.codec import MAX_PAYLOAD_BYTES, M, decode, encode, size_error
 from schemas.fields import MessageError, to_wire
 from schemas.keys import KeySpace
 from schemas.messages import SCHEMA_VERSION, Header
@@ -99,6 +99,10 @@ class Inbox(Generic[M]):
     a valid command out. A consumer that wants only the newest command calls newest(). Drain
     every inbox regularly: a full FIFO stalls the session's receive thread.
 
+    A payload over its type's size cap (MAX_BYTES: a command's is 1 KiB) is rejected on its length
+    alone, never copied out of Zenoh nor decoded: a flood of 64 KiB hostile payloads costs the
+    consumer about a microsecond each, as garbage of any size does.
+
     By default samples wait in a Zenoh-side FIFO and `received_ns` is the time drain() takes them,
     so it includes the wait for the next drain. Given a `doorbell`, a tiny callback stamps each
     sample's arrival time, queues it and rings the doorbell, so the consumer can block on the
@@ -119,17 +123,21 @@ class Inbox(Generic[M]):
         self.stats = InboxStats()
         self._fifo: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
         self._callback: zenoh.Subscriber[None] | None = None
-        self._arrivals: deque[tuple[int, bytes]] = deque(maxlen=capacity)
+        self._max_bytes = message_type.MAX_BYTES
+        # (received_ns, payload), or (received_ns, its size) for a payload over the cap, not copied.
+        self._arrivals: deque[tuple[int, bytes | int]] = deque(maxlen=capacity)
         if doorbell is None:
             self._fifo = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
         else:
-            arrivals, stats = self._arrivals, self.stats
+            arrivals, stats, max_bytes = self._arrivals, self.stats, self._max_bytes
 
             def on_sample(sample: zenoh.Sample) -> None:
                 # Runs on Zenoh's callback thread and needs the GIL: stamp, queue, ring; nothing else.
                 if len(arrivals) == capacity:
                     stats.overflowed += 1  # the deque drops its oldest: say so, never silently
-                arrivals.append((time.time_ns(), sample.payload.to_bytes()))
+                size_bytes = len(sample.payload)
+                taken = sample.payload.to_bytes() if size_bytes <= max_bytes else size_bytes
+                arrivals.append((time.time_ns(), taken))
                 doorbell.set()
 
             self._callback = session.declare_subscriber(key, on_sample)
@@ -138,16 +146,25 @@ class Inbox(Generic[M]):
         """Every valid message waiting now, oldest first; invalid ones are counted and logged."""
         out: list[Received[M]] = []
         for _ in range(limit):
+            arrival: tuple[int, bytes | int]
             if self._fifo is not None:
                 sample = self._fifo.try_recv()
                 if sample is None:
                     break
-                arrival = (time.time_ns(), sample.payload.to_bytes())
+                size_bytes = len(sample.payload)  # the length only: no copy of an oversized payload
+                taken = sample.payload.to_bytes() if size_bytes <= self._max_bytes else size_bytes
+                arrival = (time.time_ns(), taken)
             elif self._arrivals:
                 arrival = self._arrivals.popleft()
             else:
                 break
-            received = self._accept(arrival[1], arrival[0])
+            received_ns, payload = arrival
+            if isinstance(payload, int):
+                too_large = size_error(self._message_type, payload, self.key)
+                assert too_large is not None
+                self._reject(str(too_large), received_ns)
+                continue
+            received = self._accept(payload, received_ns)
             if received is not None:
                 out.append(received)
         return out

@@ -11,9 +11,9 @@ from typing import Generic, TypeVar
 import msgpack
 
 from schemas.fields import FieldError, MessageError, check_struct, to_wire
+from schemas.messages import MAX_PAYLOAD_BYTES as MAX_PAYLOAD_BYTES  # re-exported: the codec's limit
 from schemas.messages import SCHEMA_VERSION, Header, Message
 
-MAX_PAYLOAD_BYTES = 64 * 1024
 MAX_CONTAINER_ITEMS = 1024
 # Not a setting: msgpack's unpacker stops deeper nesting (StackError) by itself. Stated here for the
 # protocol document; the conformance kit holds a payload at this depth and one a level deeper.
@@ -62,10 +62,19 @@ def _no_extension_types(code: int, data: bytes) -> object:
     raise ValueError(f"extension type {code}: the protocol uses none")
 
 
+def size_error(message_type: type[M], size_bytes: int, key: str) -> MessageError | None:
+    """The rejection of a payload of `size_bytes` on `key` for its size alone (its type's MAX_BYTES),
+    or None: a reader checks this on the payload's length, before copying or decoding it."""
+    if size_bytes > message_type.MAX_BYTES:
+        return MessageError(key, "<payload>", f"{size_bytes} bytes, at most {message_type.MAX_BYTES}")
+    return None
+
+
 def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
     """Decode and validate; raise MessageError naming `key` and the field on any defect."""
-    if len(payload) > MAX_PAYLOAD_BYTES:
-        raise MessageError(key, "<payload>", f"{len(payload)} bytes, at most {MAX_PAYLOAD_BYTES}")
+    too_large = size_error(message_type, len(payload), key)
+    if too_large is not None:
+        raise too_large
     with _collection_paused():
         outcome = _decode(message_type, payload, key)
     if isinstance(outcome, MessageError):

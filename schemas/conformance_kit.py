@@ -22,7 +22,7 @@ from typing import Any
 
 import msgpack
 
-from schemas.codec import MAX_CONTAINER_ITEMS, MAX_NESTING_DEPTH, MAX_PAYLOAD_BYTES, encode
+from schemas.codec import MAX_CONTAINER_ITEMS, MAX_NESTING_DEPTH, encode
 from schemas.fields import to_wire
 from schemas.messages import (
     MAX_OBJECTS,
@@ -221,6 +221,26 @@ def valid(key: str) -> Case:
 # --- the cases, per key --------------------------------------------------------------------------------
 
 
+def size_cases(message_type: type[Message]) -> list[Case]:
+    """The payload one byte over its key's size cap (rejected on its length) and exactly at it."""
+    key, cap = message_type.KEY, message_type.MAX_BYTES
+    return [
+        reject(
+            key,
+            "too-large",
+            f"{cap + 1:,} bytes, one over this key's cap (padded by an unknown field)",
+            padded_to(key, cap + 1),
+            PAYLOAD,
+        ),
+        accept(
+            key,
+            "largest",
+            f"exactly {cap:,} bytes, this key's cap (padded by an unknown field)",
+            padded_to(key, cap),
+        ),
+    ]
+
+
 def setpoint_cases() -> list[Case]:
     key = Setpoint.KEY
     sample = SAMPLES[key]
@@ -228,6 +248,7 @@ def setpoint_cases() -> list[Case]:
     whole = dataclasses.replace(sample, position_enu_m=(1.0, -2.0, 3.0), yaw_rad=0.0)
     return [
         valid(key),
+        *size_cases(Setpoint),
         accept(
             key,
             "integers-in-float-fields",
@@ -497,6 +518,7 @@ def arm_cases() -> list[Case]:
     key = ArmCommand.KEY
     return [
         valid(key),
+        *size_cases(ArmCommand),
         reject(
             key,
             "gripper-integer",
@@ -521,6 +543,7 @@ def mode_cases() -> list[Case]:
     key = ModeCommand.KEY
     return [
         valid(key),
+        *size_cases(ModeCommand),
         reject(key, "unknown-request", "request 'fly'", edited(key, ("request",), "fly"), "request"),
         reject(
             key,
@@ -675,20 +698,8 @@ def model_cases() -> list[Case]:
     wide = "é" * 64  # 64 characters, 128 bytes of UTF-8
     return [
         valid(key),
-        # On a key whose messages may be large (the URDF): commands may get a smaller cap some day.
-        reject(
-            key,
-            "too-large",
-            f"{MAX_PAYLOAD_BYTES + 1:,} bytes (padded by an unknown field)",
-            padded_to(key, MAX_PAYLOAD_BYTES + 1),
-            PAYLOAD,
-        ),
-        accept(
-            key,
-            "largest",
-            f"exactly {MAX_PAYLOAD_BYTES:,} bytes (padded by an unknown field)",
-            padded_to(key, MAX_PAYLOAD_BYTES),
-        ),
+        # On a key whose messages may be large (the URDF): the protocol's largest cap.
+        *size_cases(RobotModel),
         accept(
             key,
             "name-64-characters",

@@ -62,17 +62,29 @@ def generated_tables() -> str:
     sections = [field_table(Header, "`header` (in every message)")]
     sections += [
         field_table(message_type, f"`{message_type.KEY}` — {message_type.__name__}")
+        + f"\n\nA payload on `{message_type.KEY}` is at most {message_type.MAX_BYTES:,} bytes."
         for message_type in MESSAGE_TYPES
     ]
     sections += [field_table(struct, f"{struct.__name__} (nested)") for struct in all_nested_structs()]
     return "\n\n".join([BEGIN, *sections, END])
 
 
+def _size_caps() -> str:
+    """Each key's size cap in words: the keys of each cap, smallest cap first."""
+    by_cap: dict[int, list[str]] = {}
+    for message_type in MESSAGE_TYPES:
+        by_cap.setdefault(message_type.MAX_BYTES, []).append(f"`{message_type.KEY}`")
+    return "; ".join(f"on {', '.join(keys)} at most {cap:,} bytes" for cap, keys in sorted(by_cap.items()))
+
+
 def generated_limits() -> str:
     text = (
-        f"- **Size**: a payload is at most {MAX_PAYLOAD_BYTES:,} bytes (a reader checks this before "
-        f"decoding); every array and map in it at most {MAX_CONTAINER_ITEMS:,} entries, every string and "
-        f"binary at most {MAX_PAYLOAD_BYTES:,} bytes, arrays and maps nested at most "
+        f"- **Size**: a payload is at most its key's size cap: {_size_caps()}. A reader checks it on "
+        "the sample's length, before copying or decoding a byte of it, and rejects a payload over it "
+        "as `<key>: field '<payload>': <N> bytes, at most <cap>` (a command is about 200 bytes; its cap "
+        "leaves room for fields added later, and makes a flood of large hostile payloads cheap to "
+        f"refuse). Inside a payload, every array and map at most {MAX_CONTAINER_ITEMS:,} entries, every "
+        f"string and binary at most {MAX_PAYLOAD_BYTES:,} bytes, arrays and maps nested at most "
         f"{MAX_NESTING_DEPTH:,} deep (the payload's own map is the first level). These hold anywhere in "
         "the payload, in fields a reader does not know too; a payload past any of them is rejected whole."
     )

@@ -40,6 +40,12 @@ FAILSAFES = ("none", "hold", "land")
 SHAPES = ("box", "cylinder")
 MAX_OBJECTS = 256
 URDF_MAX_CHARS = 60_000
+# Size caps, checked on a payload's length before a byte of it is copied or decoded. Unpacking 64 KiB
+# of tiny containers (60,000 empty arrays) costs a reader ~6 ms whatever it then decides; a command is
+# ~200 bytes (under 500 with a 64-character source of 4-byte characters), so its cap leaves room for
+# fields added later and still makes a hostile command cost microseconds.
+MAX_PAYLOAD_BYTES = 64 * 1024
+COMMAND_MAX_BYTES = 1024
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +73,7 @@ class Setpoint:
     """Where the vehicle must be: position, feed-forward velocity and heading."""
 
     KEY: ClassVar[str] = "cmd/setpoint"
+    MAX_BYTES: ClassVar[int] = COMMAND_MAX_BYTES  # the largest payload a reader takes on this key
 
     position_enu_m: tuple[float, ...] = wire(
         Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "target position, world ENU, m"
@@ -84,6 +91,7 @@ class ArmCommand:
     """Target angles of the arm's three joints and the gripper state."""
 
     KEY: ClassVar[str] = "cmd/arm"
+    MAX_BYTES: ClassVar[int] = COMMAND_MAX_BYTES  # the largest payload a reader takes on this key
 
     joint_positions_rad: tuple[float, ...] = wire(
         Vector(3, -JOINT_LIMIT_RAD, JOINT_LIMIT_RAD),
@@ -97,6 +105,7 @@ class ModeCommand:
     """A request to change the vehicle's flight mode."""
 
     KEY: ClassVar[str] = "cmd/mode"
+    MAX_BYTES: ClassVar[int] = COMMAND_MAX_BYTES  # the largest payload a reader takes on this key
 
     request: str = wire(
         Choice(MODE_REQUESTS),
@@ -109,6 +118,7 @@ class VehiclePose:
     """The vehicle's base state as simulated (or estimated, on a real vehicle)."""
 
     KEY: ClassVar[str] = "vehicle/pose"
+    MAX_BYTES: ClassVar[int] = MAX_PAYLOAD_BYTES  # the largest payload a reader takes on this key
 
     position_enu_m: tuple[float, ...] = wire(
         Vector(3, -WORLD_LIMIT_M, WORLD_LIMIT_M), "base origin, world ENU, m"
@@ -133,6 +143,7 @@ class ArmJoints:
     """The arm's measured joint state and the gripper."""
 
     KEY: ClassVar[str] = "arm/joints"
+    MAX_BYTES: ClassVar[int] = MAX_PAYLOAD_BYTES  # the largest payload a reader takes on this key
 
     positions_rad: tuple[float, ...] = wire(
         Vector(3, -100.0, 100.0), "[arm_yaw, arm_pitch, wrist] angles, rad"
@@ -156,6 +167,7 @@ class VehicleStatus:
     """The vehicle's mode and health, including what it refused and why."""
 
     KEY: ClassVar[str] = "vehicle/status"
+    MAX_BYTES: ClassVar[int] = MAX_PAYLOAD_BYTES  # the largest payload a reader takes on this key
 
     mode: str = wire(Choice(VEHICLE_MODES), "flight mode")
     armed: bool = wire(Bool(), "motors armed")
@@ -199,6 +211,7 @@ class WorldObjects:
     """Poses of every movable object in the world."""
 
     KEY: ClassVar[str] = "world/objects"
+    MAX_BYTES: ClassVar[int] = MAX_PAYLOAD_BYTES  # the largest payload a reader takes on this key
 
     objects: tuple[ObjectPose, ...] = wire(Items(Nested(ObjectPose), MAX_OBJECTS), "movable objects")
     sim_time_s: float = wire(Float(0.0, 1e9), "simulation time of these poses, s")
@@ -209,6 +222,7 @@ class RobotModel:
     """The robot's URDF, the same the sim simulates (reply to a query on this key)."""
 
     KEY: ClassVar[str] = "vehicle/model"
+    MAX_BYTES: ClassVar[int] = MAX_PAYLOAD_BYTES  # the largest payload a reader takes on this key
 
     name: str = wire(Text(64), "robot name")
     urdf_xml: str = wire(Text(URDF_MAX_CHARS), "URDF document; frames as in the protocol (base = body FLU)")
@@ -258,6 +272,7 @@ class WorldDescription:
     """The static world the sim simulates (reply to a query on this key)."""
 
     KEY: ClassVar[str] = "world/description"
+    MAX_BYTES: ClassVar[int] = MAX_PAYLOAD_BYTES  # the largest payload a reader takes on this key
 
     name: str = wire(Text(64), "world name")
     bodies: tuple[WorldBody, ...] = wire(Items(Nested(WorldBody), MAX_OBJECTS), "scenery and objects")

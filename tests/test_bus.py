@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import msgpack
 import pytest
 import zenoh
 from conftest import wait_until
@@ -11,6 +12,8 @@ from samples import SAMPLES
 
 from schemas import MESSAGE_TYPES, SCHEMA_VERSION, KeySpace, Setpoint, VehiclePose
 from schemas.bus import Bus, Received
+from schemas.conformance_kit import SAMPLES as KIT_SAMPLES
+from schemas.conformance_kit import padded_to
 
 
 @pytest.mark.parametrize("message_type", MESSAGE_TYPES, ids=lambda t: t.KEY)
@@ -94,6 +97,66 @@ def test_garbage_is_rejected_counted_and_not_returned(
     assert wait_until(all_rejected, 5.0)
     assert accepted == [] and inbox.stats.accepted == 0
     assert "cmd/setpoint: field '<payload>'" in inbox.stats.last_rejection
+
+
+HOSTILE_COUNT = 100
+
+
+def _tiny_containers(size_bytes: int) -> bytes:
+    """Valid msgpack of about `size_bytes`: a map whose field holds ~size_bytes empty arrays, the
+    payload that costs most to unpack (one Python list a byte, ~6 ms for 60 KiB)."""
+    packed: bytes = msgpack.packb({"header": {}, "x": [[[]] * 60] * (size_bytes // 61)})
+    return packed
+
+
+@pytest.mark.parametrize("stamp_arrival", [False, True], ids=["fifo", "stamped"])
+def test_an_oversized_command_is_rejected_on_its_length_and_the_valid_ones_still_arrive(
+    session_pair: tuple[zenoh.Session, zenoh.Session], stamp_arrival: bool
+) -> None:
+    sender = Bus(session_pair[0], KeySpace(), "operator-host", "op")
+    inbox = Bus(session_pair[1], KeySpace(), "sim-host", "sim").inbox(Setpoint, stamp_arrival=stamp_arrival)
+    publisher = sender.publisher(Setpoint)
+    raw = session_pair[0].declare_publisher("cmd/setpoint", congestion_control=zenoh.CongestionControl.BLOCK)
+    assert publisher.wait_matched(5.0)
+    hostile = _tiny_containers(60 * 1024)
+    for _ in range(HOSTILE_COUNT):
+        raw.put(hostile)
+        last = publisher.publish(SAMPLES[Setpoint])
+    taken: list[Received[Setpoint]] = []
+    cpu_s = 0.0
+
+    def all_arrived() -> bool:
+        nonlocal cpu_s
+        started_s = time.thread_time()
+        taken.extend(inbox.drain())
+        cpu_s += time.thread_time() - started_s
+        return inbox.stats.accepted + inbox.stats.rejected == 2 * HOSTILE_COUNT
+
+    assert wait_until(all_arrived, 10.0), inbox.stats
+    assert inbox.stats.rejected == HOSTILE_COUNT and inbox.stats.accepted == HOSTILE_COUNT
+    assert [m.header.seq for m in taken] == list(range(last.seq + 1))
+    cap = Setpoint.MAX_BYTES
+    reason = f"{len(hostile)} bytes, at most {cap}"
+    assert inbox.stats.last_rejection == f"cmd/setpoint: field '<payload>': {reason}"
+    # Decoding them would take ~0.6 s of this thread's CPU; refusing them on their length a few ms
+    # (with the valid ones decoded too). The bound is generous: CPU time, not wall-clock.
+    assert cpu_s < 0.1, f"{cpu_s * 1e3:.1f} ms of CPU to take in {2 * HOSTILE_COUNT} payloads"
+
+
+def test_a_state_message_of_60_kib_still_crosses_the_bus(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """Only commands have the small cap: a large message on a 64 KiB key (a newer sim's extra
+    fields, ignored here) is taken."""
+    inbox = Bus(session_pair[1], KeySpace(), "avatar-host", "avatar").inbox(VehiclePose)
+    raw = session_pair[0].declare_publisher("vehicle/pose")
+    assert wait_until(lambda: bool(raw.matching_status.matching), 5.0)
+    payload = padded_to(VehiclePose.KEY, 60 * 1024)  # the conformance kit's sample, padded
+    assert VehiclePose.MAX_BYTES > len(payload) > Setpoint.MAX_BYTES
+    raw.put(payload)
+    taken: list[Received[VehiclePose]] = []
+    assert wait_until(lambda: bool(taken.extend(inbox.drain()) or taken), 5.0), inbox.stats
+    assert taken[0].body == KIT_SAMPLES[VehiclePose.KEY] and inbox.stats.rejected == 0
 
 
 def test_namespaces_keep_vehicles_apart(session_pair: tuple[zenoh.Session, zenoh.Session]) -> None:

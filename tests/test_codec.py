@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 from typing import Any
 
@@ -12,16 +13,35 @@ from samples import SAMPLES
 from schemas import (
     MAX_PAYLOAD_BYTES,
     MESSAGE_TYPES,
+    SCHEMA_VERSION,
+    ArmCommand,
     ArmJoints,
     Header,
     MessageError,
+    ModeCommand,
     Setpoint,
     VehiclePose,
     decode,
     encode,
 )
-from schemas.fields import FieldError, check_struct, to_wire
+from schemas.fields import (
+    Bool,
+    Choice,
+    FieldError,
+    Float,
+    Int,
+    Maybe,
+    Nested,
+    Text,
+    UnitQuaternion,
+    Vector,
+    check_struct,
+    spec_of,
+    to_wire,
+)
+from schemas.messages import COMMAND_MAX_BYTES
 
+COMMAND_TYPES = (Setpoint, ArmCommand, ModeCommand)
 HEADER = Header(seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=1)
 
 
@@ -74,6 +94,28 @@ def test_a_non_map_payload_is_rejected() -> None:
 def test_oversized_payload_is_rejected_before_decoding() -> None:
     error = rejection(Setpoint, b"\x00" * (MAX_PAYLOAD_BYTES + 1))
     assert error.field == "<payload>" and "bytes" in error.reason
+
+
+@pytest.mark.parametrize("message_type", COMMAND_TYPES, ids=lambda t: t.KEY)
+def test_a_command_over_its_cap_is_rejected_by_its_size_before_decoding(message_type: type) -> None:
+    cap = message_type.MAX_BYTES
+    assert cap == COMMAND_MAX_BYTES < MAX_PAYLOAD_BYTES
+    largest = padded(message_type, cap)
+    assert decode(message_type, largest, message_type.KEY).body == SAMPLES[message_type]
+    error = rejection(message_type, padded(message_type, cap + 1))
+    assert str(error) == f"{message_type.KEY}: field '<payload>': {cap + 1} bytes, at most {cap}"
+    # Even what would take milliseconds to unpack (tiny containers) is refused on its length.
+    assert "bytes, at most" in rejection(message_type, b"\x90" * (cap + 1)).reason
+
+
+def padded(message_type: type, size_bytes: int) -> bytes:
+    """A valid message of `message_type` made exactly `size_bytes` long by an unknown binary field."""
+    for overhead in range(16):
+        padding = b"\x00" * (size_bytes - len(msgpack.packb(wire_map(message_type))) - overhead)
+        payload: bytes = msgpack.packb(wire_map(message_type) | {"padding": padding})
+        if len(payload) == size_bytes:
+            return payload
+    raise AssertionError(f"cannot pad to {size_bytes} bytes")
 
 
 def test_wrong_type_names_the_field() -> None:
@@ -194,7 +236,7 @@ def test_extension_types_are_rejected(data: bytes) -> None:
 
 
 def test_nesting_deeper_than_msgpack_decodes_is_rejected_with_a_reason() -> None:
-    error = rejection(Setpoint, b"\x91" * 10_000 + b"\xc0")
+    error = rejection(VehiclePose, b"\x91" * 10_000 + b"\xc0")  # a key whose cap is 64 KiB
     assert error.field == "<payload>" and "nested too deep" in error.reason
 
 
@@ -218,7 +260,7 @@ def test_decoding_thousands_of_arrays_runs_no_garbage_collection() -> None:
     nested: list[object] = []
     for _ in range(499):
         nested = [nested]
-    payload = msgpack.packb(wire_map(Setpoint) | {"yaw_rad": [nested] * 120})
+    payload = msgpack.packb(wire_map(VehiclePose) | {"sim_time_s": [nested] * 120})
     collections: list[int] = []
 
     def on_collection(phase: str, info: dict[str, int]) -> None:
@@ -229,7 +271,47 @@ def test_decoding_thousands_of_arrays_runs_no_garbage_collection() -> None:
     gc.callbacks.append(on_collection)
     try:
         with pytest.raises(MessageError) as caught:
-            decode(Setpoint, payload, Setpoint.KEY)
+            decode(VehiclePose, payload, VehiclePose.KEY)
     finally:
         gc.callbacks.remove(on_collection)
-    assert caught.value.field == "yaw_rad" and collections == []
+    assert caught.value.field == "sim_time_s" and collections == []
+
+
+def largest_value(spec: object) -> object:
+    """The value of `spec` that msgpack writes longest: every string at its most characters, each a
+    4-byte UTF-8 one, integers at their widest, every optional present, every array full."""
+    if isinstance(spec, Int):
+        return max(spec.low, spec.high, key=abs)
+    if isinstance(spec, Float):
+        return float(spec.high)  # msgpack writes every Python float as a float64: 9 bytes
+    if isinstance(spec, Bool):
+        return True
+    if isinstance(spec, Text):
+        return "\U0010ffff" * spec.max_length
+    if isinstance(spec, Choice):
+        return max(spec.values, key=lambda value: len(value.encode()))
+    if isinstance(spec, Vector):
+        return (float(spec.high),) * spec.length
+    if isinstance(spec, UnitQuaternion):
+        return (0.5, 0.5, 0.5, 0.5)
+    if isinstance(spec, Maybe):
+        return largest_value(spec.inner)
+    if isinstance(spec, Nested):
+        return largest(spec.struct)
+    raise AssertionError(f"no largest value for {spec}: a command grew a field kind this test must learn")
+
+
+def largest(struct: type) -> object:
+    return struct(**{field.name: largest_value(spec_of(field)) for field in dataclasses.fields(struct)})
+
+
+@pytest.mark.parametrize("message_type", COMMAND_TYPES, ids=lambda t: t.KEY)
+def test_the_largest_valid_command_is_well_inside_its_cap(message_type: type) -> None:
+    """Room for fields added later (old readers ignore them): the longest a valid command can be
+    today, header included, is at most half its cap."""
+    widest = largest(Header)
+    assert isinstance(widest, Header)
+    header = dataclasses.replace(widest, version=SCHEMA_VERSION)
+    payload = encode(largest(message_type), header)  # type: ignore[arg-type]
+    assert decode(message_type, payload, message_type.KEY).header == header
+    assert len(payload) <= message_type.MAX_BYTES // 2, f"{len(payload)} bytes, cap {message_type.MAX_BYTES}"
