@@ -394,7 +394,7 @@ def test_a_64_kib_payload_decodes_in_bounded_time(message_type: MessageType, fil
     sample = sample_map(message_type)
     in_unknown_field = map_with_raw_value(sample, "padding", pack(filler))
     assert 0.8 * MAX_PAYLOAD_BYTES < len(in_unknown_field) <= MAX_PAYLOAD_BYTES
-    if message_type.MAX_BYTES < len(in_unknown_field):  # a command: refused on its length alone
+    if len(in_unknown_field) > message_type.MAX_BYTES:  # a command: refused on its length alone
         error = rejected(message_type, in_unknown_field)
         assert error.field == "<payload>" and error.reason.endswith(f"at most {message_type.MAX_BYTES}")
         return
