@@ -16,7 +16,7 @@ from typing import Any
 
 from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
 from schemas.cli import add_common_arguments
-from teleop_bench import headset_bench, netns, soak
+from teleop_bench import headset_bench, hostile, netns, soak
 from teleop_bench.analysis import Clocks, Figures, figures
 from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
 from teleop_bench.stats import format_table, progress_bar
@@ -36,6 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
     attach = modes.add_parser("attach", help="measure hosts already running elsewhere (starts nothing)")
     headset_bench.add_arguments(
         modes.add_parser("headset", help="state age at draw and frame time on the pilot's page (Chromium)")
+    )
+    hostile.add_arguments(
+        modes.add_parser(
+            "hostile",
+            help="a flying sim-host quiet, then under 60-65 KiB hostile payloads at 1,000/s on cmd/*",
+        )
     )
     soak_mode = modes.add_parser(
         "soak",
@@ -344,6 +350,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return headset_bench.main(args)
     if args.bench_mode == "soak":
         return soak_main(args)
+    if args.bench_mode == "hostile":
+        return hostile.main(args)
     if args.bench_mode == "two-hosts":
         try:
             netns.check_can_create()

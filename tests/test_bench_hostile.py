@@ -1,0 +1,60 @@
+"""teleop-bench hostile, run as a user runs it: a real sim-host flying, a separate process spraying
+60-65 KiB garbage and costly msgpack at 1,000/s on cmd/*, the figures printed and written as JSON.
+
+The bounds are generous (a shared 2-vCPU machine): the sprayed phase is compared with the quiet one
+just before it, and only a sim that pays for what it rejects fails. Decoding each payload (~6 ms of
+the sim's loop for the msgpack kind) left it at about a sixth of real time; refusing each on its
+length costs microseconds.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import msgpack
+
+from teleop_bench import spray
+
+PHASE_S = 5.0
+RATE_HZ = 1000.0
+BENCH = Path(sys.executable).parent / "teleop-bench"
+
+
+def test_the_sprayed_payloads_are_costly_msgpack_and_garbage_of_60_to_65_kib() -> None:
+    made = spray.payloads(random.Random(3))
+    low, high = spray.SIZE_RANGE_BYTES
+    assert all(low - 64 <= len(payload) <= high for _, payload in made)
+    assert {kind for kind, _ in made} == set(spray.KINDS)
+    costly = next(payload for kind, payload in made if kind == "msgpack")
+    unpacked = msgpack.unpackb(costly)
+    assert sum(len(group) for group in unpacked["padding"]) > 0.9 * len(costly)  # a list a byte
+
+
+def test_hostile_payloads_at_1000_a_second_leave_the_vehicle_flying_on_time(tmp_path: Path) -> None:
+    figures_path = tmp_path / "hostile.json"
+    command = [str(BENCH), "hostile", "--duration", str(PHASE_S), "--rate-hz", str(RATE_HZ),
+               "--out", str(tmp_path / "out"), "--json", str(figures_path)]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=240.0, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    print(done.stdout)
+    for figure in ("real-time factor", "loop overruns", "vehicle/pose rate", "delay p99", "deviation", "CPU"):
+        assert figure in done.stdout, done.stdout
+    report = json.loads(figures_path.read_text())
+    quiet, sprayed, sent = report["quiet"], report["sprayed"], report["spray"]["sent"]
+
+    # Every payload reached the sim (sent blocking) and was counted as rejected; none was acted on.
+    assert sent >= 0.8 * RATE_HZ * PHASE_S, report["spray"]
+    assert report["rejected_by_sim"] == sent, report
+    assert all(count == 0 for count in report["accepted_during_spray"].values()), report
+    assert "bytes, at most 1024" in report["last_rejection"]
+    assert sprayed["modes"] == ["flying"], sprayed
+    assert report["setup"]["sim_exit_code"] == 0
+
+    # The loop kept its pace compared with the quiet phase, and the vehicle stayed put.
+    assert sprayed["real_time_factor"] >= 0.5 * quiet["real_time_factor"], (quiet, sprayed)
+    assert sprayed["pose_rate_hz"] >= 0.5 * quiet["pose_rate_hz"], (quiet, sprayed)
+    assert sprayed["max_deviation_m"] < 0.05, sprayed
