@@ -315,6 +315,7 @@ def report_lines(report: dict[str, Any]) -> list[str]:
             phase[name] * 100.0 if name == "max_deviation_m" else phase[name] for phase in (quiet, sprayed)
         ]
         lines.append(f"  {title:30s} " + " ".join(f"{form.format(v):>9s}" for v in values))
+    lines.append(f"  sprayer CPU, cores (its own process)          {spray['cpu_s'] / spray['wall_s']:>9.2f}")
     intake = report["sim_intake_ms"]
     if intake:
         lines.append(

@@ -74,6 +74,7 @@ def spray(
     bytes_sent = 0
     sent = 0
     start_ns = time.time_ns()
+    cpu_start_s = time.process_time()
     start = time.monotonic()
     while (elapsed_s := time.monotonic() - start) < duration_s:
         due = int(elapsed_s * rate_hz)
@@ -97,6 +98,8 @@ def spray(
         "start_ns": start_ns,
         "end_ns": end_ns,
         "rate_hz": sent / wall_s,
+        "cpu_s": time.process_time() - cpu_start_s,  # this process's, every thread (Zenoh's too)
+        "wall_s": wall_s,
         "smallest_bytes": min(len(p) for _, p in made),
         "largest_bytes": max(len(p) for _, p in made),
     }
