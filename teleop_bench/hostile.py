@@ -78,6 +78,9 @@ class PhaseFigures:
     pose_gaps: int
     max_deviation_m: float
     sim_cpu_cores: float
+    sim_cpu_per_sim_s: (
+        float  # CPU seconds per simulated second: what a tick costs, however loaded the machine
+    )
     rejected: int  # commands the sim counted as rejected during the phase (all keys)
     modes: tuple[str, ...]  # the flight modes seen during the phase
 
@@ -117,9 +120,11 @@ def phase_figures(watch: Watch, start_ns: int, end_ns: int, hover_m: NDArray[np.
     positions = np.array([pose.body.position_enu_m for pose in poses])
     at_start, at_end = _status_at(statuses, start_ns), _status_at(statuses, end_ns)
     duration_s = (end_ns - start_ns) / NS_PER_S
+    real_time_factor = (last.body.sim_time_s - first.body.sim_time_s) / wall_s
+    cpu_cores = _cpu_cores(watch.cpu, start_ns, end_ns)
     return PhaseFigures(
         duration_s=duration_s,
-        real_time_factor=(last.body.sim_time_s - first.body.sim_time_s) / wall_s,
+        real_time_factor=real_time_factor,
         overruns=at_end.loop_overruns - at_start.loop_overruns,
         pose_rate_hz=len(poses) / duration_s,
         pose_delay_p50_ms=float(np.percentile(delays_ms, 50)),
@@ -127,7 +132,8 @@ def phase_figures(watch: Watch, start_ns: int, end_ns: int, hover_m: NDArray[np.
         pose_delay_max_ms=float(delays_ms.max()),
         pose_gaps=seqs[-1] - seqs[0] + 1 - len(seqs),
         max_deviation_m=float(np.linalg.norm(positions - hover_m, axis=1).max()),
-        sim_cpu_cores=_cpu_cores(watch.cpu, start_ns, end_ns),
+        sim_cpu_cores=cpu_cores,
+        sim_cpu_per_sim_s=cpu_cores / real_time_factor,
         rejected=rejected_total(at_end) - rejected_total(at_start),
         modes=tuple(dict.fromkeys(s.body.mode for s in _between(statuses, start_ns, end_ns))),
     )
@@ -300,6 +306,7 @@ def report_lines(report: dict[str, Any]) -> list[str]:
         ("vehicle/pose gaps", "pose_gaps", "{:d}"),
         ("max deviation from hover, cm", "max_deviation_m", "{:.2f}"),
         ("sim-host CPU, cores", "sim_cpu_cores", "{:.2f}"),
+        ("sim-host CPU s per simulated s", "sim_cpu_per_sim_s", "{:.2f}"),
         ("rejected by the sim", "rejected", "{:d}"),
     ]
     lines = [

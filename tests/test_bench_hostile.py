@@ -1,10 +1,11 @@
 """teleop-bench hostile, run as a user runs it: a real sim-host flying, a separate process spraying
 60-65 KiB garbage and costly msgpack at 1,000/s on cmd/*, the figures printed and written as JSON.
 
-The bounds are generous (a shared 2-vCPU machine): the sprayed phase is compared with the quiet one
+The bounds are generous (a shared 2-vCPU machine, whose load swings the real-time factor between
+0.35 and 1.0 from one 5 s phase to the next): the sprayed phase is compared with the quiet one
 just before it, and only a sim that pays for what it rejects fails. Decoding each payload (~6 ms of
-the sim's loop for the msgpack kind) left it at about a sixth of real time; refusing each on its
-length costs microseconds.
+the sim's loop for the msgpack kind) left it at 0.03 of real time, 2.6 poses a second and ~35 CPU
+seconds per simulated second; refusing each on its length costs microseconds.
 """
 
 from __future__ import annotations
@@ -41,7 +42,14 @@ def test_hostile_payloads_at_1000_a_second_leave_the_vehicle_flying_on_time(tmp_
     done = subprocess.run(command, capture_output=True, text=True, timeout=240.0, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     print(done.stdout)
-    for figure in ("real-time factor", "loop overruns", "vehicle/pose rate", "delay p99", "deviation", "CPU"):
+    for figure in (
+        "real-time factor",
+        "loop overruns",
+        "vehicle/pose rate",
+        "delay p99",
+        "deviation",
+        "CPU s",
+    ):
         assert figure in done.stdout, done.stdout
     report = json.loads(figures_path.read_text())
     quiet, sprayed, sent = report["quiet"], report["sprayed"], report["spray"]["sent"]
@@ -55,6 +63,9 @@ def test_hostile_payloads_at_1000_a_second_leave_the_vehicle_flying_on_time(tmp_
     assert report["setup"]["sim_exit_code"] == 0
 
     # The loop kept its pace compared with the quiet phase, and the vehicle stayed put.
-    assert sprayed["real_time_factor"] >= 0.5 * quiet["real_time_factor"], (quiet, sprayed)
-    assert sprayed["pose_rate_hz"] >= 0.5 * quiet["pose_rate_hz"], (quiet, sprayed)
+    assert sprayed["real_time_factor"] >= 0.3 * quiet["real_time_factor"], (quiet, sprayed)
+    assert sprayed["pose_rate_hz"] >= 0.3 * quiet["pose_rate_hz"], (quiet, sprayed)
     assert sprayed["max_deviation_m"] < 0.05, sprayed
+    # What a simulated second costs the sim in CPU, whatever else runs: decoding the payloads made it
+    # ~35 s; refusing them on their length leaves it where it is quiet (~0.6 s here).
+    assert sprayed["sim_cpu_per_sim_s"] <= 2.0 * quiet["sim_cpu_per_sim_s"] + 0.3, (quiet, sprayed)
