@@ -287,7 +287,8 @@ def goal_lines(report: dict[str, Any]) -> list[str]:
          p99_ms <= GOAL_POSE_DELAY_P99_MS),
         (f"deviation from the hover point {deviation_m * 100:.2f} cm", f"<= {GOAL_DEVIATION_M * 100:.0f} cm",
          deviation_m <= GOAL_DEVIATION_M),
-        (f"rejected by the sim {counted} of {sent} sent", "all", counted == sent),
+        (f"rejected by the sim {counted} of {sent} sent", "all that arrive; sent blocking, all should",
+         counted == sent),
     ]  # fmt: skip
     return [f"  {'met   ' if ok else 'MISSED'} {what} (goal {goal})" for what, goal, ok in checks]
 

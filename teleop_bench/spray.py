@@ -27,6 +27,7 @@ KINDS = ("garbage", "msgpack")
 COMMAND_KEYS = ("cmd/setpoint", "cmd/arm", "cmd/mode")
 DISTINCT_PAYLOADS = 16  # of each kind
 MATCH_TIMEOUT_S = 10.0
+LINGER_S = 2.0
 
 
 def garbage(size_bytes: int, rng: random.Random) -> bytes:
@@ -88,6 +89,8 @@ def spray(
         time.sleep(0.0005)
     wall_s = time.monotonic() - start
     end_ns = time.time_ns()
+    cpu_s = time.process_time() - cpu_start_s
+    time.sleep(LINGER_S)  # what still waits in this session's transmit queue goes out before it closes
     for publisher in publishers:
         publisher.undeclare()
     return {
@@ -98,7 +101,7 @@ def spray(
         "start_ns": start_ns,
         "end_ns": end_ns,
         "rate_hz": sent / wall_s,
-        "cpu_s": time.process_time() - cpu_start_s,  # this process's, every thread (Zenoh's too)
+        "cpu_s": cpu_s,  # this process's, every thread (Zenoh's too)
         "wall_s": wall_s,
         "smallest_bytes": min(len(p) for _, p in made),
         "largest_bytes": max(len(p) for _, p in made),
@@ -115,6 +118,7 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=7)
     args = parser.parse_args()
+    zenoh.init_log_from_env_or("warn")  # Zenoh's own warnings (a link closed, ...) on stderr
     options = ZenohOptions(
         None, (args.connect,), (), None, False, args.namespace, "hostile-sprayer", "WARNING"
     )
