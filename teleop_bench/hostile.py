@@ -239,6 +239,11 @@ def run(duration_s: float, rate_hz: float, out: Path) -> dict[str, Any]:
                     quiet = phase_figures(watch, quiet_start_ns, quiet_end_ns, hover_m)
                     sprayed = phase_figures(watch, spray["start_ns"], spray["end_ns"], hover_m)
                     newest = watch.statuses[-1].body
+                    timeline = [
+                        ((m.header.stamp_ns - spray["start_ns"]) / NS_PER_S, rejected_total(m.body))
+                        for m in watch.statuses
+                        if m.header.stamp_ns >= spray["start_ns"] - NS_PER_S
+                    ]
                     counted = rejected_total(newest) - rejected_total(sprayed_before)
             finally:
                 stop.set()
@@ -260,6 +265,7 @@ def run(duration_s: float, rate_hz: float, out: Path) -> dict[str, Any]:
         "sprayed": asdict(sprayed),
         "spray": spray,
         "rejected_by_sim": counted,
+        "rejected_timeline": [(t_s, total - rejected_total(sprayed_before)) for t_s, total in timeline],
         "accepted_during_spray": {
             key: newest.accepted.get(key, 0) - sprayed_before.accepted.get(key, 0) for key in COMMAND_KEYS
         },

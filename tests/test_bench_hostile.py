@@ -54,9 +54,10 @@ def test_hostile_payloads_at_1000_a_second_leave_the_vehicle_flying_on_time(tmp_
     report = json.loads(figures_path.read_text())
     quiet, sprayed, sent = report["quiet"], report["sprayed"], report["spray"]["sent"]
 
-    # What reached the sim was counted as rejected, and none was acted on. Sent blocking, nearly all
-    # of it arrives; on a machine at load 10+ Zenoh has lost up to a fifth on the way (open), so
-    # the count is bounded, not matched.
+    # What reached the sim was counted as rejected, and none was acted on. Sent blocking, all of it
+    # should arrive: it did in every run since the sprayer lingers before closing its session; before
+    # that, at load 8-14, two runs of ten lost 7 and 19 % (what still waited to be sent when the
+    # session closed, presumably). Bounded rather than matched, so a loaded machine cannot fail it.
     assert sent >= 0.8 * RATE_HZ * PHASE_S, report["spray"]
     assert 0.75 * sent <= report["rejected_by_sim"] <= sent, report
     assert all(count == 0 for count in report["accepted_during_spray"].values()), report
