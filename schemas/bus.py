@@ -100,8 +100,8 @@ class Inbox(Generic[M]):
     every inbox regularly: a full FIFO stalls the session's receive thread.
 
     A payload over its type's size cap (MAX_BYTES: a command's is 1 KiB) is rejected on its length
-    alone, never copied out of Zenoh nor decoded: a flood of 64 KiB hostile payloads costs the
-    consumer about a microsecond each, as garbage of any size does.
+    alone, never copied out of Zenoh nor decoded: a 64 KiB hostile payload costs the consumer
+    2-6 us of CPU, where decoding one of tiny containers took ~6 ms.
 
     By default samples wait in a Zenoh-side FIFO and `received_ns` is the time drain() takes them,
     so it includes the wait for the next drain. Given a `doorbell`, a tiny callback stamps each
