@@ -75,6 +75,7 @@ class PhaseFigures:
     pose_delay_p50_ms: float
     pose_delay_p99_ms: float
     pose_delay_max_ms: float
+    pose_delay_max_at_s: float  # when the slowest pose was published, s into the phase
     pose_gaps: int
     max_deviation_m: float
     sim_cpu_cores: float
@@ -130,6 +131,7 @@ def phase_figures(watch: Watch, start_ns: int, end_ns: int, hover_m: NDArray[np.
         pose_delay_p50_ms=float(np.percentile(delays_ms, 50)),
         pose_delay_p99_ms=float(np.percentile(delays_ms, 99)),
         pose_delay_max_ms=float(delays_ms.max()),
+        pose_delay_max_at_s=(poses[int(delays_ms.argmax())].header.stamp_ns - start_ns) / NS_PER_S,
         pose_gaps=seqs[-1] - seqs[0] + 1 - len(seqs),
         max_deviation_m=float(np.linalg.norm(positions - hover_m, axis=1).max()),
         sim_cpu_cores=cpu_cores,
@@ -310,6 +312,7 @@ def report_lines(report: dict[str, Any]) -> list[str]:
         ("vehicle/pose delay p50, ms", "pose_delay_p50_ms", "{:.2f}"),
         ("vehicle/pose delay p99, ms", "pose_delay_p99_ms", "{:.2f}"),
         ("vehicle/pose delay max, ms", "pose_delay_max_ms", "{:.2f}"),
+        ("  published at, s into the phase", "pose_delay_max_at_s", "{:.2f}"),
         ("vehicle/pose gaps", "pose_gaps", "{:d}"),
         ("max deviation from hover, cm", "max_deviation_m", "{:.2f}"),
         ("sim-host CPU, cores", "sim_cpu_cores", "{:.2f}"),
