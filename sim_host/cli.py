@@ -24,6 +24,7 @@ from schemas.cli import (
 from sim_host.core import CoreConfig
 from sim_host.daemon import ROLE, SimConfig, SimHost
 from sim_host.physics import default_urdf
+from sim_host.realtime import MAX_PRIORITY
 from sim_host.safety import SafetyConfig
 from sim_host.world import WorldError, default_world_path, load_world
 
@@ -66,6 +67,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--fast",
         action="store_true",
         help="step as fast as possible instead of in real time (tests, benchmarks)",
+    )
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the tick thread under SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE), as "
+        "an autopilot runs its control loop: far fewer late ticks on a busy machine. Not with --fast (it "
+        "never sleeps, and would hold a core). Default: %(default)s, the normal policy",
     )
     parser.add_argument(
         "--duration",
@@ -151,6 +161,10 @@ def config_from(args: argparse.Namespace) -> SimConfig:
     ):
         if getattr(args, name) <= 0:
             raise StartupError(f"--{name.replace('_', '-')} must be positive")
+    if not 0 <= args.realtime_priority <= MAX_PRIORITY:
+        raise StartupError(f"--realtime-priority must be 0 (off) to {MAX_PRIORITY}")
+    if args.realtime_priority and args.fast:
+        raise StartupError("--realtime-priority with --fast: a loop that never sleeps would hold a core")
     low, high = args.geofence[:3], args.geofence[3:]
     if any(lo >= hi for lo, hi in zip(low, high, strict=True)):
         raise StartupError("--geofence: each minimum must be below its maximum")
@@ -184,6 +198,7 @@ def config_from(args: argparse.Namespace) -> SimConfig:
         args.fast,
         args.duration,
         args.max_command_age_s,
+        args.realtime_priority,
     )
 
 

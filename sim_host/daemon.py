@@ -31,6 +31,7 @@ from schemas.codec import M
 from sim_host.control import Target
 from sim_host.core import CoreConfig, SimCore
 from sim_host.gate import CommandGate
+from sim_host.realtime import request_realtime, tick_thread_policy
 from sim_host.refusal import Refusal
 from sim_host.world_wire import world_message
 
@@ -48,6 +49,7 @@ class SimConfig:
     fast: bool = False
     duration_s: float | None = None
     max_command_age_s: float = 0.5
+    realtime_priority: int = 0  # SCHED_FIFO priority of the tick thread; 0: the default policy
 
 
 def _percentiles(values: NDArray[np.float64]) -> dict[str, float]:
@@ -294,9 +296,14 @@ class SimHost:
         every_objects = max(1, round(rate_hz / config.objects_rate_hz))
         last_tick = None if config.duration_s is None else round(config.duration_s * rate_hz)
         self.bus.announce()
+        refused = request_realtime(config.realtime_priority)  # the session's threads keep theirs
+        if refused is not None:
+            priority = config.realtime_priority
+            log.warning("--realtime-priority %d: %s; ticking at the default priority", priority, refused)
         log.info(
-            "running %s: physics %.0f Hz, state %.0f Hz, mass %.3f kg, world '%s'",
+            "running %s (tick thread %s): physics %.0f Hz, state %.0f Hz, mass %.3f kg, world '%s'",
             "as fast as possible" if config.fast else "in real time",
+            tick_thread_policy(),
             rate_hz,
             config.state_rate_hz,
             core.physics.mass_kg,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -44,6 +45,10 @@ SETTLE_S = 2.0  # after reaching 'flying', before the quiet phase
 COUNT_TIMEOUT_S = 15.0  # for the sim's rejection count to catch up once the spray ends
 CPU_SAMPLE_S = 0.1
 NS_PER_S = 1_000_000_000
+# As an autopilot runs its control loop; where not permitted the sim warns and ticks as usual, and
+# the report says which it was.
+DEFAULT_REALTIME_PRIORITY = 10
+TICK_POLICY = re.compile(r"\(tick thread ([^)]*)\)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -206,13 +211,20 @@ def _spray(port: int, rate_hz: float, duration_s: float, out: Path) -> dict[str,
     return report
 
 
-def run(duration_s: float, rate_hz: float, out: Path) -> dict[str, Any]:
+def tick_policy(sim_log: str) -> str:
+    """The sim's tick thread policy as its start-up line says, e.g. 'SCHED_FIFO 10'."""
+    match = TICK_POLICY.search(sim_log)
+    return match.group(1) if match else "unknown"
+
+
+def run(duration_s: float, rate_hz: float, out: Path, realtime_priority: int = 0) -> dict[str, Any]:
     """Quiet phase, then spray phase, each `duration_s`; the figures as JSON-ready data."""
     out.mkdir(parents=True, exist_ok=True)
     port = free_tcp_port()
     load_before = os.getloadavg()
     stats_path = out / "sim-stats.json"
-    sim = start_host("sim-host", [*loopback_flags(port, listen=True), "--stats-json", str(stats_path)], out)
+    flags = [*loopback_flags(port, listen=True), "--stats-json", str(stats_path)]
+    sim = start_host("sim-host", [*flags, "--realtime-priority", str(realtime_priority)], out)
     watch, stop = Watch(), threading.Event()
     options = ZenohOptions(None, (f"tcp/127.0.0.1:{port}",), (), None, False, "", "teleop-bench", "WARNING")
     try:
@@ -261,6 +273,7 @@ def run(duration_s: float, rate_hz: float, out: Path) -> dict[str, Any]:
             "load_average_before": load_before,
             "load_average_after": os.getloadavg(),
             "sim_exit_code": exit_code,
+            "tick_thread": tick_policy(sim.log_text()),
         },
         "hover_enu_m": hover_m.tolist(),
         "quiet": asdict(quiet),
@@ -324,7 +337,8 @@ def report_lines(report: dict[str, Any]) -> list[str]:
         f"{setup['duration_s']:.0f} s of {spray['rate_hz']:.0f} payloads/s "
         f"({spray['smallest_bytes']:,}-{spray['largest_bytes']:,} B: garbage {spray['by_kind']['garbage']}, "
         f"costly msgpack {spray['by_kind']['msgpack']}) over {', '.join(COMMAND_KEYS)}",
-        f"load average {before[0]:.2f} before, {after[0]:.2f} after ({setup['cpus']} CPUs)",
+        f"load average {before[0]:.2f} before, {after[0]:.2f} after ({setup['cpus']} CPUs); "
+        f"the sim's tick thread: {setup['tick_thread']}",
         f"  {'':30s} {'quiet':>9s} {'sprayed':>9s}",
     ]
     for title, name, form in rows:
@@ -355,6 +369,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
     parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=DEFAULT_REALTIME_PRIORITY,
+        metavar="N",
+        help="sim-host --realtime-priority (SCHED_FIFO for its tick thread, where permitted; 0: off; "
+        "default: %(default)s)",
+    )
+    parser.add_argument(
         "--out",
         type=Path,
         default=Path("bench-output/hostile"),
@@ -367,7 +389,7 @@ def main(args: argparse.Namespace) -> int:
     phase = f"{args.duration:.0f} s"
     print(f"hostile payloads: starting sim-host, {phase} quiet then {phase} sprayed ...", flush=True)
     try:
-        report = run(args.duration, args.rate_hz, args.out)
+        report = run(args.duration, args.rate_hz, args.out, args.realtime_priority)
     except RuntimeError as error:
         print(f"teleop-bench hostile: {error}", file=sys.stderr)
         return 1

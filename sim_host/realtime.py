@@ -1,0 +1,41 @@
+"""Real-time priority for the sim's tick thread, as an autopilot gives its control loop.
+
+On 2 vCPUs the tick thread shares the cores with its own Zenoh threads, the other hosts and
+whatever a busy network brings in: a spray of 64 KiB payloads at 1 000/s made 1-2 % of ticks start
+over 1 ms late (overruns), 107 in 10 s even quiet. With SCHED_FIFO on the tick thread alone, 3 and
+2 (teleop-bench hostile). Only the calling thread is changed, after the Zenoh session has started
+its threads, and with SCHED_RESET_ON_FORK so no thread or process it starts later inherits it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+log = logging.getLogger("sim_host")
+MAX_PRIORITY = 99  # Linux SCHED_FIFO priorities are 1..99
+
+
+def request_realtime(priority: int) -> str | None:
+    """Put the calling thread under SCHED_FIFO at `priority` (0: leave it alone).
+
+    Returns None on success or when not asked, else why not (the thread keeps its policy): the
+    tick then runs as before, so a missing permission is a warning, not a failure."""
+    if priority == 0:
+        return None
+    try:
+        policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
+    except PermissionError:
+        return "not permitted (needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority)"
+    except OSError as error:
+        return str(error)
+    return None
+
+
+def tick_thread_policy() -> str:
+    """The calling thread's scheduling policy, for the log: e.g. 'SCHED_FIFO 10'."""
+    policy = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    priority = os.sched_getparam(0).sched_priority
+    return f"{names.get(policy, str(policy))} {priority}" if priority else names.get(policy, str(policy))
