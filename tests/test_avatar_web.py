@@ -60,6 +60,7 @@ from teleop_bench.soak import web_parts
 
 PAGE_SIZE = (480, 270)
 GROUND_SHARE = 0.05  # of the page, at least, shows the ground once it draws the world
+MIN_POSES = 10  # the page holds this many poses (at the web draw rate) before it is read
 STALLED_P99_MS = 250.0
 # An avatar held up by a frozen page: per-second processing p99 of 1.2 s (median) with Rerun's server
 # in-process, nothing logged for 40 s with it in a child fed by GrpcSink. One that is not, on a
@@ -151,10 +152,10 @@ def web_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebRun]:
         viewer_ns = time.time_ns()
         page = Headset(match.group(1), xr=False, size=PAGE_SIZE)
         page.wait(HAS_DATA_JS, 120.0)
-        first = _viewer_recording(page, out / "viewer-1.rrd")
-        second = out / "viewer-2.rrd"
-        newest_ns = _newest_pose_ns(first)
+        first, second = out / "viewer-1.rrd", out / "viewer-2.rrd"
         viewer = page
+        assert wait_until(lambda: _pose_count(_viewer_recording(viewer, first)) > MIN_POSES, 60.0, 1.0)
+        newest_ns = _newest_pose_ns(first)
         assert wait_until(
             lambda: _newest_pose_ns(_viewer_recording(viewer, second)) > newest_ns + 1e9, 60.0, 2.0
         )
@@ -198,6 +199,10 @@ def test_the_logged_url_holds_this_machines_address_and_says_it_is_open(web_run:
     assert "listening on 0.0.0.0, no authentication" in web_run.log
 
 
+def _pose_count(viewer_rrd: Path) -> int:
+    return len(read_transforms(viewer_rrd, f"/{BASE_ENTITY}")[0])
+
+
 def _newest_pose_ns(viewer_rrd: Path) -> int:
     stamps = read_transforms(viewer_rrd, f"/{BASE_ENTITY}")[0]
     return int(stamps.max()) if len(stamps) else 0
@@ -221,7 +226,7 @@ def _drawn(page: Headset, screenshot: Path) -> bool:
 
 def test_the_page_at_the_logged_url_draws_the_flight_and_follows_it(web_run: WebRun) -> None:
     first, second = (read_transforms(path, f"/{BASE_ENTITY}")[0] for path in web_run.viewer_rrds)
-    assert len(first) > 10, "the page holds the vehicle's poses"
+    assert len(first) > MIN_POSES, "the page holds the vehicle's poses"
     interval_s = float(np.median(np.diff(np.sort(second)))) * 1e-9
     assert interval_s > 0.6 / DEFAULT_WEB_DRAW_RATE_HZ, "drawn at the web draw rate, not at 200 Hz"
     assert second.max() > first.max() + 1e9, "and newer ones later"
