@@ -129,7 +129,9 @@ def test_a_recording_cut_off_mid_message_reads_every_message_before_the_cut(tmp_
         complete_bytes = complete_rrd_bytes(cut)
         assert complete_bytes <= size_bytes
         if complete_bytes < size_bytes:  # a torn last message: Rerun's own reader gives up on the file
-            with pytest.raises(RuntimeError, match=r"exceeds file size|too small"):
+            # (how depends on where the cut falls: in a chunk, or before the store's info is whole)
+            refused = r"exceeds file size|too small|No recording store"
+            with pytest.raises((RuntimeError, ValueError), match=refused):
                 list(open_rrd(cut).stream())
         poses = read_seqs(cut).get(VehiclePose.KEY, np.zeros(0, dtype=np.int64))
         # Everything before the cut, in order, without a hole; more the later the cut.
