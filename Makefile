@@ -12,12 +12,15 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/python -m sim_host.compiled
 	touch $(STAMP)
 
 demo: setup
+	$(BIN)/python -m sim_host.compiled
 	$(BIN)/aerial-avatar-demo
 
 test: setup system-deps
+	$(BIN)/python -m sim_host.compiled
 	$(BIN)/python -m pytest
 
 # The pilot's page's npm packages (three.js, urdf-loader, msgpack, the controller models; and, for

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_host.compiled import clip, kernel
 from sim_host.rotation import Vec
 from sim_host.vehicle import Airframe
 
@@ -27,22 +28,29 @@ class Allocator:
 
     def rotor_thrusts(self, thrust_n: float, torque_flu_nm: Vec) -> Vec:
         """Six rotor thrusts in [0, max]; attitude torque before collective thrust before yaw."""
-        limit = self.max_thrust_n
-        attitude = self.inverse[:, 1:3] @ torque_flu_nm[:2]
-        spread = float(attitude.max() - attitude.min())
-        if spread > limit:  # even roll/pitch alone do not fit: keep their direction, shrink them
-            attitude *= limit / spread
-        thrusts = self.inverse[:, 0] * thrust_n + attitude
-        # Shift every rotor by the same amount: the collective thrust gives way, attitude does not.
-        thrusts += max(0.0, -float(thrusts.min()))
-        thrusts -= max(0.0, float(thrusts.max()) - limit)
-        yaw = self.inverse[:, 3] * float(torque_flu_nm[2])
-        wanted = thrusts + yaw
-        if wanted.min() >= 0.0 and wanted.max() <= limit:
-            return wanted
-        # Yaw last: the largest share of the yaw torque that keeps every rotor within its limits.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(yaw > 0, (limit - thrusts) / yaw, np.where(yaw < 0, -thrusts / yaw, np.inf))
-        scale = float(np.clip(room.min(), 0.0, 1.0))
-        result: Vec = np.minimum(np.maximum(thrusts + scale * yaw, 0.0), limit)
-        return result
+        thrusts: Vec = _allocate(self.inverse, self.max_thrust_n, thrust_n, torque_flu_nm)
+        return thrusts
+
+
+@kernel
+def _allocate(inverse: Vec, limit: float, thrust_n: float, torque_flu_nm: Vec) -> Vec:
+    attitude = inverse[:, 1] * torque_flu_nm[0] + inverse[:, 2] * torque_flu_nm[1]
+    spread = attitude.max() - attitude.min()
+    if spread > limit:  # even roll/pitch alone do not fit: keep their direction, shrink them
+        attitude = attitude * (limit / spread)
+    thrusts = inverse[:, 0] * thrust_n + attitude
+    # Shift every rotor by the same amount: the collective thrust gives way, attitude does not.
+    thrusts = thrusts + max(0.0, -thrusts.min())
+    thrusts = thrusts - max(0.0, thrusts.max() - limit)
+    yaw = inverse[:, 3] * torque_flu_nm[2]
+    wanted: Vec = thrusts + yaw
+    if wanted.min() >= 0.0 and wanted.max() <= limit:
+        return wanted
+    # Yaw last: the largest share of the yaw torque that keeps every rotor within its limits.
+    scale = 1.0
+    for i in range(len(yaw)):
+        if yaw[i] > 0.0:
+            scale = min(scale, (limit - thrusts[i]) / yaw[i])
+        elif yaw[i] < 0.0:
+            scale = min(scale, -thrusts[i] / yaw[i])
+    return clip(thrusts + max(scale, 0.0) * yaw, 0.0, limit)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sim_host.compiled import clip, kernel
 from sim_host.rotation import Vec
 
 
@@ -20,19 +21,76 @@ class ArmGains:
     max_rate_rad_s: float = 1.5
 
 
+@kernel
 def rate_limited_target(current_rad: Vec, commanded_rad: Vec, max_rate_rad_s: float, dt_s: float) -> Vec:
     """Move the internal target toward the command no faster than max_rate_rad_s."""
     limit = max_rate_rad_s * dt_s
-    step = np.minimum(np.maximum(commanded_rad - current_rad, -limit), limit)
-    result: Vec = current_rad + step
-    return result
+    return current_rad + clip(commanded_rad - current_rad, -limit, limit)
 
 
 def pd_torque_nm(
     angles_rad: Vec, rates_rad_s: Vec, target_rad: Vec, target_rate_rad_s: Vec, gains: ArmGains
 ) -> Vec:
-    torque = gains.stiffness_nm_per_rad * (target_rad - angles_rad) + gains.damping_nms_per_rad * (
+    return _pd(
+        angles_rad,
+        rates_rad_s,
+        target_rad,
+        target_rate_rad_s,
+        gains.stiffness_nm_per_rad,
+        gains.damping_nms_per_rad,
+        gains.max_torque_nm,
+    )
+
+
+@kernel
+def _pd(
+    angles_rad: Vec,
+    rates_rad_s: Vec,
+    target_rad: Vec,
+    target_rate_rad_s: Vec,
+    stiffness_nm_per_rad: Vec,
+    damping_nms_per_rad: Vec,
+    max_torque_nm: Vec,
+) -> Vec:
+    torque = stiffness_nm_per_rad * (target_rad - angles_rad) + damping_nms_per_rad * (
         target_rate_rad_s - rates_rad_s
     )
-    result: Vec = np.minimum(np.maximum(torque, -gains.max_torque_nm), gains.max_torque_nm)
-    return result
+    return clip(torque, -max_torque_nm, max_torque_nm)
+
+
+def tick(
+    angles_rad: Vec, rates_rad_s: Vec, target_rad: Vec, goal_rad: Vec, gains: ArmGains, dt_s: float
+) -> tuple[Vec, Vec]:
+    """One tick of the arm: the target moved toward the goal (rate limited) and the PD torque that
+    tracks it (and its rate)."""
+    return _tick(
+        angles_rad,
+        rates_rad_s,
+        target_rad,
+        goal_rad,
+        gains.max_rate_rad_s,
+        gains.stiffness_nm_per_rad,
+        gains.damping_nms_per_rad,
+        gains.max_torque_nm,
+        dt_s,
+    )
+
+
+@kernel
+def _tick(
+    angles_rad: Vec,
+    rates_rad_s: Vec,
+    target_rad: Vec,
+    goal_rad: Vec,
+    max_rate_rad_s: float,
+    stiffness_nm_per_rad: Vec,
+    damping_nms_per_rad: Vec,
+    max_torque_nm: Vec,
+    dt_s: float,
+) -> tuple[Vec, Vec]:
+    moved = rate_limited_target(target_rad, goal_rad, max_rate_rad_s, dt_s)
+    rate = (moved - target_rad) / dt_s
+    torque = _pd(
+        angles_rad, rates_rad_s, moved, rate, stiffness_nm_per_rad, damping_nms_per_rad, max_torque_nm
+    )
+    return moved, torque

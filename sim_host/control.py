@@ -22,10 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_host.rotation import Vec, cross, matrix_from_quaternion, norm, vee
+from sim_host.compiled import clip, kernel, matvec3, tmatmul3
+from sim_host.rotation import Vec, cross, matrix_from_quaternion, norm
 
 GRAVITY_MPS2 = 9.81
-_E3 = np.array([0.0, 0.0, 1.0])
+_IDENTITY = np.eye(3)
 _MIN_UPRIGHT = 0.5  # cos of 60 deg: never more than double the thrust to hold altitude while tilted
 
 
@@ -96,31 +97,37 @@ class Command:
     desired_rotation: Vec
 
 
+@kernel
 def limit_tilt(force_enu_n: Vec, max_tilt_rad: float, min_vertical_n: float) -> Vec:
     """Shrink the horizontal part of a desired force so it tilts at most max_tilt_rad; the
     vertical part (altitude) is kept whole, but never below min_vertical_n, so that the direction
     (the attitude to fly) stays defined when almost no thrust is asked for (resting on a surface)."""
-    vertical = max(float(force_enu_n[2]), min_vertical_n)
-    horizontal = norm(force_enu_n[:2])
+    vertical = max(force_enu_n[2], min_vertical_n)
+    horizontal = math.hypot(force_enu_n[0], force_enu_n[1])
     allowed = vertical * math.tan(max_tilt_rad)
-    if horizontal <= allowed and vertical == force_enu_n[2]:
-        return force_enu_n
     scale = min(1.0, allowed / horizontal) if horizontal > 0.0 else 1.0
     return np.array([force_enu_n[0] * scale, force_enu_n[1] * scale, vertical])
 
 
+@kernel
 def desired_rotation(force_enu_n: Vec, yaw_rad: float) -> Vec:
     """R_d whose body z points along the desired force, with heading yaw_rad."""
     b3 = force_enu_n / norm(force_enu_n)
     heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
     b2 = cross(b3, heading)
-    b2 /= norm(b2)
-    return np.array([cross(b2, b3), b2, b3]).T
+    b2 = b2 / norm(b2)
+    b1 = cross(b2, b3)
+    rotation_d = np.empty((3, 3))
+    rotation_d[:, 0] = b1
+    rotation_d[:, 1] = b2
+    rotation_d[:, 2] = b3
+    return rotation_d
 
 
+@kernel
 def _momentum_observer(
     momentum: Vec,
-    integral: Vec | None,
+    integral: Vec,
     known_rate: Vec,
     previous_estimate: Vec,
     bandwidth: float,
@@ -128,11 +135,87 @@ def _momentum_observer(
     dt_s: float,
 ) -> tuple[Vec, Vec]:
     """Generalised-momentum observer: d_hat = L (p - integral(known + d_hat) dt), starting at 0."""
-    if integral is None:
-        integral = momentum.copy()
     integral = integral + (known_rate + previous_estimate) * dt_s
-    estimate = np.minimum(np.maximum(bandwidth * (momentum - integral), -limit), limit)
-    return estimate, integral
+    return clip(bandwidth * (momentum - integral), -limit, limit), integral
+
+
+@kernel
+def _vee_of_antisymmetric(m: Vec) -> Vec:
+    """vee(m - m.T)"""
+    return np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+
+
+@kernel
+def _law(
+    position: Vec,
+    velocity: Vec,
+    rotation: Vec,
+    omega: Vec,
+    target_position: Vec,
+    target_velocity: Vec,
+    target_acceleration: Vec,
+    yaw_rad: float,
+    disturbance: Vec,
+    integral: Vec,
+    torque_disturbance: Vec,
+    angular_integral: Vec,
+    rotation_d_previous: Vec,
+    rate_d: Vec,
+    first: bool,
+    applied_force: Vec,
+    applied_torque: Vec,
+    mass_kg: float,
+    inertia: Vec,
+    kp: Vec,
+    kv: Vec,
+    katt: Vec,
+    krate: Vec,
+    bandwidth: float,
+    max_disturbance: float,
+    torque_bandwidth: float,
+    max_torque_disturbance: float,
+    rate_filter_s: float,
+    max_rate: float,
+    max_tilt: float,
+    min_thrust_per_weight: float,
+    dt_s: float,
+) -> tuple[float, Vec, Vec, Vec, Vec, Vec, Vec, Vec]:
+    """The law of control() on plain arrays: (thrust, torque, R_d, and the next memory)."""
+    weight = np.array([0.0, 0.0, mass_kg * GRAVITY_MPS2])
+    gyroscopic = cross(omega, inertia * omega)
+    disturbance, integral = _momentum_observer(
+        mass_kg * velocity, integral, applied_force - weight, disturbance, bandwidth, max_disturbance, dt_s
+    )
+    torque_disturbance, angular_integral = _momentum_observer(
+        inertia * omega,
+        angular_integral,
+        applied_torque - gyroscopic,
+        torque_disturbance,
+        torque_bandwidth,
+        max_torque_disturbance,
+        dt_s,
+    )
+    wanted = weight + mass_kg * (
+        target_acceleration - kp * (position - target_position) - kv * (velocity - target_velocity)
+    )
+    force = limit_tilt(wanted - disturbance, max_tilt, min_thrust_per_weight * mass_kg * GRAVITY_MPS2)
+    rotation_d = desired_rotation(force, yaw_rad)
+    # Altitude first: the thrust whose vertical part is the desired one at the *actual* tilt.
+    thrust_n = max(force[2] / max(rotation[2, 2], _MIN_UPRIGHT), 0.0)
+    if not first:
+        step = tmatmul3(rotation_d_previous, rotation_d)
+        raw = clip(0.5 * _vee_of_antisymmetric(step) / dt_s, -max_rate, max_rate)
+        rate_d = rate_d + dt_s / (rate_filter_s + dt_s) * (raw - rate_d)
+    relative = tmatmul3(rotation, rotation_d)  # R^T R_d, so R_d^T R is its transpose
+    attitude_error = -0.5 * _vee_of_antisymmetric(relative)
+    rate_d_body = matvec3(relative, rate_d)
+    torque = (
+        inertia * (-katt * attitude_error - krate * (omega - rate_d_body))
+        + gyroscopic
+        - inertia * cross(omega, rate_d_body)
+        - torque_disturbance
+    )
+    return thrust_n, torque, rotation_d, disturbance, integral, torque_disturbance, angular_integral, rate_d
 
 
 def control(
@@ -145,65 +228,46 @@ def control(
     gains: Gains,
     dt_s: float,
 ) -> tuple[Command, ControllerState]:
-    """One tick of the controller; `applied` is what the rotors produced on the previous tick."""
+    """One tick of the controller; `applied` is what the rotors produced on the previous tick.
+    The inertia is the diagonal of the body's inertia matrix."""
     omega = state.angular_velocity_flu_rps
-    inertia = inertia_kgm2  # diagonal
-    gyroscopic = cross(omega, inertia * omega)
-    disturbance, integral = _momentum_observer(
-        mass_kg * state.velocity_enu_mps,
-        previous.momentum_integral_enu_ns,
-        applied.force_enu_n - mass_kg * GRAVITY_MPS2 * _E3,
+    momentum_integral = previous.momentum_integral_enu_ns
+    angular_integral = previous.angular_momentum_integral_flu_nms
+    thrust_n, torque, rotation_d, *remembered = _law(
+        state.position_enu_m,
+        state.velocity_enu_mps,
+        state.rotation_matrix(),
+        omega,
+        target.position_enu_m,
+        target.velocity_enu_mps,
+        target.acceleration_enu_mps2,
+        target.yaw_rad,
         previous.disturbance_enu_n,
+        mass_kg * state.velocity_enu_mps if momentum_integral is None else momentum_integral,
+        previous.torque_disturbance_flu_nm,
+        inertia_kgm2 * omega if angular_integral is None else angular_integral,
+        _IDENTITY if previous.desired_rotation is None else previous.desired_rotation,
+        previous.desired_rate_flu_rps,
+        previous.desired_rotation is None,
+        applied.force_enu_n,
+        applied.torque_flu_nm,
+        mass_kg,
+        inertia_kgm2,
+        gains.position_per_s2,
+        gains.velocity_per_s,
+        gains.attitude_per_s2,
+        gains.rate_per_s,
         gains.disturbance_bandwidth_rad_s,
         gains.max_disturbance_n,
-        dt_s,
-    )
-    torque_disturbance, angular_integral = _momentum_observer(
-        inertia * omega,
-        previous.angular_momentum_integral_flu_nms,
-        applied.torque_flu_nm - gyroscopic,
-        previous.torque_disturbance_flu_nm,
         gains.torque_disturbance_bandwidth_rad_s,
         gains.max_torque_disturbance_nm,
+        gains.desired_rate_filter_s,
+        gains.max_desired_rate_rad_s,
+        gains.max_tilt_rad,
+        gains.min_thrust_per_weight,
         dt_s,
     )
-    position_error = state.position_enu_m - target.position_enu_m
-    velocity_error = state.velocity_enu_mps - target.velocity_enu_mps
-    force = limit_tilt(
-        mass_kg
-        * (
-            GRAVITY_MPS2 * _E3
-            - gains.position_per_s2 * position_error
-            - gains.velocity_per_s * velocity_error
-            + target.acceleration_enu_mps2
-        )
-        - disturbance,
-        gains.max_tilt_rad,
-        gains.min_thrust_per_weight * mass_kg * GRAVITY_MPS2,
-    )
-    rotation = state.rotation_matrix()
-    rotation_d = desired_rotation(force, target.yaw_rad)
-    # Altitude first: the thrust whose vertical part is the desired one at the *actual* tilt.
-    thrust_n = max(float(force[2]) / max(float(rotation[2, 2]), _MIN_UPRIGHT), 0.0)
-
-    rate_d = previous.desired_rate_flu_rps
-    if previous.desired_rotation is not None:
-        step = previous.desired_rotation.T @ rotation_d
-        limit = gains.max_desired_rate_rad_s
-        raw = np.minimum(np.maximum(vee(0.5 * (step - step.T)) / dt_s, -limit), limit)
-        blend = dt_s / (gains.desired_rate_filter_s + dt_s)
-        rate_d = rate_d + blend * (raw - rate_d)
-
-    relative = rotation.T @ rotation_d  # R^T R_d, so R_d^T R is its transpose
-    attitude_error = 0.5 * vee(relative.T - relative)
-    rate_d_body = relative @ rate_d
-    rate_error = omega - rate_d_body
-    torque = (
-        inertia * (-gains.attitude_per_s2 * attitude_error - gains.rate_per_s * rate_error)
-        + gyroscopic
-        - inertia * cross(omega, rate_d_body)
-        - torque_disturbance
-    )
+    disturbance, integral, torque_disturbance, angular_integral, rate_d = remembered
     next_state = ControllerState(
         disturbance, integral, torque_disturbance, angular_integral, rotation_d, rate_d
     )

@@ -50,7 +50,6 @@ class SimCore:
         )
         self.dt_s = self.physics.dt_s
         self.allocator = Allocator.for_airframe(config.airframe)
-        self.rotor_positions_flu_m = config.airframe.rotor_positions_flu_m()
         self.rotor_speeds_rad_s = np.zeros(len(config.airframe.rotors))
         self.desired_speeds_rad_s = np.zeros(len(config.airframe.rotors))
         self.rotor_thrusts_n = np.zeros(len(config.airframe.rotors))
@@ -59,7 +58,6 @@ class SimCore:
         self.allocation_matrix = config.airframe.allocation_matrix()
         self.arm_command_rad = np.zeros(3)
         self.arm_target_rad = np.array(config.safety.stowed_arm_rad)
-        self.arm_target_rate_rad_s = np.zeros(3)
         self.gripper_closed = False
         self.stream = Stream()
         self._fence_enu_m = (
@@ -173,8 +171,8 @@ class SimCore:
 
     def _step_physics(self, motors_on: bool, arm_goal_rad: Vec) -> None:
         config = self.config
-        rotor = config.airframe.rotor
         state = self.state
+        wanted = None
         if motors_on:
             command, self.controller = control(
                 state,
@@ -187,38 +185,21 @@ class SimCore:
                 self.dt_s,
             )
             wanted = self.allocator.rotor_thrusts(command.thrust_n, command.torque_flu_nm)
-            desired = rotors.commanded_speeds_rad_s(wanted, rotor)
-            commanded = rotors.lag_compensated_rad_s(desired, self.desired_speeds_rad_s, rotor, self.dt_s)
-            self.desired_speeds_rad_s = desired
             self.thrust_command_n = command.thrust_n
         else:
             self.controller = ControllerState()
-            commanded = np.zeros_like(self.rotor_speeds_rad_s)
-            self.desired_speeds_rad_s = commanded
             self.thrust_command_n = 0.0
-        self.rotor_speeds_rad_s = rotors.step_speeds_rad_s(
-            self.rotor_speeds_rad_s, commanded, rotor, self.dt_s
+        self.desired_speeds_rad_s, self.rotor_speeds_rad_s, self.rotor_thrusts_n = rotors.tick(
+            wanted, self.desired_speeds_rad_s, self.rotor_speeds_rad_s, config.airframe.rotor, self.dt_s
         )
-        self.rotor_thrusts_n = rotors.thrusts_n(self.rotor_speeds_rad_s, rotor)
-        yaw_torque = rotors.yaw_reaction_nm(self.rotor_thrusts_n, config.airframe)
-        self.physics.apply_rotors(state, self.rotor_positions_flu_m, self.rotor_thrusts_n, yaw_torque)
-        produced = self.allocation_matrix @ self.rotor_thrusts_n  # [thrust, roll, pitch, yaw]
-        self.applied = Applied(state.rotation_matrix()[:, 2] * produced[0], produced[1:])
-        joints = self.physics.joints()
-        previous = self.arm_target_rad
-        self.arm_target_rad = arm.rate_limited_target(
-            previous, arm_goal_rad, config.arm_gains.max_rate_rad_s, self.dt_s
+        thrust_n, torque_flu_nm = rotors.resultant(self.rotor_thrusts_n, self.allocation_matrix)
+        self.physics.apply_rotor_wrench(state, thrust_n, torque_flu_nm)
+        self.applied = Applied(state.rotation_matrix()[:, 2] * thrust_n, torque_flu_nm)
+        angles_rad, rates_rad_s = self.physics.arm_state()
+        self.arm_target_rad, torques_nm = arm.tick(
+            angles_rad, rates_rad_s, self.arm_target_rad, arm_goal_rad, config.arm_gains, self.dt_s
         )
-        self.arm_target_rate_rad_s = (self.arm_target_rad - previous) / self.dt_s
-        self.physics.apply_arm_torques(
-            arm.pd_torque_nm(
-                joints.arm_positions_rad,
-                joints.arm_velocities_rps,
-                self.arm_target_rad,
-                self.arm_target_rate_rad_s,
-                config.arm_gains,
-            )
-        )
+        self.physics.apply_arm_torques(torques_nm)
         self.physics.command_gripper(self.gripper_closed)
         self.physics.step()
         self.state = self.physics.base_state()

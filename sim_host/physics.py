@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pybullet
 
+from sim_host.compiled import kernel, matvec3, tmatvec3
 from sim_host.control import BaseState
 from sim_host.rotation import Vec, cross, matrix_from_quaternion
 from sim_host.world import Body, World
@@ -24,6 +25,7 @@ FINGER_OPEN_M = 0.035
 FINGER_PAD_OFFSET_M = 0.01  # opening between the pads when both finger joints are at 0
 FINGER_MAX_FORCE_N = 10.0
 GRAVITY_MPS2 = 9.81
+Triple = tuple[float, float, float]
 
 
 def default_urdf() -> Path:
@@ -72,6 +74,7 @@ class PhysicsWorld:
         self._links = self._index_links()
         self._arm = [self._links[name] for name in ARM_JOINTS]
         self._fingers = [self._links[name] for name in FINGER_JOINTS]
+        self._arm_and_fingers = self._arm + self._fingers
         self._finger_links = [self._links[name] for name in FINGER_LINKS]
         self._gripper = self._links[GRIPPER_LINK]
         self.mass_kg = self._total_mass_kg()
@@ -165,47 +168,33 @@ class PhysicsWorld:
         """Pose and velocity of the base link origin (the URDF frame, not the centre of mass)."""
         com, orientation = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         velocity, angular_world = pybullet.getBaseVelocity(self.robot, physicsClientId=self._client)
-        q_xyzw = np.array(orientation)
-        rotation = matrix_from_quaternion(q_xyzw)
-        lever = rotation @ self._com_offset_m
-        omega_world = np.array(angular_world)
-        return BaseState(
-            np.array(com) - lever,
-            np.array(velocity) - cross(omega_world, lever),
-            q_xyzw,
-            rotation.T @ omega_world,
-            rotation,
-        )
+        readings = np.array(com + orientation + velocity + angular_world)
+        return BaseState(*_base_from_com(readings, self._com_offset_m))
+
+    def arm_state(self) -> tuple[Vec, Vec]:
+        """The arm joints' angles (rad) and rates (rad/s)."""
+        states = pybullet.getJointStates(self.robot, self._arm, physicsClientId=self._client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def joints(self) -> JointReadings:
-        arm = pybullet.getJointStates(self.robot, self._arm, physicsClientId=self._client)
-        fingers = pybullet.getJointStates(self.robot, self._fingers, physicsClientId=self._client)
+        states = pybullet.getJointStates(self.robot, self._arm_and_fingers, physicsClientId=self._client)
+        arm, fingers = states[:3], states[3:]
         return JointReadings(
             np.array([s[0] for s in arm]),
             np.array([s[1] for s in arm]),
-            float(sum(s[0] for s in fingers)) + FINGER_PAD_OFFSET_M,
+            float(fingers[0][0] + fingers[1][0]) + FINGER_PAD_OFFSET_M,
             (float(fingers[0][0]), float(fingers[1][0])),
         )
 
-    def apply_rotors(
-        self, state: BaseState, rotor_positions_flu_m: Vec, thrusts_n: Vec, yaw_torque_nm: float
-    ) -> None:
-        """Each rotor's thrust along body z at its position, and their reaction torque; cleared each step."""
-        rotation = state.rotation_matrix()
-        axis = rotation[:, 2]
-        positions = (state.position_enu_m + rotor_positions_flu_m @ rotation.T).tolist()
-        forces = np.outer(thrusts_n, axis).tolist()  # one conversion for all six, not twelve
-        for position, force in zip(positions, forces, strict=True):
-            pybullet.applyExternalForce(
-                self.robot, -1, force, position, pybullet.WORLD_FRAME, physicsClientId=self._client
-            )
-        pybullet.applyExternalTorque(
-            self.robot,
-            -1,
-            (axis * yaw_torque_nm).tolist(),
-            pybullet.WORLD_FRAME,
-            physicsClientId=self._client,
+    def apply_rotor_wrench(self, state: BaseState, thrust_n: float, torque_flu_nm: Vec) -> None:
+        """The rotors' resultant at the base origin (collective thrust along body z, body torque),
+        applied as one force at the centre of mass and one torque; cleared each step."""
+        com, force, torque = _wrench_at_com(
+            state.position_enu_m, state.rotation_matrix(), self._com_offset_m, thrust_n, torque_flu_nm
         )
+        client = self._client
+        pybullet.applyExternalForce(self.robot, -1, force, com, pybullet.WORLD_FRAME, physicsClientId=client)
+        pybullet.applyExternalTorque(self.robot, -1, torque, pybullet.WORLD_FRAME, physicsClientId=client)
 
     def apply_arm_torques(self, torques_nm: Vec) -> None:
         pybullet.setJointMotorControlArray(
@@ -217,15 +206,18 @@ class PhysicsWorld:
         )
 
     def command_gripper(self, closed: bool) -> None:
-        target = 0.0 if closed else FINGER_OPEN_M
-        pybullet.setJointMotorControlArray(
-            self.robot,
-            self._fingers,
-            pybullet.POSITION_CONTROL,
-            targetPositions=[target] * 2,
-            forces=[FINGER_MAX_FORCE_N] * 2,
-            physicsClientId=self._client,
-        )
+        """Close or open the fingers (PyBullet keeps a motor's target until it is changed); while
+        closed and holding nothing, grasp what both fingers touch."""
+        if closed != self._gripper_closed:
+            pybullet.setJointMotorControlArray(
+                self.robot,
+                self._fingers,
+                pybullet.POSITION_CONTROL,
+                targetPositions=[0.0 if closed else FINGER_OPEN_M] * 2,
+                forces=[FINGER_MAX_FORCE_N] * 2,
+                physicsClientId=self._client,
+            )
+            self._gripper_closed = closed
         if not closed and self._grasp is not None:
             pybullet.removeConstraint(self._grasp[1], physicsClientId=self._client)
             self._grasp = None
@@ -281,3 +273,27 @@ class PhysicsWorld:
 
     def close(self) -> None:
         pybullet.disconnect(physicsClientId=self._client)
+
+
+@kernel
+def _base_from_com(readings: Vec, com_offset_m: Vec) -> tuple[Vec, Vec, Vec, Vec, Vec]:
+    """PyBullet's base readings (its centre of mass position, orientation, velocity and world
+    rates, concatenated) → the base link origin's position and velocity, orientation, body rates."""
+    com, q_xyzw, velocity, omega_world = readings[:3], readings[3:7], readings[7:10], readings[10:]
+    rotation = matrix_from_quaternion(q_xyzw)
+    lever = matvec3(rotation, com_offset_m)
+    velocity_origin = velocity - cross(omega_world, lever)
+    return com - lever, velocity_origin, q_xyzw.copy(), tmatvec3(rotation, omega_world), rotation
+
+
+@kernel
+def _wrench_at_com(
+    origin_enu_m: Vec, rotation: Vec, com_offset_m: Vec, thrust_n: float, torque_flu_nm: Vec
+) -> tuple[Triple, Triple, Triple]:
+    """Thrust along body z and a body torque at the base origin → the centre of mass, and the force
+    and the torque about it, in the world frame."""
+    torque_com = torque_flu_nm - cross(com_offset_m, np.array([0.0, 0.0, thrust_n]))
+    com = origin_enu_m + matvec3(rotation, com_offset_m)
+    force = rotation[:, 2] * thrust_n
+    torque = matvec3(rotation, torque_com)
+    return (com[0], com[1], com[2]), (force[0], force[1], force[2]), (torque[0], torque[1], torque[2])

@@ -10,23 +10,21 @@ import math
 
 import numpy as np
 
+from sim_host.compiled import clip, kernel
 from sim_host.rotation import Vec
 from sim_host.vehicle import Airframe, RotorParams
 
 
 def commanded_speeds_rad_s(thrusts_n: Vec, rotor: RotorParams) -> Vec:
     """Speeds that produce `thrusts_n` at steady state (T = k * omega**2), capped at the maximum."""
-    speeds: Vec = np.sqrt(np.maximum(thrusts_n, 0.0) / rotor.thrust_coefficient_n_per_rad2s2)
-    return np.minimum(speeds, rotor.max_speed_rad_s)
+    return _commanded(thrusts_n, rotor.thrust_coefficient_n_per_rad2s2, rotor.max_speed_rad_s)
 
 
 def step_speeds_rad_s(speeds: Vec, commanded: Vec, rotor: RotorParams, dt_s: float) -> Vec:
     """Exact first-order lag over dt with the up or down time constant, per rotor."""
-    decay = np.where(
-        commanded > speeds, _decay(rotor.time_constant_up_s, dt_s), _decay(rotor.time_constant_down_s, dt_s)
+    return _lagged(
+        speeds, commanded, _decay(rotor.time_constant_up_s, dt_s), _decay(rotor.time_constant_down_s, dt_s)
     )
-    result: Vec = commanded + (speeds - commanded) * decay
-    return result
 
 
 @functools.cache
@@ -38,10 +36,14 @@ def lag_compensated_rad_s(desired: Vec, previous_desired: Vec, rotor: RotorParam
     """Speed command with a lead that cancels the motor's first-order lag (as an ESC speed loop
     would): omega_cmd = omega_d + tau * d(omega_d)/dt, within [0, max]. Without it the slow spin-down
     (25 ms) leaves extra thrust whenever the vehicle levels out, and it climbs."""
-    rate = (desired - previous_desired) / dt_s
-    time_constant = np.where(rate > 0, rotor.time_constant_up_s, rotor.time_constant_down_s)
-    result: Vec = np.minimum(np.maximum(desired + time_constant * rate, 0.0), rotor.max_speed_rad_s)
-    return result
+    return _lead(
+        desired,
+        previous_desired,
+        rotor.time_constant_up_s,
+        rotor.time_constant_down_s,
+        rotor.max_speed_rad_s,
+        dt_s,
+    )
 
 
 def thrusts_n(speeds: Vec, rotor: RotorParams) -> Vec:
@@ -49,8 +51,84 @@ def thrusts_n(speeds: Vec, rotor: RotorParams) -> Vec:
     return result
 
 
-def yaw_reaction_nm(thrusts: Vec, airframe: Airframe) -> float:
-    return float(airframe.yaw_torque_signs() @ thrusts) * airframe.rotor.moment_constant_m
+def tick(
+    wanted_n: Vec | None, previous_desired: Vec, speeds: Vec, rotor: RotorParams, dt_s: float
+) -> tuple[Vec, Vec, Vec]:
+    """One tick of the motors toward the `wanted_n` thrusts, or spinning down with `None` (motors
+    off): the desired speeds (for next tick's lead), the speeds reached and their thrusts."""
+    return _tick(
+        np.zeros_like(speeds) if wanted_n is None else wanted_n,
+        wanted_n is not None,
+        previous_desired,
+        speeds,
+        rotor.thrust_coefficient_n_per_rad2s2,
+        rotor.max_speed_rad_s,
+        rotor.time_constant_up_s,
+        rotor.time_constant_down_s,
+        _decay(rotor.time_constant_up_s, dt_s),
+        _decay(rotor.time_constant_down_s, dt_s),
+        dt_s,
+    )
+
+
+@kernel
+def _tick(
+    wanted_n: Vec,
+    on: bool,
+    previous_desired: Vec,
+    speeds: Vec,
+    coefficient: float,
+    max_speed_rad_s: float,
+    time_constant_up_s: float,
+    time_constant_down_s: float,
+    decay_up: float,
+    decay_down: float,
+    dt_s: float,
+) -> tuple[Vec, Vec, Vec]:
+    desired = _commanded(wanted_n, coefficient, max_speed_rad_s)
+    commanded = desired
+    if on:
+        commanded = _lead(
+            desired, previous_desired, time_constant_up_s, time_constant_down_s, max_speed_rad_s, dt_s
+        )
+    reached = _lagged(speeds, commanded, decay_up, decay_down)
+    return desired, reached, coefficient * reached**2
+
+
+@kernel
+def resultant(thrusts_n: Vec, allocation_matrix: Vec) -> tuple[float, Vec]:
+    """What the rotors' thrusts add up to at the base origin: the collective thrust along body z (N)
+    and the body torque [roll, pitch, yaw] (N*m, the yaw part being the rotors' reaction torque),
+    through the airframe's 4x6 allocation matrix."""
+    produced = np.zeros(4)
+    for row in range(4):
+        for rotor in range(len(thrusts_n)):
+            produced[row] += allocation_matrix[row, rotor] * thrusts_n[rotor]
+    return produced[0], produced[1:]
+
+
+@kernel
+def _commanded(thrusts_n: Vec, coefficient: float, max_speed_rad_s: float) -> Vec:
+    return np.minimum(np.sqrt(np.maximum(thrusts_n, 0.0) / coefficient), max_speed_rad_s)
+
+
+@kernel
+def _lagged(speeds: Vec, commanded: Vec, decay_up: float, decay_down: float) -> Vec:
+    return commanded + (speeds - commanded) * np.where(commanded > speeds, decay_up, decay_down)
+
+
+@kernel
+def _lead(
+    desired: Vec,
+    previous: Vec,
+    time_constant_up_s: float,
+    time_constant_down_s: float,
+    top: float,
+    dt_s: float,
+) -> Vec:
+    rate = (desired - previous) / dt_s
+    time_constant = np.where(rate > 0.0, time_constant_up_s, time_constant_down_s)
+    return clip(desired + time_constant * rate, 0.0, top)
 
 
 def hover_speed_rad_s(mass_kg: float, gravity_mps2: float, airframe: Airframe) -> float:

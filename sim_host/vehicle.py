@@ -5,7 +5,6 @@ Body frame FLU (x forward, y left, z up), origin at the base link; lengths in m.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,15 +60,6 @@ class Airframe:
             columns.append([1.0, y, -x, rotor.yaw_torque_sign * self.rotor.moment_constant_m])
         return np.array(columns).T
 
-    def yaw_torque_signs(self) -> Vec:
-        return _signs(self.rotors)
-
     def rotor_positions_flu_m(self) -> Vec:
         return np.array([rotor.position_flu_m for rotor in self.rotors])
 
-
-@functools.cache
-def _signs(rotors: tuple[Rotor, ...]) -> Vec:
-    signs: Vec = np.array([rotor.yaw_torque_sign for rotor in rotors])
-    signs.setflags(write=False)
-    return signs

@@ -76,7 +76,9 @@ def test_thrust_and_reaction_torque_follow_the_motor_model() -> None:
     assert rotors.thrusts_n(speeds, rotor) == pytest.approx(np.full(6, 8.54858e-06 * 1500**2))
     assert rotors.commanded_speeds_rad_s(np.full(6, 1000.0), rotor) == pytest.approx(np.full(6, 1500.0))
     one_ccw = np.array([0.0, 10.0, 0.0, 0.0, 0.0, 0.0])  # rotor_1 spins ccw: pushes the body clockwise
-    assert rotors.yaw_reaction_nm(one_ccw, AIRFRAME) == pytest.approx(-0.6)
+    thrust_n, torque_flu_nm = rotors.resultant(one_ccw, AIRFRAME.allocation_matrix())
+    assert thrust_n == pytest.approx(10.0)
+    assert torque_flu_nm[2] == pytest.approx(-0.6)
 
 
 def state_at(position: list[float], q: np.ndarray = LEVEL, omega: list[float] | None = None) -> BaseState:
