@@ -92,6 +92,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--realtime-seconds", type=float, default=60.0, help="seconds in real time (default: 60)"
     )
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures here")
+    parser.add_argument(
+        "--peers", action="store_true", help="also fly the 1 m step in RotorPy ([peers] extra), side by side"
+    )
     args = parser.parse_args(argv)
     print(f"fast mode, {args.fast_seconds:.0f} s simulated at 1 kHz ...", flush=True)
     fast = run_loop(args.fast_seconds, fast=True)
@@ -130,8 +133,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"past a 0.5 m reach {hand['reach_setpoint_overshoot_m'] * 1e3:.1f} / "
         f"{hand['reach_vehicle_overshoot_m'] * 1e3:.1f} mm"
     )
+    figures: dict[str, Any] = {"fast": fast, "realtime": real, "flight": flight}
+    if args.peers:
+        from sim_host import peers  # RotorPy comes with the [peers] extra only
+
+        print(f"peers: the 1 m step, {scenarios.STEP_FLIGHT_S:.0f} s at 1 kHz, ours and RotorPy", flush=True)
+        runs = peers.compare()
+        print("\n".join(f"  {line}" for line in peers.comparison_lines(*runs)))
+        figures["peers"] = [asdict(run) for run in runs]
     if args.json is not None:
-        args.json.write_text(json.dumps({"fast": fast, "realtime": real, "flight": flight}, indent=2))
+        args.json.write_text(json.dumps(figures, indent=2))
     return 0
 
 

@@ -6,7 +6,7 @@ network or the wall clock, so every figure is deterministic.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +16,7 @@ from sim_host.core import CoreConfig, SimCore
 from sim_host.rotation import Vec
 
 SETPOINT_PERIOD_S = 0.02
+STEP_FLIGHT_S = 5.0  # how long the lateral step is flown and measured
 
 
 def hover_target(position: Vec | list[float], yaw_rad: float = 0.0) -> Target:
@@ -79,8 +80,22 @@ class StepFigures:
     altitude_deviation_m: float
 
 
-def lateral_step(step_m: float = 1.0) -> StepFigures:
-    core, hover = airborne()
+def step_figures(x_m: Sequence[float], z_m: Sequence[float], step_m: float, dt_s: float) -> StepFigures:
+    """The figures of a step along x from the offsets from hover after each tick: x along the step,
+    z in altitude (any simulator's, so that the peers in sim-bench are measured alike)."""
+    xs = np.array(x_m) / step_m
+    return StepFigures(
+        float((np.argmax(xs >= 0.95) + 1) * dt_s),
+        float(xs.max() - 1.0),
+        float(abs(x_m[-1] - step_m)),
+        float(np.abs(np.array(z_m)).max()),
+    )
+
+
+def fly_lateral_step(
+    core: SimCore, hover: Vec, step_m: float, seconds: float = STEP_FLIGHT_S
+) -> tuple[list[float], list[float]]:
+    """Stream the setpoint `step_m` along x from `hover`: the x and z offsets from hover each tick."""
     x: list[float] = []
     z: list[float] = []
 
@@ -88,15 +103,15 @@ def lateral_step(step_m: float = 1.0) -> StepFigures:
         x.append(float(c.state.position_enu_m[0] - hover[0]))
         z.append(float(c.state.position_enu_m[2] - hover[2]))
 
-    run(core, 5.0, hover_target(hover + np.array([step_m, 0.0, 0.0])), record)
+    run(core, seconds, hover_target(hover + np.array([step_m, 0.0, 0.0])), record)
+    return x, z
+
+
+def lateral_step(step_m: float = 1.0) -> StepFigures:
+    core, hover = airborne()
+    x, z = fly_lateral_step(core, hover, step_m)
     core.close()
-    xs = np.array(x) / step_m
-    return StepFigures(
-        float((np.argmax(xs >= 0.95) + 1) * core.dt_s),
-        float(xs.max() - 1.0),
-        float(abs(x[-1] - step_m)),
-        float(np.abs(z).max()),
-    )
+    return step_figures(x, z, step_m, core.dt_s)
 
 
 @dataclass(frozen=True, slots=True)
