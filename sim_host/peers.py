@@ -235,6 +235,7 @@ def compare(step_m: float = 1.0, seconds: float = scenarios.STEP_FLIGHT_S) -> tu
 
 
 _COLUMNS = ("steps/s CPU", "steps/s wall", "95 % rise s", "overshoot %", "final err mm", "alt dev mm")
+_DECIMALS = (0, 0, 3, 2, 2, 2)
 
 
 def _cells(run: PeerRun) -> tuple[float, ...]:
@@ -249,18 +250,23 @@ def _cells(run: PeerRun) -> tuple[float, ...]:
     )
 
 
-def _ratio(ours: float, peer: float) -> str:
-    return f"{ours / peer:.2f}x" if peer != 0.0 else "-"
+def _ratio(ours: float, peer: float, decimals: int) -> str:
+    """ours / peer, where both print as positive numbers (a ratio to a printed 0.00 says nothing)."""
+    if round(ours, decimals) <= 0.0 or round(peer, decimals) <= 0.0:
+        return "-"
+    return f"{ours / peer:.2f}x"
 
 
 def comparison_lines(ours: PeerRun, peer: PeerRun) -> list[str]:
     """The side-by-side table: one row per simulator, then ours / the peer's, column by column."""
-    width = max(len(ours.name), len(peer.name), len("ours / RotorPy"))
+    ratio_name = "ours / RotorPy"
+    width = max(len(ours.name), len(peer.name), len(ratio_name))
     header = f"{'':{width}}" + "".join(f"{c:>14}" for c in _COLUMNS)
-    formats = ("{:14,.0f}", "{:14,.0f}", "{:14.3f}", "{:14.2f}", "{:14.2f}", "{:14.2f}")
     rows = [
-        f"{run.name:{width}}" + "".join(fmt.format(v) for fmt, v in zip(formats, _cells(run), strict=True))
+        f"{run.name:{width}}" + "".join(f"{v:14,.{d}f}" for v, d in zip(_cells(run), _DECIMALS, strict=True))
         for run in (ours, peer)
     ]
-    ratios = "".join(f"{_ratio(a, b):>14}" for a, b in zip(_cells(ours), _cells(peer), strict=True))
-    return [header, *rows, f"{'ours / RotorPy':{width}}" + ratios]
+    ratios = "".join(
+        f"{_ratio(a, b, d):>14}" for a, b, d in zip(_cells(ours), _cells(peer), _DECIMALS, strict=True)
+    )
+    return [header, *rows, f"{ratio_name:{width}}" + ratios]

@@ -13,6 +13,7 @@ from sim_host import peers
 from sim_host.control import Gains
 from sim_host.core import CoreConfig
 from sim_host.physics import default_urdf
+from sim_host.scenarios import StepFigures
 from sim_host.vehicle import Airframe
 
 STEP_S = 2.0
@@ -88,3 +89,11 @@ def test_the_table_puts_both_simulators_side_by_side(runs: tuple[peers.PeerRun, 
     assert f"{ours.figures.rise_95_s:.3f}" in our_row and f"{peer.figures.rise_95_s:.3f}" in peer_row
     assert ratio_row.startswith("ours / RotorPy")
     assert f"{ours.steps_per_s_cpu / peer.steps_per_s_cpu:.2f}x" in ratio_row
+
+
+def test_the_table_gives_no_ratio_to_a_figure_that_prints_as_zero() -> None:
+    flat = StepFigures(1.0, 0.0, 0.0, 0.004)
+    ours = peers.PeerRun(peers.OURS, 1000, 0.25, 0.5, flat)
+    peer = peers.PeerRun(peers.ROTORPY, 1000, 1.0, 2.0, StepFigures(0.5, -1e-6, 0.0, 0.002))
+    ratios = peers.comparison_lines(ours, peer)[-1].split()[3:]
+    assert ratios == ["4.00x", "4.00x", "2.00x", "-", "-", "2.00x"]
