@@ -52,12 +52,18 @@ def _is_matched(publisher: zenoh.Publisher) -> bool:
 
 @dataclass(frozen=True, slots=True)
 class Received(Generic[M]):
-    """A validated message with the receiver's wall-clock time when it was taken from the bus, and
-    its payload as it came (to forward it without encoding it again)."""
+    """A validated message with the receiver's wall-clock times, and its payload as it came (to
+    forward it without encoding it again).
+
+    `received_ns`: when it arrived in this process, for an inbox that stamps arrivals; otherwise when
+    drain() took it from Zenoh's queue. `taken_ns`: when drain() handed it to the consumer (equal to
+    received_ns for a polled inbox), so received_ns ≤ taken_ns and their difference is the wait for
+    the consumer."""
 
     header: Header
     body: M
     received_ns: int
+    taken_ns: int
     payload: bytes = b""
 
     @property
@@ -154,9 +160,10 @@ class Inbox(Generic[M]):
     2-6 us of CPU, where decoding one of tiny containers took ~6 ms.
 
     By default samples wait in a Zenoh-side FIFO and `received_ns` is the time drain() takes them,
-    so it includes the wait for the next drain. Given a `doorbell`, a tiny callback stamps each
-    sample's arrival time, queues it and rings the doorbell, so the consumer can block on the
-    doorbell instead of polling and `received_ns` is the true arrival time in this process.
+    so it includes the wait for the next drain. With `stamp_arrival`, a tiny callback stamps each
+    sample's arrival time and queues it, so `received_ns` is the true arrival time in this process
+    (and `taken_ns` the drain's); given a `doorbell` too, the callback rings it, so the consumer can
+    block on the doorbell instead of polling.
 
     `advanced`: a Zenoh advanced subscriber (for the state keys, whose publishers keep a cache): it
     gets each publisher's newest sample at once, recovers lost samples from the cache, delivers in
@@ -172,6 +179,7 @@ class Inbox(Generic[M]):
         capacity: int,
         doorbell: threading.Event | None = None,
         advanced: bool = False,
+        stamp_arrival: bool = False,
     ) -> None:
         self._message_type = message_type
         self.key = relative_key
@@ -184,7 +192,8 @@ class Inbox(Generic[M]):
         # (received_ns, payload), or (received_ns, its size) for a payload over the cap, not copied.
         self._arrivals: deque[tuple[int, bytes | int]] = deque(maxlen=capacity)
         self._misses: deque[tuple[str, int]] = deque()  # (publisher's Zenoh id, samples missed)
-        on_sample = None if doorbell is None else self._arrival_callback(capacity, doorbell)
+        stamped = stamp_arrival or doorbell is not None
+        on_sample = self._arrival_callback(capacity, doorbell) if stamped else None
         if not advanced:
             if on_sample is None:
                 self._fifo = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
@@ -211,7 +220,9 @@ class Inbox(Generic[M]):
 
         self._miss_listener = subscriber.sample_miss_listener(on_miss)
 
-    def _arrival_callback(self, capacity: int, doorbell: threading.Event) -> Callable[[zenoh.Sample], None]:
+    def _arrival_callback(
+        self, capacity: int, doorbell: threading.Event | None
+    ) -> Callable[[zenoh.Sample], None]:
         arrivals, stats, max_bytes = self._arrivals, self.stats, self._max_bytes
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -221,7 +232,8 @@ class Inbox(Generic[M]):
             size_bytes = len(sample.payload)
             taken = sample.payload.to_bytes() if size_bytes <= max_bytes else size_bytes
             arrivals.append((time.time_ns(), taken))
-            doorbell.set()
+            if doorbell is not None:
+                doorbell.set()
 
         return on_sample
 
@@ -245,12 +257,13 @@ class Inbox(Generic[M]):
             else:
                 break
             received_ns, payload = arrival
+            taken_ns = time.time_ns() if fifo is None else received_ns  # popped after it was stamped
             if isinstance(payload, int):
                 too_large = size_error(self._message_type, payload, self.key)
                 assert too_large is not None
                 self._reject(str(too_large), received_ns)
                 continue
-            received = self._accept(payload, received_ns)
+            received = self._accept(payload, received_ns, taken_ns)
             if received is not None:
                 out.append(received)
         return out
@@ -264,12 +277,18 @@ class Inbox(Generic[M]):
                 self.key, count, publisher, self.stats.missed,
             )  # fmt: skip
 
+    def waiting(self) -> int:
+        """Samples arrived and not drained yet; an inbox that stamps arrivals only (a polled one's
+        queue is Zenoh's and cannot be counted)."""
+        assert self._fifo is None and self._advanced_fifo is None, "a polled inbox cannot count"
+        return len(self._arrivals)
+
     def newest(self) -> Received[M] | None:
         """The newest valid message waiting now (older ones are counted and dropped)."""
         messages = self.drain()
         return messages[-1] if messages else None
 
-    def _accept(self, payload: bytes, received_ns: int) -> Received[M] | None:
+    def _accept(self, payload: bytes, received_ns: int, taken_ns: int) -> Received[M] | None:
         try:
             envelope = decode(self._message_type, payload, self.key)
         except MessageError as error:
@@ -288,7 +307,7 @@ class Inbox(Generic[M]):
             )  # fmt: skip
         self.stats.last_seq_by_source[header.source] = SeqMark(header.epoch, header.seq)
         self.stats.accepted += 1
-        return Received(header, envelope.body, received_ns, payload)
+        return Received(header, envelope.body, received_ns, taken_ns, payload)
 
     def _reject(self, reason: str, received_ns: int) -> None:
         self.stats.rejected += 1
@@ -415,19 +434,24 @@ class Bus:
         )
         return Publisher(advanced, message_type, self.host_id, self.epoch_ns, matching=zenoh_publisher)
 
-    def inbox(self, message_type: type[M], capacity: int = 16_384, stamp_arrival: bool = False) -> Inbox[M]:
+    def inbox(
+        self, message_type: type[M], capacity: int = 16_384, stamp_arrival: bool = False, ring: bool = True
+    ) -> Inbox[M]:
         """Subscribe to `message_type`; `capacity` messages may wait between two drains.
 
-        stamp_arrival=True: received_ns is the arrival time and the inbox rings `doorbell`
-        (see wait_for_messages); use it in a loop that waits for messages rather than ticks."""
+        stamp_arrival=True: received_ns is the arrival time, and (with `ring`) the inbox rings
+        `doorbell` (see wait_for_messages): for a loop that waits for messages rather than ticks. A
+        loop that ticks on a clock and drains each tick passes ring=False: the arrival stamps, and
+        no wake-ups it would not use."""
         return Inbox(
             self.session,
             self.keys.full(message_type.KEY),
             message_type,
             message_type.KEY,
             capacity,
-            self.doorbell if stamp_arrival else None,
+            self.doorbell if stamp_arrival and ring else None,
             advanced=message_type in STATE_TYPES,
+            stamp_arrival=stamp_arrival,
         )
 
     def presence(self) -> Presence:
@@ -459,7 +483,8 @@ class Bus:
             except MessageError as error:
                 log.warning("query %s: rejected reply: %s", key, error)
                 continue
-            return Received(envelope.header, envelope.body, time.time_ns(), payload)
+            now_ns = time.time_ns()
+            return Received(envelope.header, envelope.body, now_ns, now_ns, payload)
         return None
 
     def close(self) -> None:

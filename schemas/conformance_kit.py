@@ -67,6 +67,7 @@ REF = CommandRef(
     stamp_ns=1_765_530_000_103_456_789,
     source="operator-host-ground1",
     received_ns=1_765_530_000_104_000_000,
+    arrived_ns=1_765_530_000_103_600_000,
 )
 LEVEL = (0.0, 0.0, 0.0, 1.0)
 TURNED = (0.0, 0.0, 0.6, 0.8)
@@ -495,6 +496,13 @@ def pose_cases() -> list[Case]:
         ),
         accept(
             key,
+            "reflects-arrived-missing",
+            "no reflects.arrived_ns (a sim of before it): read as 0, 'not given'",
+            removed(key, ("reflects", "arrived_ns")),
+            dataclasses.replace(sample, reflects=dataclasses.replace(REF, arrived_ns=0)),
+        ),
+        accept(
+            key,
             "quaternion-normalised",
             "a quaternion of norm 1.0005 (within 0.001) is read normalised",
             edited(key, ("orientation_xyzw",), [0.0, 0.0, 0.6003, 0.8004]),
@@ -520,6 +528,13 @@ def pose_cases() -> list[Case]:
             "no reflects: a nil field is sent as nil, never left out",
             removed(key, ("reflects",)),
             "reflects",
+        ),
+        reject(
+            key,
+            "reflects-arrived-negative",
+            "reflects.arrived_ns -1",
+            edited(key, ("reflects", "arrived_ns"), -1),
+            "reflects.arrived_ns",
         ),
         reject(
             key,

@@ -246,10 +246,15 @@ class Items:
 _NO_DEFAULT: Any = dataclasses.MISSING
 
 
-def wire(spec: Spec, doc: str, since_version: int = 1, default: Any = _NO_DEFAULT) -> Any:
+def wire(
+    spec: Spec, doc: str, since_version: int = 1, default: Any = _NO_DEFAULT, may_be_absent: bool = False
+) -> Any:
     """Declare a dataclass field: its validator and its one-line protocol description; a field added
-    in a later schema version says since which (a reader of an older message gives it `default`)."""
-    metadata = {"spec": spec, "doc": doc, "since_version": since_version}
+    in a later schema version says since which (a reader of an older message gives it `default`).
+    `may_be_absent`: a field added within a version, which writers of before it leave out: a map
+    without it reads as `default` (present, it is checked like any other)."""
+    assert not may_be_absent or default is not _NO_DEFAULT, "a field that may be absent needs a default"
+    metadata = {"spec": spec, "doc": doc, "since_version": since_version, "may_be_absent": may_be_absent}
     if default is _NO_DEFAULT:
         return dataclasses.field(metadata=metadata)
     return dataclasses.field(default=default, metadata=metadata)
@@ -258,6 +263,11 @@ def wire(spec: Spec, doc: str, since_version: int = 1, default: Any = _NO_DEFAUL
 def since_version(field: dataclasses.Field[Any]) -> int:
     since: int = field.metadata.get("since_version", 1)
     return since
+
+
+def may_be_absent(field: dataclasses.Field[Any]) -> bool:
+    absent: bool = field.metadata.get("may_be_absent", False)
+    return absent
 
 
 def spec_of(field: dataclasses.Field[Any]) -> Spec:
@@ -278,6 +288,9 @@ def check_fields(value: object, path: str, fields: tuple[dataclasses.Field[Any],
     for field in fields:
         field_path = f"{path}.{field.name}" if path else field.name
         if field.name not in value:
+            if may_be_absent(field):
+                arguments[field.name] = field.default
+                continue
             raise FieldError(field_path, "missing")
         arguments[field.name] = spec_of(field).check(value[field.name], field_path)
     return arguments

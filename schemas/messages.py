@@ -77,7 +77,17 @@ class CommandRef:
     seq: int = wire(Int(0, MAX_SEQ), "header.seq of the command")
     stamp_ns: int = wire(Int(0, MAX_STAMP_NS), "header.stamp_ns of the command (operator clock)")
     source: str = wire(Text(HOST_ID_MAX_CHARS), "header.source of the command")
-    received_ns: int = wire(Int(0, MAX_STAMP_NS), "when the sim took the command in, ns (sim clock)")
+    received_ns: int = wire(
+        Int(0, MAX_STAMP_NS), "when the sim's tick took the command in (acted on it), ns (sim clock)"
+    )
+    arrived_ns: int = wire(
+        Int(0, MAX_STAMP_NS),
+        "when the command arrived in the sim's process, before its tick took it in, ns (sim clock); "
+        "arrived_ns ≤ received_ns. Added within version 2: a sim of before it leaves it out, read as 0 "
+        "('not given')",
+        default=0,
+        may_be_absent=True,
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -69,8 +69,22 @@ def joints(command: Received[ArmCommand]) -> NDArray[np.float64]:
 
 
 def command_ref(message: Received[Setpoint] | Received[ArmCommand]) -> CommandRef:
+    """The command as a state message names it: its header, when the tick took it in, and when it
+    arrived (the sim's inboxes stamp arrivals)."""
     header = message.header
-    return CommandRef(header.seq, header.stamp_ns, header.source, message.received_ns)
+    return CommandRef(header.seq, header.stamp_ns, header.source, message.taken_ns, message.received_ns)
+
+
+def state_due(tick: int, every_state: int, took_command: bool) -> bool:
+    """Publish a state key on this tick? At its fixed rate (every `every_state` ticks), and on the
+    tick that took in a new command it reflects, so the pilot's command reaches the avatar without
+    waiting for the next slot. A tick publishes a key once at most: never above the physics rate."""
+    return took_command or tick % every_state == 0
+
+
+def every_ticks(physics_rate_hz: float, rate_hz: float) -> int:
+    """A rate as a whole number of ticks between publishes (at least one)."""
+    return max(1, round(physics_rate_hz / rate_hz))
 
 
 class SimHost:
@@ -94,9 +108,15 @@ class SimHost:
         # the time other processes held the core.
         self.intake_s = np.zeros(JITTER_WINDOW)
         self.ticks = 0
-        self.setpoints = bus.inbox(Setpoint, capacity=4096)
-        self.arm_commands = bus.inbox(ArmCommand, capacity=4096)
-        self.mode_commands = bus.inbox(ModeCommand, capacity=256)
+        rate_hz = config.core.physics_rate_hz
+        self.every_state = every_ticks(rate_hz, config.state_rate_hz)
+        self.every_status = every_ticks(rate_hz, config.status_rate_hz)
+        self.every_objects = every_ticks(rate_hz, config.objects_rate_hz)
+        # Stamped on arrival (no doorbell: the tick drains them): a state message then tells the
+        # command's transport (sent → arrived) from its wait for the tick (arrived → taken).
+        self.setpoints = bus.inbox(Setpoint, capacity=4096, stamp_arrival=True, ring=False)
+        self.arm_commands = bus.inbox(ArmCommand, capacity=4096, stamp_arrival=True, ring=False)
+        self.mode_commands = bus.inbox(ModeCommand, capacity=256, stamp_arrival=True, ring=False)
         self.presence = bus.presence()
         self.pose_out = bus.publisher(VehiclePose)
         self.joints_out = bus.publisher(ArmJoints)
@@ -183,20 +203,29 @@ class SimHost:
     def _inboxes(self) -> tuple[Inbox[Setpoint], Inbox[ArmCommand], Inbox[ModeCommand]]:
         return self.setpoints, self.arm_commands, self.mode_commands
 
-    def publish_state(self) -> None:
+    def publish_state(self, pose: bool = True, joints: bool = True) -> None:
+        """vehicle/pose and arm/joints (or only the one asked for) of the state now."""
+        if pose:
+            self.publish_pose()
+        if joints:
+            self.publish_joints()
+
+    def publish_pose(self) -> None:
         core = self.core
         state = core.base_state()
-        sim_time_s = core.sim_time_s
         self.pose_out.publish(
             VehiclePose(
                 tuple(state.position_enu_m.tolist()),
                 tuple(state.orientation_xyzw.tolist()),
                 tuple(state.velocity_enu_mps.tolist()),
                 tuple(state.angular_velocity_flu_rps.tolist()),
-                sim_time_s,
+                core.sim_time_s,
                 self.setpoint_ref,
             )
         )
+
+    def publish_joints(self) -> None:
+        core = self.core
         joints = core.joints()
         self.joints_out.publish(
             ArmJoints(
@@ -205,7 +234,7 @@ class SimHost:
                 joints.gripper_opening_m,
                 joints.finger_positions_m,
                 core.gripper_closed,
-                sim_time_s,
+                core.sim_time_s,
                 self.arm_ref,
             )
         )
@@ -291,9 +320,6 @@ class SimHost:
         core = self.core
         tick_s = core.dt_s
         rate_hz = core.config.physics_rate_hz
-        every_state = max(1, round(rate_hz / config.state_rate_hz))
-        every_status = max(1, round(rate_hz / config.status_rate_hz))
-        every_objects = max(1, round(rate_hz / config.objects_rate_hz))
         last_tick = None if config.duration_s is None else round(config.duration_s * rate_hz)
         self.bus.announce()
         refused = request_realtime(config.realtime_priority)  # the session's threads keep theirs
@@ -313,20 +339,28 @@ class SimHost:
         while not stop.is_set() and (last_tick is None or self.ticks < last_tick):
             if not config.fast:
                 scheduled = self._wait_for_tick(scheduled, tick_s)
-            mode, failsafe = core.flight.mode, core.flight.failsafe
-            intake_start = time.thread_time()
-            self.take_commands()
-            self.intake_s[self.ticks % JITTER_WINDOW] = time.thread_time() - intake_start
-            core.step()
-            self.ticks += 1
-            if self.ticks % every_state == 0:
-                self.publish_state()
-            if self.ticks % every_objects == 0:
-                self.publish_objects()
-            changed = core.flight.mode != mode or core.flight.failsafe != failsafe
-            if changed or self.ticks % every_status == 0:
-                self.publish_status()  # at its rate, and at once when the mode or failsafe changes
-                self.log_changes(mode, failsafe)
+            self.tick()
+
+    def tick(self) -> None:
+        """One physics tick: take the commands in, step, publish what is due."""
+        core = self.core
+        mode, failsafe = core.flight.mode, core.flight.failsafe
+        setpoint_ref, arm_ref = self.setpoint_ref, self.arm_ref
+        intake_start = time.thread_time()
+        self.take_commands()
+        self.intake_s[self.ticks % JITTER_WINDOW] = time.thread_time() - intake_start
+        core.step()
+        self.ticks += 1
+        self.publish_state(
+            pose=state_due(self.ticks, self.every_state, self.setpoint_ref is not setpoint_ref),
+            joints=state_due(self.ticks, self.every_state, self.arm_ref is not arm_ref),
+        )
+        if self.ticks % self.every_objects == 0:
+            self.publish_objects()
+        changed = core.flight.mode != mode or core.flight.failsafe != failsafe
+        if changed or self.ticks % self.every_status == 0:
+            self.publish_status()  # at its rate, and at once when the mode or failsafe changes
+            self.log_changes(mode, failsafe)
 
     def _wait_for_tick(self, scheduled: float, tick_s: float) -> float:
         """Sleep until the scheduled tick; record how late it starts; return the next schedule.

@@ -1,9 +1,11 @@
 """From recorded stamps to the benchmark's figures: hops, end to end split in parts, floor (pure).
 
 Times are brought onto the sim's clock with the offsets given (zero on one kernel clock):
-    operator → sim  = reflects.received_ns - reflects.stamp_ns          (sim - operator clocks)
-    waiting in sim  = state.stamp_ns - reflects.received_ns             (sim clock only)
+    operator → sim  = reflects.arrived_ns - reflects.stamp_ns           (sim - operator clocks)
+    tick wait       = reflects.received_ns - reflects.arrived_ns        (sim clock only)
+    in the sim      = state.stamp_ns - reflects.received_ns             (sim clock only)
     sim → avatar    = avatar receive time - state.stamp_ns              (receiver - sim clocks)
+A sim that does not give reflects.arrived_ns (0) has its tick wait counted in operator → sim.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ Ints = NDArray[np.int64]
 # The commands and the state message that reflects each (the end-to-end chains).
 CHAINS = ((Setpoint.KEY, VehiclePose.KEY), (ArmCommand.KEY, ArmJoints.KEY))
 STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY)
-SEQ, STAMP, ARRIVAL, REF_SEQ, REF_STAMP, REF_RECEIVED = range(6)
+SEQ, STAMP, ARRIVAL, REF_SEQ, REF_STAMP, REF_RECEIVED, REF_ARRIVED = range(7)
+ROW_WIDTH = 7  # the probe's ROW_COLUMNS
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,7 +55,7 @@ class Clocks:
 
 
 def probe_rows(probe: dict[str, Any], key: str) -> Ints:
-    rows = np.array(probe["rows"].get(key, []), dtype=np.int64).reshape(-1, 6)
+    rows = np.array(probe["rows"].get(key, []), dtype=np.int64).reshape(-1, ROW_WIDTH)
     return rows[np.argsort(rows[:, STAMP], kind="stable")]
 
 
@@ -123,13 +126,35 @@ def _entry(
     return entry
 
 
-def command_hop(rows: Ints, clocks: Clocks, window: Window) -> tuple[Ints, int, float]:
-    """operator → sim delays of the commands a state key reflects, how many in the window were
-    never applied (sequence gaps: lost, or superseded when two waited for one sim tick), the rate."""
+def arrived(rows: Ints) -> Ints:
+    """When each reflected command arrived at the sim; when it was taken in, where the sim gives no
+    arrival (0)."""
+    given: Ints = np.where(rows[:, REF_ARRIVED] > 0, rows[:, REF_ARRIVED], rows[:, REF_RECEIVED])
+    return given
+
+
+@dataclass(frozen=True, slots=True)
+class CommandHop:
+    """The commands a state key reflects (in the window): operator → sim transport (sent → arrived)
+    and the wait for the sim's tick (arrived → taken in), how many were never applied (sequence gaps:
+    lost, or superseded when two waited for one sim tick), and their rate."""
+
+    transport_ns: Ints
+    tick_wait_ns: Ints
+    not_applied: int
+    rate_hz: float
+
+
+def command_hop(rows: Ints, clocks: Clocks, window: Window) -> CommandHop:
     commands = first_reflecting(rows)
     commands = commands[window.holds(commands[:, REF_STAMP] + clocks.sim_minus_operator_ns)]
-    delays = commands[:, REF_RECEIVED] - commands[:, REF_STAMP] - clocks.sim_minus_operator_ns
-    return delays, _gaps(commands[:, REF_SEQ]), _rate_hz(commands[:, REF_STAMP])
+    arrived_ns = arrived(commands)
+    return CommandHop(
+        arrived_ns - commands[:, REF_STAMP] - clocks.sim_minus_operator_ns,
+        commands[:, REF_RECEIVED] - arrived_ns,
+        _gaps(commands[:, REF_SEQ]),
+        _rate_hz(commands[:, REF_STAMP]),
+    )
 
 
 SETTLE_NS = 20_000_000  # a command this much older than a status has reached the sim, or is lost
@@ -176,8 +201,8 @@ def published_in(seqs: Ints) -> int:
 def end_to_end(
     probe: dict[str, Any], receipts: dict[str, Receipts], clocks: Clocks, window: Window
 ) -> tuple[dict[str, Ints], int]:
-    """Per command: publish → the first state reflecting it at the avatar, and its three parts."""
-    parts: dict[str, list[Ints]] = {"total": [], "operator_to_sim": [], "in_sim": [], "sim_to_avatar": []}
+    """Per command: publish → the first state reflecting it at the avatar, and its four parts."""
+    parts: dict[str, list[Ints]] = {name: [] for name in ("total", *PART_NAMES)}
     lost = 0
     for _, state_key in CHAINS:
         firsts = first_reflecting(probe_rows(probe, state_key))
@@ -187,17 +212,21 @@ def end_to_end(
         firsts, received = firsts[found], received[found] + clocks.sim_minus_receiver_ns
         sent = firsts[:, REF_STAMP] + clocks.sim_minus_operator_ns
         parts["total"].append(received - sent)
-        parts["operator_to_sim"].append(firsts[:, REF_RECEIVED] - sent)
+        arrived_ns = arrived(firsts)
+        parts["operator_to_sim"].append(arrived_ns - sent)
+        parts["tick_wait"].append(firsts[:, REF_RECEIVED] - arrived_ns)
         parts["in_sim"].append(firsts[:, STAMP] - firsts[:, REF_RECEIVED])
         parts["sim_to_avatar"].append(received - firsts[:, STAMP])
     return {name: np.concatenate(chunks) for name, chunks in parts.items()}, lost
 
 
 PART_NAMES = {
-    "operator_to_sim": "└ operator → sim transport (incl. wait for the sim's tick)",
-    "in_sim": "└ waiting in the sim (until the next state publish)",
+    "operator_to_sim": "└ operator → sim transport (sent → arrived at the sim)",
+    "tick_wait": "└ waiting for the sim's tick (arrived → taken in)",
+    "in_sim": "└ in the sim (taken in → the state reflecting it published)",
     "sim_to_avatar": "└ sim → avatar transport",
 }
+TICK_WAIT = "tick wait"  # the hop of a command key's wait for the sim's tick: "<key> tick wait"
 
 
 def figures(
@@ -218,13 +247,17 @@ def figures(
         "method": str(floor.get("method", "")),
     }
     for command_key, state_key in CHAINS:
-        delays, not_applied, rate = command_hop(probe_rows(probe, state_key), clocks, window)
-        path = f"operator → sim (from {state_key}.reflects)"
+        hop = command_hop(probe_rows(probe, state_key), clocks, window)
+        path = f"operator → sim transport (sent → arrived, from {state_key}.reflects)"
         lost = commands_lost(probe, command_key, clocks)
-        out.hops[command_key] = _entry(delays, lost, rate, path, floor_p50)
-        out.hops[command_key]["not_applied"] = not_applied
-        out.series_ns[command_key] = delays
-        out.rows.append(Row(command_key, path, out.hops[command_key], rate))
+        out.hops[command_key] = _entry(hop.transport_ns, lost, hop.rate_hz, path, floor_p50)
+        out.hops[command_key]["not_applied"] = hop.not_applied
+        out.series_ns[command_key] = hop.transport_ns
+        out.rows.append(Row(command_key, path, out.hops[command_key], hop.rate_hz))
+        wait_key, wait_path = f"{command_key} {TICK_WAIT}", "sim: arrived → taken in by its next tick"
+        out.hops[wait_key] = _entry(hop.tick_wait_ns, 0, None, wait_path, floor_p50)
+        out.series_ns[wait_key] = hop.tick_wait_ns
+        out.rows.append(Row(wait_key, wait_path, out.hops[wait_key]))
     for state_key in STATE_KEYS:
         delays, lost, rate = state_hop(probe_rows(probe, state_key), receipts[state_key], clocks, window)
         path = f"sim → {receiver}"

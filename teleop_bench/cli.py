@@ -15,15 +15,21 @@ from pathlib import Path
 from typing import Any
 
 from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
+from schemas import ArmJoints, VehiclePose
 from schemas.cli import add_common_arguments
 from teleop_bench import headset_bench, hostile, netns, soak
 from teleop_bench.analysis import Clocks, Figures, figures
 from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
 from teleop_bench.stats import format_table, progress_bar
 
-GOAL_HOP_FLOOR_RATIO = 2.0
-GOAL_HOP_P99_MS = 2.0
-GOAL_END_TO_END_P99_MS = 5.0
+# The goals on loopback, idle machine (issue 13): the state keys near the floor, every hop and the
+# whole chain within a few ms, nothing lost.
+GOAL_STATE_FLOOR_RATIO = 2.0  # vehicle/pose and arm/joints p50, as a multiple of the floor's
+GOAL_STATE_P99_MS = 1.5
+GOAL_HOP_P99_MS = 2.5  # every hop
+GOAL_END_TO_END_P50_MS = 1.5
+GOAL_END_TO_END_P99_MS = 2.5
+STATE_GOAL_KEYS = (VehiclePose.KEY, ArmJoints.KEY)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -204,20 +210,28 @@ def setup_of(args: argparse.Namespace, raw: RawRun, result: Figures) -> dict[str
     }
 
 
+def hop_goal_line(key: str, hop: dict[str, Any], floor_p50_ms: float) -> str:
+    """One hop against its goals: p99 and nothing lost; for the state keys, p50 near the floor too."""
+    p99_goal_ms = GOAL_STATE_P99_MS if key in STATE_GOAL_KEYS else GOAL_HOP_P99_MS
+    ok = hop["p99_ms"] <= p99_goal_ms and hop["lost"] == 0
+    text = f"p99 {hop['p99_ms']:.2f} ms (goal ≤ {p99_goal_ms} ms), lost {hop['lost']} (goal 0)"
+    if key in STATE_GOAL_KEYS:
+        ratio = hop["p50_ms"] / floor_p50_ms if floor_p50_ms > 0 else math.nan
+        ok = ok and ratio <= GOAL_STATE_FLOOR_RATIO
+        text = f"p50 {ratio:.1f}x floor (goal ≤ {GOAL_STATE_FLOOR_RATIO:.0f}x), {text}"
+    return f"  {key}: {text}: {'met' if ok else 'NOT met'}"
+
+
 def goal_lines(result: Figures) -> list[str]:
-    floor_p50 = float(result.floor["p50_ms"])
-    lines = []
-    for key, hop in result.hops.items():
-        ratio = hop["p50_ms"] / floor_p50 if floor_p50 > 0 else math.nan
-        ok = ratio <= GOAL_HOP_FLOOR_RATIO and hop["p99_ms"] <= GOAL_HOP_P99_MS
-        lines.append(
-            f"  {key}: p50 {ratio:.1f}x floor (goal ≤ {GOAL_HOP_FLOOR_RATIO:.0f}x), "
-            f"p99 {hop['p99_ms']:.2f} ms (goal ≤ {GOAL_HOP_P99_MS:.0f} ms): {'met' if ok else 'NOT met'}"
-        )
-    p99 = result.end_to_end["p99_ms"]
+    floor_p50_ms = float(result.floor["p50_ms"])
+    lines = [hop_goal_line(key, hop, floor_p50_ms) for key, hop in result.hops.items()]
+    e2e = result.end_to_end
+    fast = e2e["p50_ms"] <= GOAL_END_TO_END_P50_MS and e2e["p99_ms"] <= GOAL_END_TO_END_P99_MS
+    ok = fast and e2e["lost"] == 0
     lines.append(
-        f"  end to end: p99 {p99:.2f} ms (goal ≤ {GOAL_END_TO_END_P99_MS:.0f} ms; the seed: ~500 ms): "
-        f"{'met' if p99 <= GOAL_END_TO_END_P99_MS else 'NOT met'}"
+        f"  end to end: p50 / p99 {e2e['p50_ms']:.2f} / {e2e['p99_ms']:.2f} ms (goal ≤ "
+        f"{GOAL_END_TO_END_P50_MS} / {GOAL_END_TO_END_P99_MS} ms), lost {e2e['lost']} (goal 0): "
+        f"{'met' if ok else 'NOT met'}"
     )
     return lines
 
@@ -409,7 +423,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{key}: {hop['not_applied']} commands never applied (lost {hop['lost']}; the rest were "
                 "superseded: two waited for one sim tick, i.e. the sim ran late)"
             )
-    print("goals (loopback, sim at 1 kHz):")
+    print("goals (loopback, idle machine, sim at 1 kHz):")
     print("\n".join(goal_lines(result)))
     for host_id, offset in report["setup"]["clock_offsets"].items():
         if "offset_ms" in offset:

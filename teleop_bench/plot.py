@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from teleop_bench.analysis import STAMP, Figures, probe_rows
+from teleop_bench.analysis import ROW_WIDTH, STAMP, Figures, probe_rows
 from teleop_bench.run import RawRun
 
 if TYPE_CHECKING:
@@ -57,7 +57,7 @@ def _histograms(axes: Axes, result: Figures) -> None:
 
 def _positions(axes: Axes, raw: RawRun, receiver: str) -> None:
     rows = probe_rows(raw.probe, "vehicle/pose")
-    unsorted = np.array(raw.probe["rows"]["vehicle/pose"], dtype=np.int64).reshape(-1, 6)
+    unsorted = np.array(raw.probe["rows"]["vehicle/pose"], dtype=np.int64).reshape(-1, ROW_WIDTH)
     order = np.argsort(unsorted[:, STAMP], kind="stable")  # probe_rows sorts the same way
     positions_m = np.asarray(raw.probe["positions_m"], dtype=np.float64).reshape(-1, 3)[order]
     found, received_ns = raw.receipts["vehicle/pose"].lookup(rows[:, STAMP])

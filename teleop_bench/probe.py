@@ -37,7 +37,15 @@ log = logging.getLogger("teleop_bench.probe")
 
 # Columns of one recorded row; reflects columns are -1 when the state reflects no command yet.
 SETTLE_NS = 20_000_000  # a command older than this when a status is published has reached the sim
-ROW_COLUMNS = ("seq", "stamp_ns", "arrival_ns", "reflects_seq", "reflects_stamp_ns", "reflects_received_ns")
+ROW_COLUMNS = (
+    "seq",
+    "stamp_ns",
+    "arrival_ns",
+    "reflects_seq",
+    "reflects_stamp_ns",
+    "reflects_received_ns",  # when the sim's tick took the command in
+    "reflects_arrived_ns",  # when the command arrived at the sim (0 from a sim that does not say)
+)
 
 
 def reflects_of(
@@ -50,7 +58,7 @@ def reflects_of(
 def row_of(message: Received[VehiclePose] | Received[ArmJoints] | Received[VehicleStatus]) -> list[int]:
     header = message.header
     ref = reflects_of(message)
-    refs = (ref.seq, ref.stamp_ns, ref.received_ns) if ref is not None else (-1, -1, -1)
+    refs = (ref.seq, ref.stamp_ns, ref.received_ns, ref.arrived_ns) if ref is not None else (-1,) * 4
     return [header.seq, header.stamp_ns, message.received_ns, *refs]
 
 

@@ -187,8 +187,8 @@ def window_delays(
     clocks = Clocks()
     out: dict[str, Stats] = {}
     for command_key, state_key in CHAINS:
-        delays, _, _ = command_hop(probe_rows(probe, state_key), clocks, window)
-        out[command_key] = summary_ns(delays, 0)
+        hop = command_hop(probe_rows(probe, state_key), clocks, window)
+        out[command_key] = summary_ns(hop.transport_ns, 0)
     for state_key in STATE_KEYS:
         delays, lost, _ = state_hop(probe_rows(probe, state_key), receipts[state_key], clocks, window)
         out[state_key] = summary_ns(delays, lost)

@@ -11,7 +11,15 @@ import pytest
 
 from deploy.launch import BIN_DIR
 
-HOPS = ("cmd/setpoint", "cmd/arm", "vehicle/pose", "arm/joints", "vehicle/status")
+HOPS = (
+    "cmd/setpoint",
+    "cmd/setpoint tick wait",
+    "cmd/arm",
+    "cmd/arm tick wait",
+    "vehicle/pose",
+    "arm/joints",
+    "vehicle/status",
+)
 STAT_KEYS = ("p50_ms", "p90_ms", "p99_ms", "max_ms", "count", "lost")
 INJECTED_DELAY_MS = 10.0
 
@@ -64,7 +72,7 @@ def test_local_end_to_end_is_at_least_the_sum_of_its_parts_minimums(
 ) -> None:
     end_to_end = local_run[0]["end_to_end"]
     parts = end_to_end["parts"]
-    assert set(parts) == {"operator_to_sim", "in_sim", "sim_to_avatar"}
+    assert set(parts) == {"operator_to_sim", "tick_wait", "in_sim", "sim_to_avatar"}
     for name, part in parts.items():
         assert_ordered(part, name)
     assert end_to_end["min_ms"] >= sum(part["min_ms"] for part in parts.values()) - 1e-6

@@ -13,7 +13,15 @@ from conftest import wait_until
 from operator_host.mission import load_mission
 from schemas import KeySpace, VehiclePose
 from schemas.bus import Bus
-from teleop_bench.analysis import Clocks, Receipts, Window, commands_lost, end_to_end, published_in
+from teleop_bench.analysis import (
+    Clocks,
+    Receipts,
+    Window,
+    command_hop,
+    commands_lost,
+    end_to_end,
+    published_in,
+)
 from teleop_bench.clock import Exchange, estimate_offset, measure_offset
 from teleop_bench.run import mission_toml
 from teleop_bench.stats import delay_stats
@@ -26,12 +34,12 @@ def test_clock_estimate_keeps_the_minimum_rtt_exchange() -> None:
     assert offset.offset_ms == 5.0 and offset.uncertainty_ms == 0.0005 and offset.exchanges == 2
 
 
-def test_end_to_end_is_the_sum_of_its_three_parts() -> None:
-    # columns: seq, stamp, arrival, reflects seq, reflects stamp, reflects received (ns)
+def test_end_to_end_is_the_sum_of_its_four_parts() -> None:
+    # columns: seq, stamp, arrival, reflects seq, reflects stamp, reflects received (taken), arrived (ns)
     pose_rows = [
-        [0, 2_000, 0, 7, 1_000, 1_300],
-        [1, 7_000, 0, 7, 1_000, 1_300],
-        [2, 12_000, 0, 8, 6_000, 6_200],
+        [0, 2_000, 0, 7, 1_000, 1_300, 1_100],
+        [1, 7_000, 0, 7, 1_000, 1_300, 1_100],
+        [2, 12_000, 0, 8, 6_000, 6_200, 0],  # a sim that gives no arrival: its tick wait is transport
     ]
     probe = {"rows": {"vehicle/pose": pose_rows, "arm/joints": []}}
     receipts = {
@@ -41,7 +49,26 @@ def test_end_to_end_is_the_sum_of_its_three_parts() -> None:
     parts, lost = end_to_end(probe, receipts, Clocks(), Window(0, 10**9))
     assert lost == 0
     assert parts["total"].tolist() == [1_400, 6_500]  # first state reflecting seq 7, then seq 8
-    assert (parts["operator_to_sim"] + parts["in_sim"] + parts["sim_to_avatar"]).tolist() == [1_400, 6_500]
+    assert parts["operator_to_sim"].tolist() == [100, 200] and parts["tick_wait"].tolist() == [200, 0]
+    assert parts["in_sim"].tolist() == [700, 5_800]
+    summed = parts["operator_to_sim"] + parts["tick_wait"] + parts["in_sim"] + parts["sim_to_avatar"]
+    assert summed.tolist() == [1_400, 6_500]
+
+
+def test_a_command_hop_is_transport_to_the_arrival_and_the_wait_for_the_tick_apart() -> None:
+    """cmd → sim: sent → arrived at the sim, then arrived → taken in by its tick, from the first
+    state reflecting each command; one clock offset moves the transport only."""
+    rows = np.array(
+        [
+            [0, 3_000, 0, 4, 1_000, 2_500, 1_200],
+            [1, 4_000, 0, 4, 1_000, 2_500, 1_200],  # the same command again: counted once
+            [2, 9_000, 0, 5, 6_000, 8_000, 6_900],
+        ],
+        dtype=np.int64,
+    )
+    hop = command_hop(rows, Clocks(sim_minus_operator_ns=50), Window(0, 10**9))
+    assert hop.transport_ns.tolist() == [150, 850] and hop.tick_wait_ns.tolist() == [1_300, 1_100]
+    assert hop.not_applied == 0
 
 
 def test_commands_lost_counts_what_the_operator_sent_long_enough_ago_and_the_sim_never_took() -> None:
