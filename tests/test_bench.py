@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from deploy.launch import BIN_DIR
+from teleop_bench.analysis import TICK_WAIT
 
 HOPS = (
     "cmd/setpoint",
@@ -107,12 +108,14 @@ def test_an_injected_link_delay_adds_itself_to_every_hop_and_the_floor(
     """A relay delaying each direction by 10 ms: one-way figures grow by 10 ms, end to end by 20."""
     baseline = local_run[0]
     delayed, _ = run_bench(tmp_path, "local", "--duration", "5", "--link-delay-ms", str(INJECTED_DELAY_MS))
-    grown = {key: delayed["hops"][key]["p50_ms"] - baseline["hops"][key]["p50_ms"] for key in HOPS[:4]}
+    keys = [key for key in HOPS if key != "vehicle/status"]  # 10 Hz: too few for a steady p50
+    grown = {key: delayed["hops"][key]["p50_ms"] - baseline["hops"][key]["p50_ms"] for key in keys}
     grown["floor"] = delayed["floor"]["p50_ms"] - baseline["floor"]["p50_ms"]
     for name, growth_ms in grown.items():
-        assert growth_ms == pytest.approx(INJECTED_DELAY_MS, abs=1.0), f"{name}: {grown}"
+        expected_ms = 0.0 if name.endswith(TICK_WAIT) else INJECTED_DELAY_MS  # the tick wait crosses no link
+        assert growth_ms == pytest.approx(expected_ms, abs=1.0), f"{name}: {grown}"
     end_to_end_growth_ms = delayed["end_to_end"]["p50_ms"] - baseline["end_to_end"]["p50_ms"]
-    # Two crossings, plus up to one state period (5 ms) of changed phase in the sim's wait.
+    # Two crossings, plus some changed phase of the sim's tick (generous).
     assert end_to_end_growth_ms == pytest.approx(2 * INJECTED_DELAY_MS, abs=5.0)
     assert delayed["end_to_end"]["parts"]["sim_to_avatar"]["p50_ms"] - baseline["end_to_end"]["parts"][
         "sim_to_avatar"

@@ -11,7 +11,7 @@ import zenoh
 from conftest import wait_until
 
 from operator_host.mission import load_mission
-from schemas import KeySpace, VehiclePose
+from schemas import KeySpace, Setpoint, VehiclePose
 from schemas.bus import Bus
 from teleop_bench.analysis import (
     Clocks,
@@ -127,11 +127,32 @@ def test_an_arrival_stamped_inbox_rings_the_doorbell_and_stamps_on_arrival(
     assert publisher.wait_matched(10.0)
     header = publisher.publish(SAMPLES[VehiclePose])
     assert receiver.wait_for_messages(10.0)
-    assert wait_until(lambda: bool(inbox._arrivals), 5.0)
+    assert wait_until(lambda: inbox.waiting() == 1, 5.0)
     time.sleep(0.05)  # drain well after arrival: the stamp must still be the arrival's
     drained_ns = time.time_ns()
     (message,) = inbox.drain()
     assert message.header == header and header.stamp_ns <= message.received_ns < drained_ns - 40_000_000
+    assert drained_ns <= message.taken_ns  # and when the drain handed it over, apart
+    inbox.close()
+
+
+def test_a_ticking_loop_s_inbox_stamps_arrival_and_take_apart_without_ringing(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """ring=False (the sim's command inboxes): the arrival is stamped, the doorbell stays quiet."""
+    from samples import SAMPLES
+
+    receiver = Bus(session_pair[0], KeySpace(), "sim-host", "s")
+    sender = Bus(session_pair[1], KeySpace(), "operator-host", "o")
+    inbox = receiver.inbox(Setpoint, stamp_arrival=True, ring=False)
+    publisher = sender.publisher(Setpoint)
+    assert publisher.wait_matched(10.0)
+    header = publisher.publish(SAMPLES[Setpoint])
+    assert wait_until(lambda: inbox.waiting() == 1, 10.0)
+    time.sleep(0.02)  # the tick takes it in later
+    (message,) = inbox.drain()
+    assert not receiver.doorbell.is_set()
+    assert header.stamp_ns <= message.received_ns <= message.taken_ns - 20_000_000
     inbox.close()
 
 

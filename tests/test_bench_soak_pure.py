@@ -96,15 +96,19 @@ def test_a_running_total_counts_what_it_grew_by_in_the_window() -> None:
 
 def test_spilled_chunks_merge_back_in_order_as_if_they_had_been_kept() -> None:
     chunks = [
-        {"rows": {"vehicle/pose": [[0, 1, 2, -1, -1, -1]]}, "positions_m": [[0, 0, 1]], "rejected_rows": []},
         {
-            "rows": {"vehicle/pose": [[1, 5, 6, -1, -1, -1]]},
+            "rows": {"vehicle/pose": [[0, 1, 2, -1, -1, -1, -1]]},
+            "positions_m": [[0, 0, 1]],
+            "rejected_rows": [],
+        },
+        {
+            "rows": {"vehicle/pose": [[1, 5, 6, -1, -1, -1, -1]]},
             "positions_m": [[0, 0, 2]],
             "rejected_rows": [[5, 1]],
         },
     ]
     final = {
-        "rows": {"vehicle/pose": [[2, 9, 9, -1, -1, -1]]},
+        "rows": {"vehicle/pose": [[2, 9, 9, -1, -1, -1, -1]]},
         "positions_m": [],
         "rejected_rows": [],
         "gaps": {},
@@ -135,7 +139,7 @@ def test_each_window_gets_the_delays_of_the_messages_stamped_in_it() -> None:
     # before and received 0.5 ms after that; the avatar gets each 0.3 ms after its stamp.
     ms = 1_000_000
     stamps_ns = [1 * ms, 2 * ms, 11 * ms, 12 * ms]
-    rows = [[i, s, s, i, s - ms, s - ms // 2] for i, s in enumerate(stamps_ns)]
+    rows = [[i, s, s, i, s - ms, s - ms // 2, s - ms // 2] for i, s in enumerate(stamps_ns)]
     probe = {"rows": {"vehicle/pose": rows, "arm/joints": [], "vehicle/status": []}}
     empty = Receipts(np.zeros(0, np.int64), np.zeros(0, np.int64))
     receipts = {

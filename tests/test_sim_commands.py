@@ -4,7 +4,9 @@ rejects, how it counts them, the newest reason, and what `reflects` says was flo
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import msgpack
@@ -16,6 +18,8 @@ from conftest import wait_until
 from schemas import (
     SCHEMA_VERSION,
     ArmCommand,
+    ArmJoints,
+    CommandRef,
     Header,
     KeySpace,
     ModeCommand,
@@ -27,6 +31,8 @@ from schemas import (
 from schemas.bus import Bus, Received
 from schemas.codec import M
 from sim_host.daemon import SimConfig, SimHost
+from teleop_bench.analysis import ROW_WIDTH, Clocks, Window, command_hop
+from teleop_bench.probe import row_of
 
 DELIVERY_S = 20.0  # a shared, loaded machine: generous
 
@@ -43,6 +49,7 @@ class Pilot:
         self.raw = {key: session.declare_publisher(key) for key in ("cmd/setpoint", "cmd/arm", "cmd/mode")}
         self.status = bus.inbox(VehicleStatus)
         self.poses = bus.inbox(VehiclePose)
+        self.joints = bus.inbox(ArmJoints)
 
     def wait_matched(self) -> bool:
         return all(p.wait_matched(DELIVERY_S) for p in (self.setpoints, self.arm_commands, self.modes))
@@ -228,3 +235,129 @@ def test_arm_targets_outside_the_joint_ranges_are_refused_whole_not_clamped(
     take(host, "cmd/arm", 2)
     assert np.allclose(host.core.arm_command_rad, [0.5, 0.7, 2.0]) and host.core.gripper_closed
     assert host.arm_ref is not None and host.arm_ref.seq == header.seq and host.accepted["cmd/arm"] == 1
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """What one tick of the sim did: its sim time, whether it was a fixed-rate state tick, and the
+    command it took in that a state key reflects (None if none new)."""
+
+    sim_time_s: float
+    on_rate: bool
+    setpoint: CommandRef | None
+    arm: CommandRef | None
+
+
+def tick(host: SimHost) -> Tick:
+    setpoint, arm = host.setpoint_ref, host.arm_ref
+    host.tick()
+    return Tick(
+        host.core.sim_time_s,
+        host.ticks % host.every_state == 0,
+        host.setpoint_ref if host.setpoint_ref is not setpoint else None,
+        host.arm_ref if host.arm_ref is not arm else None,
+    )
+
+
+def arrived(host: SimHost, setpoints: int = 0, arm_commands: int = 0, modes: int = 0) -> None:
+    """Wait until that many commands wait in the sim's inboxes (arrived, not taken in yet)."""
+    inboxes = ((host.setpoints, setpoints), (host.arm_commands, arm_commands), (host.mode_commands, modes))
+    assert wait_until(lambda: all(inbox.waiting() >= n for inbox, n in inboxes), DELIVERY_S)
+
+
+def fly_offboard(host: SimHost, pilot: Pilot) -> None:
+    """Arm, then a setpoint stream (three, 20 ticks apart): flying offboard, setpoints flown on."""
+    pilot.modes.publish(ModeCommand("arm"))
+    arrived(host, modes=1)
+    tick(host)
+    for _ in range(3):
+        pilot.setpoint(z_m=1.0)
+        arrived(host, setpoints=1)
+        for _ in range(20):
+            tick(host)
+    assert host.core.flight.offboard and host.setpoint_ref is not None
+
+
+def to_rate_tick(host: SimHost) -> list[Tick]:
+    """Tick until a fixed-rate state tick: its states, published last, tell that all before arrived."""
+    ticks = [tick(host)]
+    while not ticks[-1].on_rate:
+        ticks.append(tick(host))
+    return ticks
+
+
+def states_until(inbox: Any, sim_time_s: float) -> list[Received[Any]]:
+    """The states received until the one of `sim_time_s` (delivery is in order)."""
+    received: list[Received[Any]] = []
+    assert wait_until(
+        lambda: bool(received.__iadd__(inbox.drain())) and received[-1].body.sim_time_s >= sim_time_s,
+        DELIVERY_S,
+    ), sim_time_s
+    return received
+
+
+def test_a_new_command_goes_out_on_the_tick_that_took_it_naming_its_arrival_then_its_take(
+    sim_and_pilot: tuple[SimHost, Pilot],
+) -> None:
+    """A setpoint flown on and an arm command, taken in on a tick off the 200 Hz rate: that tick
+    publishes vehicle/pose and arm/joints reflecting them, with the command's send ≤ arrival ≤ take ≤
+    the state's stamp, and the probe's row of it gives the bench those two hops."""
+    host, pilot = sim_and_pilot
+    fly_offboard(host, pilot)
+    to_rate_tick(host)
+    tick(host)  # the next tick is the second after a rate tick: off the rate
+    setpoint = pilot.setpoint(z_m=1.2)
+    arm = pilot.arm_commands.publish(ArmCommand((0.3, 0.4, 0.5), True))
+    arrived(host, setpoints=1, arm_commands=1)
+    took = tick(host)
+    assert not took.on_rate and took.setpoint is not None and took.arm is not None
+    last = to_rate_tick(host)[-1].sim_time_s
+    for inbox, header in ((pilot.poses, setpoint), (pilot.joints, arm)):
+        states = [s for s in states_until(inbox, last) if s.body.sim_time_s >= took.sim_time_s]
+        first = states[0]
+        assert first.body.sim_time_s == took.sim_time_s, (inbox.key, [s.body.sim_time_s for s in states])
+        ref = first.body.reflects
+        assert ref is not None and (ref.seq, ref.stamp_ns) == (header.seq, header.stamp_ns)
+        assert header.stamp_ns <= ref.arrived_ns <= ref.received_ns <= first.header.stamp_ns, ref
+        row = row_of(first)
+        assert len(row) == ROW_WIDTH
+        hop = command_hop(np.array([row], dtype=np.int64), Clocks(), Window(0, 2**62))
+        assert hop.transport_ns.tolist() == [ref.arrived_ns - header.stamp_ns]
+        assert hop.tick_wait_ns.tolist() == [ref.received_ns - ref.arrived_ns]
+
+
+def test_under_a_flood_of_commands_each_tick_publishes_a_state_once_at_most_and_the_rate_goes_on(
+    sim_and_pilot: tuple[SimHost, Pilot],
+) -> None:
+    """Bursts of setpoints and arm commands between ticks: vehicle/pose goes out exactly on the ticks
+    that took a new setpoint or are on the 200 Hz rate, once each, reflecting that tick's newest
+    command (arm/joints likewise for cmd/arm); once the flood is over, on the rate alone."""
+    host, pilot = sim_and_pilot
+    fly_offboard(host, pilot)
+    ticks = to_rate_tick(host)
+    start = ticks[-1].sim_time_s
+    ticks = []
+    before = (counted(host, "cmd/setpoint"), counted(host, "cmd/arm"))
+    sent = 100 * 5
+    for n in range(100):
+        for _ in range(5):
+            pilot.setpoint(z_m=1.0 + 0.001 * n)
+            pilot.arm_commands.publish(ArmCommand((0.0, 0.3, 0.5), n % 2 == 0))
+        ticks.append(tick(host))
+    flooded = (before[0] + sent, before[1] + sent)
+    while (counted(host, "cmd/setpoint"), counted(host, "cmd/arm")) != flooded:
+        ticks.append(tick(host))
+        assert len(ticks) < 100_000, "the flood never all arrived"
+    assert host.refused == {"cmd/setpoint": 0, "cmd/arm": 0, "cmd/mode": 0}
+    quiet = [tick(host) for _ in range(20)]
+    ticks += quiet + to_rate_tick(host)
+    assert all(t.setpoint is None and t.arm is None for t in quiet)
+    assert sum(t.setpoint is not None for t in ticks) >= 20  # the flood brought states forward
+    for inbox, command in ((pilot.poses, "setpoint"), (pilot.joints, "arm")):
+        states = [s.body for s in states_until(inbox, ticks[-1].sim_time_s) if s.body.sim_time_s > start]
+        per_tick = Counter(state.sim_time_s for state in states)
+        assert max(per_tick.values()) == 1, inbox.key
+        due = {t.sim_time_s: getattr(t, command) for t in ticks if t.on_rate or getattr(t, command)}
+        assert set(per_tick) == set(due), inbox.key
+        for state in states:
+            assert due[state.sim_time_s] in (None, state.reflects), (inbox.key, state.sim_time_s)
