@@ -60,6 +60,9 @@ class Airframe:
             columns.append([1.0, y, -x, rotor.yaw_torque_sign * self.rotor.moment_constant_m])
         return np.array(columns).T
 
+    def yaw_torque_signs(self) -> Vec:
+        return np.array([rotor.yaw_torque_sign for rotor in self.rotors])
+
     def rotor_positions_flu_m(self) -> Vec:
         return np.array([rotor.position_flu_m for rotor in self.rotors])
 
