@@ -1,9 +1,10 @@
 """sim-bench: how fast and how steady the simulator runs, and how well the vehicle flies.
 
-Prints the real-time factor in --fast mode (1 kHz physics, control and state publishing on, with a
-subscriber attached), tick jitter and overruns in real-time mode, and the flight figures (hover,
-1 m step, arm sweep, pick and place, following a hand through the operator's shaping) from the
-deterministic scenarios.
+Prints the tick's cost flying (SimCore.step on the 1 m step, steps/s), the real-time factor of
+`sim-host --fast --scenario NAME` for each scenario (1 kHz physics, control and state publishing on,
+a subscriber attached), tick jitter and overruns in real time (the tick thread under SCHED_FIFO where
+permitted), and the flight figures (hover, 1 m step, arm sweep, pick and place, following a hand
+through the operator's shaping) from the deterministic scenarios; with --peers, RotorPy beside it.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, replace
@@ -25,6 +27,13 @@ from schemas.bus import Bus
 from schemas.cli import StopSignal, ZenohOptions, zenoh_config
 from sim_host import follow, scenarios
 from sim_host.daemon import SimConfig, SimHost
+from sim_host.realtime import tick_thread_policy
+
+GOAL_STEPS_PER_S = 12_800  # a tick of <= 78 us flying with the arm: five times gym-pybullet-drones
+GOAL_REAL_TIME_FACTOR = 12.0
+GOAL_OVERRUN_FRACTION = 1e-4  # <= 0.01 % of the ticks
+GOAL_JITTER_P99_MS = 0.2
+DEFAULT_REALTIME_PRIORITY = 10
 
 
 def _sessions() -> tuple[zenoh.Session, zenoh.Session]:
@@ -35,18 +44,22 @@ def _sessions() -> tuple[zenoh.Session, zenoh.Session]:
     return sim, listener
 
 
-def run_loop(seconds: float, fast: bool) -> dict[str, float]:
-    """Run the real daemon loop for `seconds` of sim time with a subscriber on vehicle/pose."""
+def run_loop(
+    seconds: float | None, fast: bool, scenario: str | None = None, realtime_priority: int = 0
+) -> dict[str, float]:
+    """Run the real daemon loop with a subscriber on vehicle/pose: flying `scenario` to its end, or
+    for `seconds` of sim time after arming and taking off (then it hovers)."""
     sim_session, listener = _sessions()
     try:
         # A ring of one: the listener's samples are delivered on the Rust side and never block it.
         subscriber = listener.declare_subscriber(KeySpace().of(VehiclePose), zenoh.handlers.RingChannel(1))
-        host = SimHost(
-            Bus(sim_session, KeySpace(), "sim-host", "sim-bench"),
-            replace(SimConfig(), fast=fast, duration_s=seconds),
+        config = replace(
+            SimConfig(), fast=fast, duration_s=seconds, scenario=scenario, realtime_priority=realtime_priority
         )
-        for request in ("arm", "takeoff"):  # measure the vehicle flying, with every controller on
-            host.core.request_mode(request)
+        host = SimHost(Bus(sim_session, KeySpace(), "sim-host", "sim-bench"), config)
+        if scenario is None:
+            for request in ("arm", "takeoff"):  # measure the vehicle flying, with every controller on
+                host.core.request_mode(request)
         deadline = time.monotonic() + 5.0
         while not host.pose_out.wait_matched(0.1) and time.monotonic() < deadline:
             pass
@@ -61,6 +74,7 @@ def run_loop(seconds: float, fast: bool) -> dict[str, float]:
             "wall_s": wall_s,
             "real_time_factor": host.core.sim_time_s / wall_s,
             "tick_us": wall_s / max(host.ticks, 1) * 1e6,
+            "ticks": float(host.ticks),
             "overruns": float(host.loop_overruns),
             "jitter_p50_ms": lateness_ms["p50"],
             "jitter_p99_ms": lateness_ms["p99"],
@@ -69,6 +83,19 @@ def run_loop(seconds: float, fast: bool) -> dict[str, float]:
     finally:
         listener.close()
         sim_session.close()
+
+
+def tick_rate(seconds: float = 20.0) -> dict[str, float]:
+    """SimCore.step() flying the 1 m step with the arm on, no network: steps per second of wall
+    time and of this thread's CPU time."""
+    core, hover = scenarios.airborne()
+    flight = scenarios.step(core, hover, 1.0, seconds)
+    wall_start, cpu_start = time.perf_counter(), time.thread_time()
+    scenarios.play(core, flight)
+    wall_s, cpu_s = time.perf_counter() - wall_start, time.thread_time() - cpu_start
+    steps = round(seconds / core.dt_s)
+    core.close()
+    return {"steps": steps, "steps_per_s": steps / wall_s, "cpu_steps_per_s": steps / cpu_s}
 
 
 def flight_figures() -> dict[str, Any]:
@@ -83,30 +110,47 @@ def flight_figures() -> dict[str, Any]:
     }
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="sim-bench", description=__doc__)
-    parser.add_argument(
-        "--fast-seconds", type=float, default=20.0, help="sim seconds in --fast mode (default: 20)"
-    )
-    parser.add_argument(
-        "--realtime-seconds", type=float, default=60.0, help="seconds in real time (default: 60)"
-    )
-    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures here")
-    parser.add_argument(
-        "--peers", action="store_true", help="also fly the 1 m step in RotorPy ([peers] extra), side by side"
-    )
-    args = parser.parse_args(argv)
-    print(f"fast mode, {args.fast_seconds:.0f} s simulated at 1 kHz ...", flush=True)
-    fast = run_loop(args.fast_seconds, fast=True)
-    print(f"  real-time factor {fast['real_time_factor']:.1f} ({fast['tick_us']:.0f} us a tick, goal: >= 20)")
-    print(f"real-time mode, {args.realtime_seconds:.0f} s ...", flush=True)
-    real = run_loop(args.realtime_seconds, fast=False)
+def realtime_run(seconds: float, priority: int) -> tuple[dict[str, float], str]:
+    """run_loop() in real time on a thread of its own (SCHED_FIFO, where permitted, stays with it):
+    its figures and the tick thread's policy."""
+    result: list[tuple[dict[str, float], str]] = []
+
+    def tick_thread() -> None:
+        figures = run_loop(seconds, False, None, priority)
+        result.append((figures, tick_thread_policy()))
+
+    thread = threading.Thread(target=tick_thread, name="sim-bench-tick")
+    thread.start()
+    thread.join()
+    if not result:
+        raise RuntimeError("the real-time run failed; see the log above")
+    return result[0]
+
+
+def print_speed(
+    tick: dict[str, float], fast: dict[str, dict[str, float]], real: dict[str, float], policy: str
+) -> None:
     print(
-        f"  tick jitter p50 {real['jitter_p50_ms']:.3f} ms, p99 {real['jitter_p99_ms']:.3f} ms, "
-        f"max {real['jitter_max_ms']:.2f} ms, overruns {real['overruns']:.0f} (goal: p99 < 1 ms, 0 overruns)"
+        f"  tick flying the 1 m step: {tick['steps_per_s']:,.0f} steps/s "
+        f"({1e6 / tick['steps_per_s']:.0f} us a tick; {tick['cpu_steps_per_s']:,.0f} steps/s of CPU time; "
+        f"goal >= {GOAL_STEPS_PER_S:,})"
     )
-    print("flight figures (deterministic) ...", flush=True)
-    flight = flight_figures()
+    for name, run in fast.items():
+        print(
+            f"  sim-host --fast --scenario {name}: {run['sim_s']:.1f} s simulated in {run['wall_s']:.2f} s, "
+            f"real-time factor {run['real_time_factor']:.1f} (goal >= {GOAL_REAL_TIME_FACTOR:.0f})"
+        )
+    fraction = real["overruns"] / max(real["ticks"], 1.0)
+    print(
+        f"  real time, tick thread {policy}: tick jitter p50 {real['jitter_p50_ms']:.3f} ms, "
+        f"p99 {real['jitter_p99_ms']:.3f} ms (goal <= {GOAL_JITTER_P99_MS}), "
+        f"max {real['jitter_max_ms']:.2f} ms; "
+        f"overruns {real['overruns']:.0f} of {real['ticks']:.0f} ticks = {fraction * 100:.3f} % "
+        f"(goal <= {GOAL_OVERRUN_FRACTION * 100:.2f} %)"
+    )
+
+
+def print_flight(flight: dict[str, Any]) -> None:
     step = flight["lateral_step_1m"]
     sweep = flight["arm_sweep"]
     pick = flight["pick_and_place"]
@@ -133,7 +177,49 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"past a 0.5 m reach {hand['reach_setpoint_overshoot_m'] * 1e3:.1f} / "
         f"{hand['reach_vehicle_overshoot_m'] * 1e3:.1f} mm"
     )
-    figures: dict[str, Any] = {"fast": fast, "realtime": real, "flight": flight}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sim-bench", description=__doc__)
+    parser.add_argument(
+        "--tick-seconds", type=float, default=20.0, help="sim seconds of the tick's own measure (default: 20)"
+    )
+    parser.add_argument(
+        "--scenario",
+        action="append",
+        choices=sorted(scenarios.SCENARIOS),
+        default=None,
+        help="the scenario(s) flown by sim-host --fast (repeatable; default: all)",
+    )
+    parser.add_argument(
+        "--realtime-seconds", type=float, default=60.0, help="seconds in real time (default: 60)"
+    )
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=DEFAULT_REALTIME_PRIORITY,
+        metavar="N",
+        help="the real-time run's sim-host --realtime-priority, where permitted (0: the normal policy; "
+        "default: %(default)s)",
+    )
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures here")
+    parser.add_argument(
+        "--peers", action="store_true", help="also fly the 1 m step in RotorPy ([peers] extra), side by side"
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    print(f"speed: the tick ({args.tick_seconds:.0f} s simulated), sim-host --fast, real time", flush=True)
+    tick = tick_rate(args.tick_seconds)
+    fast = {name: run_loop(None, True, name) for name in args.scenario or scenarios.SCENARIOS}
+    real, policy = realtime_run(args.realtime_seconds, args.realtime_priority)
+    print_speed(tick, fast, real, policy)
+    print("flight figures (deterministic) ...", flush=True)
+    flight = flight_figures()
+    print_flight(flight)
+    figures: dict[str, Any] = {"tick": tick, "fast": fast, "realtime": real, "flight": flight}
     if args.peers:
         from sim_host import peers  # RotorPy comes with the [peers] extra only
 
@@ -142,7 +228,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\n".join(f"  {line}" for line in peers.comparison_lines(*runs)))
         figures["peers"] = [asdict(run) for run in runs]
     if args.json is not None:
-        args.json.write_text(json.dumps(figures, indent=2))
+        args.json.write_text(json.dumps(figures, indent=2, default=float))
     return 0
 
 

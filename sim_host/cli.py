@@ -26,6 +26,7 @@ from sim_host.daemon import ROLE, SimConfig, SimHost
 from sim_host.physics import default_urdf
 from sim_host.realtime import MAX_PRIORITY
 from sim_host.safety import SafetyConfig
+from sim_host.scenarios import SCENARIOS
 from sim_host.world import WorldError, default_world_path, load_world
 
 log = logging.getLogger("sim_host")
@@ -67,6 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--fast",
         action="store_true",
         help="step as fast as possible instead of in real time (tests, benchmarks)",
+    )
+    parser.add_argument(
+        "--scenario",
+        choices=sorted(SCENARIOS),
+        default=None,
+        help="fly this scripted flight (take off, then hover 10 s / a 1 m step / the pick and place) "
+        "instead of taking commands, publishing as usual, and exit when it ends; with --fast, a batch "
+        "run (commands sent meanwhile are refused, with the reason)",
     )
     parser.add_argument(
         "--realtime-priority",
@@ -199,6 +208,7 @@ def config_from(args: argparse.Namespace) -> SimConfig:
         args.duration,
         args.max_command_age_s,
         args.realtime_priority,
+        args.scenario,
     )
 
 
@@ -221,7 +231,7 @@ def main(args: argparse.Namespace) -> int:
                 summary = host.summary(time.monotonic() - started_s)
                 args.stats_json.write_text(json.dumps(summary, indent=2))
     log.info("stopped after %.1f s simulated, %d overruns", host.core.sim_time_s, host.loop_overruns)
-    return 0
+    return 1 if host.scenario_failure else 0
 
 
 def cli(argv: Sequence[str] | None = None) -> None:

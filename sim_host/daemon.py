@@ -28,6 +28,7 @@ from schemas.cli import (
     StopSignal,
 )
 from schemas.codec import M
+from sim_host import scenarios
 from sim_host.control import Target
 from sim_host.core import CoreConfig, SimCore
 from sim_host.gate import CommandGate
@@ -50,6 +51,7 @@ class SimConfig:
     duration_s: float | None = None
     max_command_age_s: float = 0.5
     realtime_priority: int = 0  # SCHED_FIFO priority of the tick thread; 0: the default policy
+    scenario: str | None = None  # a flight of scenarios.SCENARIOS flown instead of taking commands
 
 
 def _percentiles(values: NDArray[np.float64]) -> dict[str, float]:
@@ -108,6 +110,7 @@ class SimHost:
         # the time other processes held the core.
         self.intake_s = np.zeros(JITTER_WINDOW)
         self.ticks = 0
+        self.scenario_failure = ""  # why the scenario stopped short, if it did
         rate_hz = config.core.physics_rate_hz
         self.every_state = every_ticks(rate_hz, config.state_rate_hz)
         self.every_status = every_ticks(rate_hz, config.status_rate_hz)
@@ -144,7 +147,9 @@ class SimHost:
         return True
 
     def _gate(self, key: str, message: Received[M]) -> Refusal | None:
-        """Stale, from the future, or out of order: the refusal, or None."""
+        """Stale, from the future, or out of order, or a scenario flying: the refusal, or None."""
+        if self.config.scenario is not None:
+            return Refusal(f"sim-host is flying the scenario '{self.config.scenario}' (--scenario)")
         return self.gate.check(key, message.header, message.received_ns)
 
     def take_commands(self) -> None:
@@ -327,19 +332,38 @@ class SimHost:
             priority = config.realtime_priority
             log.warning("--realtime-priority %d: %s; ticking at the default priority", priority, refused)
         log.info(
-            "running %s (tick thread %s): physics %.0f Hz, state %.0f Hz, mass %.3f kg, world '%s'",
+            "running %s%s (tick thread %s): physics %.0f Hz, state %.0f Hz, mass %.3f kg, world '%s'",
             "as fast as possible" if config.fast else "in real time",
+            "" if config.scenario is None else f", flying the scenario '{config.scenario}'",
             tick_thread_policy(),
             rate_hz,
             config.state_rate_hz,
             core.physics.mass_kg,
             core.world_description.name,
         )
+        flight = None if config.scenario is None else scenarios.SCENARIOS[config.scenario](core)
         scheduled = time.monotonic()
         while not stop.is_set() and (last_tick is None or self.ticks < last_tick):
             if not config.fast:
                 scheduled = self._wait_for_tick(scheduled, tick_s)
+            if flight is not None and not self._fly(flight):
+                return
             self.tick()
+
+    def _fly(self, flight: scenarios.Flight[None]) -> bool:
+        """Give the core the scenario's commands for this tick; False once it has ended (or the sim
+        refused one of them)."""
+        try:
+            next(flight)
+        except StopIteration:
+            log.info("scenario '%s' flown: %.2f s simulated", self.config.scenario, self.core.sim_time_s)
+            return False
+        except scenarios.ScenarioError as error:
+            at_s = self.core.sim_time_s
+            self.scenario_failure = f"scenario '{self.config.scenario}' stopped at {at_s:.2f} s: {error}"
+            log.error("%s", self.scenario_failure)
+            return False
+        return True
 
     def tick(self) -> None:
         """One physics tick: take the commands in, step, publish what is due."""
