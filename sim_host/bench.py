@@ -27,13 +27,12 @@ from schemas.bus import Bus
 from schemas.cli import StopSignal, ZenohOptions, zenoh_config
 from sim_host import follow, scenarios
 from sim_host.daemon import SimConfig, SimHost
-from sim_host.realtime import tick_thread_policy
+from sim_host.realtime import BENCH_PRIORITY, tick_thread_policy
 
 GOAL_STEPS_PER_S = 12_800  # a tick of <= 78 us flying with the arm: five times gym-pybullet-drones
 GOAL_REAL_TIME_FACTOR = 12.0
 GOAL_OVERRUN_FRACTION = 1e-4  # <= 0.01 % of the ticks
 GOAL_JITTER_P99_MS = 0.2
-DEFAULT_REALTIME_PRIORITY = 10
 
 
 def _sessions() -> tuple[zenoh.Session, zenoh.Session]:
@@ -197,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--realtime-priority",
         type=int,
-        default=DEFAULT_REALTIME_PRIORITY,
+        default=BENCH_PRIORITY,
         metavar="N",
         help="the real-time run's sim-host --realtime-priority, where permitted (0: the normal policy; "
         "default: %(default)s)",

@@ -68,6 +68,7 @@ class SimCore:
         self.hover_thrust_n = self.physics.mass_kg * GRAVITY_MPS2
         self.resting_s = config.safety.land_detector.trigger_s  # it starts on the ground, as PX4
         self._settle()
+        self._load_flight_kernels()
         self.flight = safety.initial_state(self.vehicle())
 
     def _settle(self) -> None:
@@ -77,6 +78,23 @@ class SimCore:
         for _ in range(int(SETTLE_S / self.dt_s)):
             self._step_physics(motors_on=False, arm_goal_rad=self.arm_target_rad)
         self.physics.sim_time_s = 0.0
+
+    def _load_flight_kernels(self) -> None:
+        """Call the compiled kernels only flying uses (settling ran the others) on the resting state,
+        keeping nothing: each loads on its first call (~10 ms from numba's cache), which must not
+        happen on a tick in flight."""
+        hold = Target(self.state.position_enu_m, np.zeros(3), 0.0)
+        command, _ = control(
+            self.state,
+            hold,
+            ControllerState(),
+            self.applied,
+            self.physics.mass_kg,
+            self.physics.base_inertia_kgm2,
+            self.config.gains,
+            self.dt_s,
+        )
+        self.allocator.rotor_thrusts(command.thrust_n, command.torque_flu_nm)
 
     @property
     def sim_time_s(self) -> float:

@@ -3,6 +3,7 @@ publishes its state, and answers queries for its model and world."""
 
 from __future__ import annotations
 
+import gc
 import logging
 import time
 from dataclasses import dataclass, field
@@ -342,6 +343,11 @@ class SimHost:
             core.world_description.name,
         )
         flight = None if config.scenario is None else scenarios.SCENARIOS[config.scenario](core)
+        # What exists now (PyBullet, numba's kernels, Zenoh, the model) lives as long as the sim: kept
+        # out of the collector's reach, a full collection costs microseconds instead of the ~24 ms
+        # that made a tick in a thousand start late.
+        gc.collect()
+        gc.freeze()
         scheduled = time.monotonic()
         while not stop.is_set() and (last_tick is None or self.ticks < last_tick):
             if not config.fast:

@@ -14,6 +14,9 @@ import os
 
 log = logging.getLogger("sim_host")
 MAX_PRIORITY = 99  # Linux SCHED_FIFO priorities are 1..99
+# What the benchmarks (sim-bench, teleop-bench local/two-hosts/hostile) run the sim's tick thread at,
+# where permitted: above every normal thread, below the kernel's own real-time threads (50).
+BENCH_PRIORITY = 10
 
 
 def request_realtime(priority: int) -> str | None:

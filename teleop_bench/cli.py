@@ -17,6 +17,8 @@ from typing import Any
 from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
 from schemas import ArmJoints, VehiclePose
 from schemas.cli import add_common_arguments
+from sim_host.bench import GOAL_JITTER_P99_MS, GOAL_OVERRUN_FRACTION
+from sim_host.realtime import BENCH_PRIORITY
 from teleop_bench import headset_bench, hostile, netns, soak
 from teleop_bench.analysis import Clocks, Figures, figures
 from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
@@ -98,6 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
         )
         mode.add_argument(
             "--command-rate-hz", type=float, default=50.0, help="operator stream rate (default: %(default)s)"
+        )
+        mode.add_argument(
+            "--sim-realtime-priority",
+            type=int,
+            default=BENCH_PRIORITY,
+            metavar="N",
+            help="sim-host --realtime-priority: SCHED_FIFO for its tick thread, where permitted (0: the "
+            "normal policy; default: %(default)s)",
         )
     two.add_argument(
         "--layout",
@@ -222,6 +232,20 @@ def hop_goal_line(key: str, hop: dict[str, Any], floor_p50_ms: float) -> str:
     return f"  {key}: {text}: {'met' if ok else 'NOT met'}"
 
 
+def sim_loop_line(summary: dict[str, Any]) -> str:
+    """The sim's loop in company (the other hosts, the probe, the floor on the same cores), over its
+    whole run: overruns against the ticks, and how late ticks started (the last 65 s)."""
+    ticks, overruns = summary["ticks"], summary["loop_overruns"]
+    fraction = overruns / ticks if ticks else math.nan
+    p99_ms = summary["lateness_ms"]["p99"]
+    ok = fraction <= GOAL_OVERRUN_FRACTION and p99_ms <= GOAL_JITTER_P99_MS
+    return (
+        f"  sim loop in company: {overruns} overruns of {ticks} ticks = {fraction * 100:.3f} % (goal ≤ "
+        f"{GOAL_OVERRUN_FRACTION * 100:.2f} %), tick lateness p99 {p99_ms:.3f} ms (goal ≤ "
+        f"{GOAL_JITTER_P99_MS} ms): {'met' if ok else 'NOT met'}"
+    )
+
+
 def goal_lines(result: Figures) -> list[str]:
     floor_p50_ms = float(result.floor["p50_ms"])
     lines = [hop_goal_line(key, hop, floor_p50_ms) for key, hop in result.hops.items()]
@@ -313,6 +337,7 @@ def soak_main(args: argparse.Namespace) -> int:
         args.out,
         spill_every_s=args.sample_s,
         web_memory_limit=args.web_memory_limit,
+        realtime_priority=args.sim_realtime_priority,
     )
     raw = _guarded(reporter, lambda: run_started(setup, two_hosts=False, progress=progress, watch=sampler))
     if isinstance(raw, int):
@@ -397,6 +422,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             getattr(args, "link_delay_ms", 0.0),
             args.out,
             getattr(args, "layout", "peer"),
+            realtime_priority=args.sim_realtime_priority,
         )
         raw = _guarded(
             reporter, lambda: run_started(setup, two_hosts=args.bench_mode == "two-hosts", progress=reporter)
@@ -425,6 +451,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
     print("goals (loopback, idle machine, sim at 1 kHz):")
     print("\n".join(goal_lines(result)))
+    if "sim" in raw.notes:
+        print(sim_loop_line(raw.notes["sim"]))
+        report["sim_loop"] = {k: raw.notes["sim"][k] for k in ("ticks", "loop_overruns", "lateness_ms")}
     for host_id, offset in report["setup"]["clock_offsets"].items():
         if "offset_ms" in offset:
             print(f"clock {host_id}: {offset['offset_ms']:+.3f} ± {offset['uncertainty_ms']:.3f} ms")

@@ -32,6 +32,7 @@ from schemas import ModeCommand, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
 from schemas.cli import ZenohOptions, zenoh_config
 from schemas.keys import KeySpace
+from sim_host.realtime import BENCH_PRIORITY
 from teleop_bench import procfs
 
 COMMAND_KEYS = ("cmd/setpoint", "cmd/arm", "cmd/mode")
@@ -45,9 +46,6 @@ SETTLE_S = 2.0  # after reaching 'flying', before the quiet phase
 COUNT_TIMEOUT_S = 15.0  # for the sim's rejection count to catch up once the spray ends
 CPU_SAMPLE_S = 0.1
 NS_PER_S = 1_000_000_000
-# As an autopilot runs its control loop; where not permitted the sim warns and ticks as usual, and
-# the report says which it was.
-DEFAULT_REALTIME_PRIORITY = 10
 TICK_POLICY = re.compile(r"\(tick thread ([^)]*)\)")
 
 
@@ -371,7 +369,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--realtime-priority",
         type=int,
-        default=DEFAULT_REALTIME_PRIORITY,
+        default=BENCH_PRIORITY,
         metavar="N",
         help="sim-host --realtime-priority (SCHED_FIFO for its tick thread, where permitted; 0: off; "
         "default: %(default)s)",

@@ -30,6 +30,7 @@ from teleop_bench.spill import clear, read_chunks
 
 NETNS_PORTS = (7447, 7448)  # fresh namespaces: the usual Zenoh port is free
 START_TIMEOUT_S = 60.0
+SIM_STATS = "sim-stats.json"  # sim-host --stats-json: its loop's overruns and lateness
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +48,7 @@ class StartedSetup:
     layout: str = "peer"  # two-hosts: "peer" (the bench's own), or a deploy/ layout ("routed", "secure")
     spill_every_s: float | None = None  # the probe and the ping write their samples to disk this often
     web_memory_limit: str | None = None  # the avatar also serves the web viewer (the soak), with this history
+    realtime_priority: int = 0  # sim-host --realtime-priority (where permitted; 0: the normal policy)
 
 
 @dataclass
@@ -225,7 +227,7 @@ def run_started(
     """local / two-hosts: start everything, fly the bench mission for the duration, stop everything."""
     out, logs = setup.out_dir, setup.out_dir / "logs"
     out.mkdir(parents=True, exist_ok=True)
-    for stale in ("probe.json", "floor.json", "probe.ready", "avatar.rrd"):
+    for stale in ("probe.json", "floor.json", "probe.ready", "avatar.rrd", SIM_STATS):
         (out / stale).unlink(missing_ok=True)
     for chunks in (PROBE_CHUNKS, FLOOR_CHUNKS):
         clear(out / chunks)
@@ -269,6 +271,8 @@ def run_started(
             str(setup.physics_rate_hz),
             "--state-rate-hz",
             str(setup.state_rate_hz),
+            *("--realtime-priority", str(setup.realtime_priority)),
+            *("--stats-json", str(out / SIM_STATS)),
         ]
         processes.add(
             hosts.launch("sim-host", hosts.host_command("sim-host", *sim_args), logs, vehicle_prefix)
@@ -378,6 +382,7 @@ def run_started(
         unclean = processes.stop_all()
         if unclean:
             raise BenchError(f"{', '.join(unclean)} did not stop cleanly; see {logs}")
+        raw.notes["sim"] = json.loads((out / SIM_STATS).read_text())  # its loop, over the whole run
     return raw
 
 
