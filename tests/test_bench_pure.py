@@ -161,3 +161,13 @@ def test_a_restarted_sim_s_seqs_count_what_each_run_published_not_a_loss() -> No
     assert published_in(seqs) == 4 + 3
     assert published_in(np.array([5, 6, 7], dtype=np.int64)) == 3
     assert published_in(np.zeros(0, dtype=np.int64)) == 0
+
+
+def test_the_sim_loop_line_holds_its_overruns_against_the_ticks_and_says_whether_the_goals_hold() -> None:
+    from teleop_bench.cli import sim_loop_line
+
+    quiet = {"ticks": 60_000, "loop_overruns": 6, "lateness_ms": {"p99": 0.05}}
+    assert "6 overruns of 60000 ticks = 0.010 %" in sim_loop_line(quiet)
+    assert sim_loop_line(quiet).endswith(": met")
+    assert sim_loop_line({**quiet, "loop_overruns": 7}).endswith("NOT met")
+    assert sim_loop_line({**quiet, "lateness_ms": {"p99": 0.3}}).endswith("NOT met")
