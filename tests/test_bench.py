@@ -57,7 +57,8 @@ def test_local_json_has_every_hop_with_ordered_percentiles_and_nothing_lost(
     local_run: tuple[dict[str, Any], str, Path],
 ) -> None:
     figures, _, _ = local_run
-    assert set(figures) == {"hops", "end_to_end", "floor", "setup"}
+    assert set(figures) == {"hops", "end_to_end", "floor", "setup", "sim_loop"}
+    assert figures["sim_loop"]["ticks"] > 0 and figures["sim_loop"]["loop_overruns"] >= 0
     assert set(figures["hops"]) == set(HOPS)
     for key in HOPS:
         assert_ordered(figures["hops"][key], key)

@@ -19,6 +19,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from samples import SAMPLES
 from wire_strategies import (
+    REQUIRED,
     MessageType,
     Node,
     WireMap,
@@ -273,6 +274,13 @@ def test_a_non_finite_number_is_rejected_naming_it(
 def test_a_missing_field_is_rejected_naming_it(message_type: MessageType, data: st.DataObject) -> None:
     payload = data.draw(valid_message(message_type))
     node = draw_node(data, message_type, payload, fields_only=True)
+    if node.absent_reads_as is not REQUIRED:  # a field added within its version (schemas/README.md)
+        decoded: object = accepted(message_type, pack(without(payload, node.path)))
+        value = decoded if node.path[0] == "header" else decoded.body  # type: ignore[attr-defined]
+        for part in node.path:
+            value = getattr(value, part) if isinstance(part, str) else value[part]  # type: ignore[index]
+        assert value == node.absent_reads_as
+        return
     error = rejected(message_type, pack(without(payload, node.path)))
     assert (error.field, error.reason) == (show(node.path), "missing")
 

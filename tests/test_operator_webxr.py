@@ -22,6 +22,8 @@ from pilot_page import PAGE_SIZE, Flight, flight, open_headset, press, skip_with
 from operator_host.webxr import IN_FLIGHT_S
 from teleop_bench.headset import Headset
 
+FLOOD_REJECTED = 1000  # of the 2000 flooding messages, at least this many are rejected as a flood
+
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
@@ -95,7 +97,7 @@ async def _send_garbage(url: str) -> dict[str, object]:
         await ws.send_bytes(b"\x00\x01")
         for message in absurd:
             await ws.send_str(json.dumps(message))
-        for _ in range(2000):  # a flood, far above the 250 messages/s limit
+        for _ in range(2000):  # a flood, far above the 250 messages/s limit: most are rejected
             await ws.send_str(json.dumps(valid))
         status: dict[str, object] = {}
         deadline = time.monotonic() + 10.0
@@ -111,8 +113,8 @@ async def _send_garbage(url: str) -> dict[str, object]:
             received += 1
             if "operator/status" in batch["frames"]:
                 status = batch["frames"]["operator/status"]
-                if status["input"]["rejected_by_kind"].get("flood", 0) > 0:
-                    break
+                if status["input"]["rejected_by_kind"].get("flood", 0) > FLOOD_REJECTED:
+                    break  # (the server may still be working through the flood when a status goes out)
         return status
 
 
@@ -122,7 +124,7 @@ def test_bad_websocket_input_is_rejected_counted_and_streaming_holds(live: Fligh
     counts = status["input"]["rejected_by_kind"]
     assert counts["not_json"] >= 1 and counts["too_large"] >= 1 and counts["binary"] >= 1
     assert counts["invalid"] >= 7
-    assert counts["flood"] > 1000
+    assert counts["flood"] > FLOOD_REJECTED
     assert flight.operator.process.poll() is None
     assert "rejected WebSocket message" in flight.operator.log_text()
 

@@ -29,6 +29,7 @@ from schemas.fields import (
     Text,
     UnitQuaternion,
     Vector,
+    may_be_absent,
     spec_of,
 )
 
@@ -267,15 +268,20 @@ def wrong_type(spec: Spec) -> st.SearchStrategy[object]:
 
 # --- nodes of a wire map -----------------------------------------------------------------------
 
+REQUIRED = object()  # a field without which a message is malformed
+
 
 @dataclass(frozen=True, slots=True)
 class Node:
     """One place in a wire map: its path, the spec that checks it, and whether it is a struct field
-    (which must be present)."""
+    (which must be present, unless it may be absent: then it reads as its default)."""
 
     path: Path
     spec: Spec
     is_field: bool
+    absent_reads_as: object = REQUIRED
+
+
 
 
 def message_nodes(message_type: type, payload: WireMap) -> list[Node]:
@@ -291,7 +297,7 @@ def struct_nodes(struct: type, value: object, prefix: Path) -> Iterator[Node]:
     assert isinstance(value, dict)
     for field in dataclasses.fields(struct):
         path = (*prefix, field.name)
-        yield Node(path, spec_of(field), True)
+        yield Node(path, spec_of(field), True, field.default if may_be_absent(field) else REQUIRED)
         yield from _inner_nodes(spec_of(field), value[field.name], path)
 
 
