@@ -23,7 +23,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--state-rate-hz", type=float, default=200.0, help="sim state rate (default: %(default)s)"
     )
+    parser.add_argument(
+        "--log-window-ms", type=float, default=None, help="avatar-host's --log-window-ms (default: its own)"
+    )
     args = parser.parse_args(argv)
+    window = [] if args.log_window_ms is None else ["--log-window-ms", str(args.log_window_ms)]
     with tempfile.TemporaryDirectory(prefix="avatar-bench-") as folder:
         out = Path(folder)
         port = free_tcp_port()
@@ -38,6 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 str(out / "bench.rrd"),
                 "--stats-json",
                 str(out / "stats.json"),
+                *window,
             ],
             out,
         )
@@ -57,7 +62,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stats = json.loads((out / "stats.json").read_text())
     processing = stats["processing"]
     print(
-        f"avatar processing (taken in → logged): p50 {processing['p50_ms']:.3f} ms, "
+        f"avatar processing (taken in → sent to Rerun's sinks): p50 {processing['p50_ms']:.3f} ms, "
         f"p99 {processing['p99_ms']:.3f} ms, max {processing['max_ms']:.2f} ms, "
         f"over {processing['count']} messages"
     )

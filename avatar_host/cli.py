@@ -11,7 +11,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from avatar_host.daemon import ROLE, AvatarConfig, AvatarHost, open_recording
+from avatar_host.daemon import LOG_WINDOW_S, ROLE, AvatarConfig, AvatarHost, open_recording
 from avatar_host.web_viewer import (
     DEFAULT_WEB_DRAW_RATE_HZ,
     DEFAULT_WEB_HOST,
@@ -110,6 +110,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="points in the fading trail of the vehicle's path (default: %(default)s)",
     )
     parser.add_argument(
+        "--log-window-ms",
+        type=float,
+        default=LOG_WINDOW_S * 1e3,
+        help="send the state streams to Rerun as columns once their oldest row has waited this long, "
+        "ms: the most the batching delays what is logged (default: %(default)s)",
+    )
+    parser.add_argument(
         "--stats-json",
         type=Path,
         default=None,
@@ -149,7 +156,12 @@ def main(args: argparse.Namespace) -> int:
             "no Rerun sink: give --save FILE.rrd, --spawn, --serve-web or --connect rerun+http://HOST:PORT/proxy"
         )
         return 2
-    config = AvatarConfig(args.stale_after_s, args.trail_points, stats_json=args.stats_json)
+    config = AvatarConfig(
+        args.stale_after_s,
+        args.trail_points,
+        stats_json=args.stats_json,
+        log_window_s=args.log_window_ms * 1e-3,
+    )
     stop = StopSignal()
     web = None
     if args.serve_web is not None:

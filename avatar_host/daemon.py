@@ -15,9 +15,10 @@ import rerun as rr
 
 from avatar_host import scene
 from avatar_host.blueprint import DEFAULT_ROBOT, blueprint
+from avatar_host.columns import Columns
 from avatar_host.latency import DelayStats, format_summary
-from avatar_host.robot import RobotView, log_base
-from avatar_host.world import log_objects, log_world
+from avatar_host.robot import RobotView, batch_base
+from avatar_host.world import batch_objects, log_world
 from schemas import (
     ArmCommand,
     ArmJoints,
@@ -49,6 +50,9 @@ STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY, WorldObjects.KE
 # (no buffering of its own), so a recording whose avatar is killed holds all but the last ~0.2 s.
 # Each flush starts a new chunk per entity: a shorter period means a bigger file, not a slower loop.
 RECORDING_FLUSH_PERIOD_S = 0.2
+# The state streams are gathered as columns and sent (past Rerun's batcher, so straight to the
+# sinks) once their oldest row has waited this long: the most the batching delays what is logged.
+LOG_WINDOW_S = 0.005
 log = logging.getLogger("avatar_host")
 
 
@@ -62,6 +66,7 @@ class AvatarConfig:
     # the newest pose, joints, objects and commands of what came meanwhile (every one is still
     # taken in, validated and counted; every status is handled, so no event is missed).
     draw_rate_hz: float = 0.0
+    log_window_s: float = LOG_WINDOW_S
 
 
 def open_recording(save: Path | None, spawn: bool, viewer_urls: Sequence[str]) -> rr.RecordingStream:
@@ -112,6 +117,8 @@ class AvatarHost:
         self.last_pose_ns = 0
         self.stale = True
         self.next_freshness = self.next_rate = self.next_trail = 0.0
+        self.columns = Columns(rec)
+        self.waiting_received_ns: list[int] = []  # arrival of each message whose rows wait in columns
 
     def state_inboxes(
         self,
@@ -174,17 +181,33 @@ class AvatarHost:
         self._periodic(time.monotonic())
         return handled
 
+    def flush_columns(self, force: bool = False) -> int:
+        """Send the waiting rows when the oldest has waited the window (or now, if `force`); each
+        message's processing (taken in → sent) is counted here. Returns the rows sent."""
+        now_ns = time.monotonic_ns()
+        if not force and not self.columns.due(now_ns, self._window_ns()):
+            return 0
+        sent = self.columns.flush()
+        sent_ns = time.time_ns()
+        for received_ns in self.waiting_received_ns:
+            self.processing.add(sent_ns - received_ns)
+            self.recent_processing_ns.append(sent_ns - received_ns)
+        self.waiting_received_ns = []
+        return sent
+
+    def _window_ns(self) -> int:
+        return int(self.config.log_window_s * 1e9)
+
     def _begin(self, key: str, header: Header) -> None:
         scene.at_message(self.rec, key, header.stamp_ns, header.seq)
 
-    def _done(self, key: str, message: Received[M]) -> None:
-        """The message's last row (its delay), then the end of its seq; counted."""
-        self.rec.log(scene.delay_entity(key), rr.Scalars([message.delay_ns * 1e-6]))
-        scene.end_message(self.rec, key)
+    def _done(self, key: str, message: Received[M], now_ns: int) -> None:
+        """The message's last row (its delay), batched; counted."""
+        header = message.header
+        delay_ms = [message.delay_ns * 1e-6]
+        self.columns.scalars(scene.delay_entity(key), key, header.stamp_ns, header.seq, delay_ms, now_ns)
         self.delays[key].add(message.delay_ns)
-        processing_ns = time.time_ns() - message.received_ns
-        self.processing.add(processing_ns)
-        self.recent_processing_ns.append(processing_ns)
+        self.waiting_received_ns.append(message.received_ns)
         self.counted[key] += 1
 
     def _drawn(self, messages: list[Received[M]], key: str | None = None) -> list[Received[M]]:
@@ -197,11 +220,11 @@ class AvatarHost:
 
     def _log_poses(self) -> int:
         messages = self.poses.drain()
+        now_ns = time.monotonic_ns()
         for message in self._drawn(messages, VehiclePose.KEY):
-            self._begin(VehiclePose.KEY, message.header)
-            log_base(self.rec, message.body, self.root_frame)
-            scene.log_pose_plots(self.rec, message.body)
-            self._done(VehiclePose.KEY, message)
+            batch_base(self.columns, message.header, message.body, self.root_frame, now_ns)
+            scene.batch_pose_plots(self.columns, message.header, message.body, now_ns)
+            self._done(VehiclePose.KEY, message, now_ns)
         if messages:
             self.last_pose = messages[-1].body
             self.last_pose_ns = messages[-1].received_ns
@@ -209,20 +232,20 @@ class AvatarHost:
 
     def _log_joints(self) -> int:
         messages = self.joints.drain()
+        now_ns = time.monotonic_ns()
         for message in self._drawn(messages, ArmJoints.KEY):
-            self._begin(ArmJoints.KEY, message.header)
             if self.robot is not None:
-                self.robot.log_joints(message.body)
-            scene.log_joint_plots(self.rec, message.body)
-            self._done(ArmJoints.KEY, message)
+                self.robot.batch_joints(self.columns, message.header, message.body, now_ns)
+            scene.batch_joint_plots(self.columns, message.header, message.body, now_ns)
+            self._done(ArmJoints.KEY, message, now_ns)
         return len(messages)
 
     def _log_status(self) -> int:
         messages = self.status.drain()
+        now_ns = time.monotonic_ns()
         for message in messages:
-            self._begin(VehicleStatus.KEY, message.header)
-            self._done(VehicleStatus.KEY, message)  # before the events, which are logged at their own time
-            self._status_events(message.body)
+            self._done(VehicleStatus.KEY, message, now_ns)
+            self._status_events(message.body)  # at once, at their own time
         return len(messages)
 
     def _status_events(self, status: VehicleStatus) -> None:
@@ -254,10 +277,10 @@ class AvatarHost:
 
     def _log_objects(self) -> int:
         messages = self.objects.drain()
+        now_ns = time.monotonic_ns()
         for message in self._drawn(messages, WorldObjects.KEY):
-            self._begin(WorldObjects.KEY, message.header)
-            log_objects(self.rec, message.body)
-            self._done(WorldObjects.KEY, message)
+            batch_objects(self.columns, message.header, message.body, now_ns)
+            self._done(WorldObjects.KEY, message, now_ns)
         return len(messages)
 
     def _log_commands(self) -> None:
@@ -324,11 +347,15 @@ class AvatarHost:
         period_s = 1.0 / self.config.draw_rate_hz if self.config.draw_rate_hz > 0 else 0.0
         while not stop.is_set():
             woken = time.monotonic()
-            self.bus.wait_for_messages(IDLE_WAKE_S)
+            self.bus.wait_for_messages(
+                self.columns.wait_s(time.monotonic_ns(), self._window_ns(), IDLE_WAKE_S)
+            )
             self.poll()
+            self.flush_columns(force=period_s > 0)  # a thinned avatar sleeps past the window: send now
             if period_s:
                 stop.wait(max(0.0, woken + period_s - time.monotonic()))
         self.poll()
+        self.flush_columns(force=True)
         self.summarise(time.process_time() - started_cpu, time.monotonic() - started_wall)
 
     def summarise(self, cpu_s: float, wall_s: float) -> None:
@@ -370,7 +397,10 @@ class AvatarHost:
                 "overflowed": counts.overflowed,
             }
         summary["keys"] = keys
-        log.info("%s", format_summary("avatar processing (receive → logged)", self.processing.summary_ms()))
+        log.info(
+            "%s",
+            format_summary("avatar processing (taken in → sent to the sinks)", self.processing.summary_ms()),
+        )
         log.info("CPU share %.1f %% of one core over %.1f s", 100 * cpu_s / max(wall_s, 1e-9), wall_s)
         if self.config.stats_json is not None:
             self.config.stats_json.write_text(json.dumps(summary, indent=2))

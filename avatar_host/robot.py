@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
 import tempfile
 from pathlib import Path
 
 import rerun as rr
 import rerun.urdf as rru
 
-from schemas import ArmJoints, VehiclePose
+from avatar_host.columns import Columns
+from schemas import ArmJoints, Header, VehiclePose
 
 ROBOT_PREFIX = "robot"
 BASE_ENTITY = "world/vehicle"  # holds the world → base_link transform
@@ -21,16 +23,55 @@ def joint_entity(name: str) -> str:
     return f"{ROBOT_PREFIX}/joints/{name}"
 
 
-def log_base(rec: rr.RecordingStream, pose: VehiclePose, root_frame: str) -> None:
-    """The world → robot base transform (a named-frame edge into the URDF's root link)."""
-    rec.log(
+def _quaternion_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """a ⊗ b, both [x, y, z, w]."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def _axis_angle(axis: tuple[float, ...], angle_rad: float) -> tuple[float, ...]:
+    half = angle_rad / 2
+    return (axis[0] * math.sin(half), axis[1] * math.sin(half), axis[2] * math.sin(half), math.cos(half))
+
+
+def _rotate(q: tuple[float, ...], v: tuple[float, ...]) -> tuple[float, ...]:
+    x, y, z, _ = _quaternion_multiply(_quaternion_multiply(q, (*v, 0.0)), (-q[0], -q[1], -q[2], q[3]))
+    return (x, y, z)
+
+
+def joint_pose(joint: rru.UrdfJoint, value: float) -> tuple[float, ...]:
+    """Parent → child link transform of a URDF joint at `value` (rad or m): translation then
+    quaternion [x, y, z, w], as `joint.compute_transform` gives it (origin, then the motion)."""
+    roll, pitch, yaw = joint.origin_rpy
+    origin = _quaternion_multiply(
+        _quaternion_multiply(_axis_angle((0.0, 0.0, 1.0), yaw), _axis_angle((0.0, 1.0, 0.0), pitch)),
+        _axis_angle((1.0, 0.0, 0.0), roll),
+    )
+    translation = tuple(joint.origin_xyz)
+    if joint.joint_type == "prismatic":
+        moved = _rotate(origin, tuple(a * value for a in joint.axis))
+        return (*(t + m for t, m in zip(translation, moved, strict=True)), *origin)
+    if joint.joint_type in ("revolute", "continuous"):
+        return (*translation, *_quaternion_multiply(origin, _axis_angle(joint.axis, value)))
+    return (*translation, *origin)
+
+
+def batch_base(columns: Columns, header: Header, pose: VehiclePose, root_frame: str, now_ns: int) -> None:
+    """The world → robot base transform, as a row of the batched columns."""
+    columns.transform(
         BASE_ENTITY,
-        rr.Transform3D(
-            translation=pose.position_enu_m,
-            quaternion=rr.Quaternion(xyzw=pose.orientation_xyzw),
-            parent_frame=WORLD_FRAME,
-            child_frame=root_frame,
-        ),
+        VehiclePose.KEY,
+        header.stamp_ns,
+        header.seq,
+        (*pose.position_enu_m, *pose.orientation_xyzw),
+        now_ns,
+        (WORLD_FRAME, root_frame),
     )
 
 
@@ -53,9 +94,9 @@ class RobotView:
             if (joint := self.tree.get_joint_by_name(name)) is not None
         }
 
-    def log_joints(self, joints: ArmJoints) -> None:
-        """One transform per arm joint per message; the fingers only when they move (they mostly
-        rest open or closed, and each transform costs ~60 us to log)."""
+    def batch_joints(self, columns: Columns, header: Header, joints: ArmJoints, now_ns: int) -> None:
+        """One transform row per arm joint per message; the fingers only when they move (they
+        mostly rest open or closed)."""
         values = dict(zip(ARM_JOINTS, joints.positions_rad, strict=True))
         fingers = tuple(round(value, 4) for value in joints.finger_positions_m)  # 0.1 mm
         if fingers != self._fingers_logged:
@@ -67,7 +108,16 @@ class RobotView:
             value = values[name]
             if joint.joint_type != "continuous":  # the sim sits on its limits within float noise
                 value = min(max(value, joint.limit_lower), joint.limit_upper)
-            self._rec.log(joint_entity(name), joint.compute_transform(value))
+            frames = (joint.parent_link, joint.child_link)
+            columns.transform(
+                joint_entity(name),
+                ArmJoints.KEY,
+                header.stamp_ns,
+                header.seq,
+                joint_pose(joint, value),
+                now_ns,
+                frames,
+            )
 
     def close(self) -> None:
         self._folder.cleanup()

@@ -11,9 +11,10 @@ import math
 import numpy as np
 import rerun as rr
 
+from avatar_host.columns import Columns
 from avatar_host.recording import STAMP_TIMELINE, seq_timeline
 from avatar_host.recording import delay_entity as delay_entity
-from schemas import ArmCommand, ArmJoints, Setpoint, VehiclePose
+from schemas import ArmCommand, ArmJoints, Header, Setpoint, VehiclePose
 
 POSITION_PLOT = "plots/position_m"
 SETPOINT_PLOT = "plots/setpoint_m"
@@ -115,13 +116,14 @@ def attitude_deg(q_xyzw: tuple[float, ...]) -> list[float]:
     return [math.degrees(roll), math.degrees(pitch), math.degrees(yaw)]
 
 
-def log_pose_plots(rec: rr.RecordingStream, pose: VehiclePose) -> None:
-    rec.log(POSITION_PLOT, rr.Scalars(list(pose.position_enu_m)))
-    rec.log(ATTITUDE_PLOT, rr.Scalars(attitude_deg(pose.orientation_xyzw)))
+def batch_pose_plots(columns: Columns, header: Header, pose: VehiclePose, now_ns: int) -> None:
+    stamp_ns, seq, key = header.stamp_ns, header.seq, VehiclePose.KEY
+    columns.scalars(POSITION_PLOT, key, stamp_ns, seq, pose.position_enu_m, now_ns)
+    columns.scalars(ATTITUDE_PLOT, key, stamp_ns, seq, attitude_deg(pose.orientation_xyzw), now_ns)
 
 
-def log_joint_plots(rec: rr.RecordingStream, joints: ArmJoints) -> None:
-    rec.log(JOINTS_PLOT, rr.Scalars(list(joints.positions_rad)))
+def batch_joint_plots(columns: Columns, header: Header, joints: ArmJoints, now_ns: int) -> None:
+    columns.scalars(JOINTS_PLOT, ArmJoints.KEY, header.stamp_ns, header.seq, joints.positions_rad, now_ns)
 
 
 def log_setpoint(rec: rr.RecordingStream, setpoint: Setpoint) -> None:

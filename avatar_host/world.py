@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import rerun as rr
 
-from schemas import WorldBody, WorldDescription, WorldObjects
+from avatar_host.columns import Columns
+from schemas import Header, WorldBody, WorldDescription, WorldObjects
 
 SCENERY = "world/scenery"
 ZONES = "world/zones"
@@ -64,11 +65,14 @@ def log_world(rec: rr.RecordingStream, world: WorldDescription) -> None:
         )
 
 
-def log_objects(rec: rr.RecordingStream, objects: WorldObjects) -> None:
+def batch_objects(columns: Columns, header: Header, objects: WorldObjects, now_ns: int) -> None:
+    """Each movable object's pose, as a row of the batched columns."""
     for pose in objects.objects:
-        rec.log(
+        columns.transform(
             object_entity(pose.name),
-            rr.Transform3D(
-                translation=pose.position_enu_m, quaternion=rr.Quaternion(xyzw=pose.orientation_xyzw)
-            ),
+            WorldObjects.KEY,
+            header.stamp_ns,
+            header.seq,
+            (*pose.position_enu_m, *pose.orientation_xyzw),
+            now_ns,
         )
