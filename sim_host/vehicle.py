@@ -5,7 +5,6 @@ Body frame FLU (x forward, y left, z up), origin at the base link; lengths in m.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,14 +61,8 @@ class Airframe:
         return np.array(columns).T
 
     def yaw_torque_signs(self) -> Vec:
-        return _signs(self.rotors)
+        return np.array([rotor.yaw_torque_sign for rotor in self.rotors])
 
     def rotor_positions_flu_m(self) -> Vec:
         return np.array([rotor.position_flu_m for rotor in self.rotors])
 
-
-@functools.cache
-def _signs(rotors: tuple[Rotor, ...]) -> Vec:
-    signs: Vec = np.array([rotor.yaw_torque_sign for rotor in rotors])
-    signs.setflags(write=False)
-    return signs

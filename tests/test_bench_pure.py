@@ -11,9 +11,17 @@ import zenoh
 from conftest import wait_until
 
 from operator_host.mission import load_mission
-from schemas import KeySpace, VehiclePose
+from schemas import KeySpace, Setpoint, VehiclePose
 from schemas.bus import Bus
-from teleop_bench.analysis import Clocks, Receipts, Window, commands_lost, end_to_end, published_in
+from teleop_bench.analysis import (
+    Clocks,
+    Receipts,
+    Window,
+    command_hop,
+    commands_lost,
+    end_to_end,
+    published_in,
+)
 from teleop_bench.clock import Exchange, estimate_offset, measure_offset
 from teleop_bench.run import mission_toml
 from teleop_bench.stats import delay_stats
@@ -26,12 +34,12 @@ def test_clock_estimate_keeps_the_minimum_rtt_exchange() -> None:
     assert offset.offset_ms == 5.0 and offset.uncertainty_ms == 0.0005 and offset.exchanges == 2
 
 
-def test_end_to_end_is_the_sum_of_its_three_parts() -> None:
-    # columns: seq, stamp, arrival, reflects seq, reflects stamp, reflects received (ns)
+def test_end_to_end_is_the_sum_of_its_four_parts() -> None:
+    # columns: seq, stamp, arrival, reflects seq, reflects stamp, reflects received (taken), arrived (ns)
     pose_rows = [
-        [0, 2_000, 0, 7, 1_000, 1_300],
-        [1, 7_000, 0, 7, 1_000, 1_300],
-        [2, 12_000, 0, 8, 6_000, 6_200],
+        [0, 2_000, 0, 7, 1_000, 1_300, 1_100],
+        [1, 7_000, 0, 7, 1_000, 1_300, 1_100],
+        [2, 12_000, 0, 8, 6_000, 6_200, 0],  # a sim that gives no arrival: its tick wait is transport
     ]
     probe = {"rows": {"vehicle/pose": pose_rows, "arm/joints": []}}
     receipts = {
@@ -41,7 +49,26 @@ def test_end_to_end_is_the_sum_of_its_three_parts() -> None:
     parts, lost = end_to_end(probe, receipts, Clocks(), Window(0, 10**9))
     assert lost == 0
     assert parts["total"].tolist() == [1_400, 6_500]  # first state reflecting seq 7, then seq 8
-    assert (parts["operator_to_sim"] + parts["in_sim"] + parts["sim_to_avatar"]).tolist() == [1_400, 6_500]
+    assert parts["operator_to_sim"].tolist() == [100, 200] and parts["tick_wait"].tolist() == [200, 0]
+    assert parts["in_sim"].tolist() == [700, 5_800]
+    summed = parts["operator_to_sim"] + parts["tick_wait"] + parts["in_sim"] + parts["sim_to_avatar"]
+    assert summed.tolist() == [1_400, 6_500]
+
+
+def test_a_command_hop_is_transport_to_the_arrival_and_the_wait_for_the_tick_apart() -> None:
+    """cmd → sim: sent → arrived at the sim, then arrived → taken in by its tick, from the first
+    state reflecting each command; one clock offset moves the transport only."""
+    rows = np.array(
+        [
+            [0, 3_000, 0, 4, 1_000, 2_500, 1_200],
+            [1, 4_000, 0, 4, 1_000, 2_500, 1_200],  # the same command again: counted once
+            [2, 9_000, 0, 5, 6_000, 8_000, 6_900],
+        ],
+        dtype=np.int64,
+    )
+    hop = command_hop(rows, Clocks(sim_minus_operator_ns=50), Window(0, 10**9))
+    assert hop.transport_ns.tolist() == [150, 850] and hop.tick_wait_ns.tolist() == [1_300, 1_100]
+    assert hop.not_applied == 0
 
 
 def test_commands_lost_counts_what_the_operator_sent_long_enough_ago_and_the_sim_never_took() -> None:
@@ -100,11 +127,32 @@ def test_an_arrival_stamped_inbox_rings_the_doorbell_and_stamps_on_arrival(
     assert publisher.wait_matched(10.0)
     header = publisher.publish(SAMPLES[VehiclePose])
     assert receiver.wait_for_messages(10.0)
-    assert wait_until(lambda: bool(inbox._arrivals), 5.0)
+    assert wait_until(lambda: inbox.waiting() == 1, 5.0)
     time.sleep(0.05)  # drain well after arrival: the stamp must still be the arrival's
     drained_ns = time.time_ns()
     (message,) = inbox.drain()
     assert message.header == header and header.stamp_ns <= message.received_ns < drained_ns - 40_000_000
+    assert drained_ns <= message.taken_ns  # and when the drain handed it over, apart
+    inbox.close()
+
+
+def test_a_ticking_loop_s_inbox_stamps_arrival_and_take_apart_without_ringing(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """ring=False (the sim's command inboxes): the arrival is stamped, the doorbell stays quiet."""
+    from samples import SAMPLES
+
+    receiver = Bus(session_pair[0], KeySpace(), "sim-host", "s")
+    sender = Bus(session_pair[1], KeySpace(), "operator-host", "o")
+    inbox = receiver.inbox(Setpoint, stamp_arrival=True, ring=False)
+    publisher = sender.publisher(Setpoint)
+    assert publisher.wait_matched(10.0)
+    header = publisher.publish(SAMPLES[Setpoint])
+    assert wait_until(lambda: inbox.waiting() == 1, 10.0)
+    time.sleep(0.02)  # the tick takes it in later
+    (message,) = inbox.drain()
+    assert not receiver.doorbell.is_set()
+    assert header.stamp_ns <= message.received_ns <= message.taken_ns - 20_000_000
     inbox.close()
 
 
