@@ -11,7 +11,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from avatar_host.daemon import LOG_WINDOW_S, ROLE, AvatarConfig, AvatarHost, open_recording
+from avatar_host.daemon import LOG_WINDOW_S, PLOT_WINDOW_S, ROLE, AvatarConfig, AvatarHost, open_recording
 from avatar_host.web_viewer import (
     DEFAULT_WEB_DRAW_RATE_HZ,
     DEFAULT_WEB_HOST,
@@ -113,8 +113,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--log-window-ms",
         type=float,
         default=LOG_WINDOW_S * 1e3,
-        help="send the state streams to Rerun as columns once their oldest row has waited this long, "
-        "ms: the most the batching delays what is logged (default: %(default)s)",
+        help="send the 3-D scene's transforms to Rerun once their oldest row has waited this long, ms; "
+        "0: at the end of the pass that took the message in (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--plot-window-ms",
+        type=float,
+        default=PLOT_WINDOW_S * 1e3,
+        help="send the plots and delay series to Rerun once their oldest row has waited this long, ms: "
+        "how late the time series may reach the viewer (default: %(default)s)",
     )
     parser.add_argument(
         "--stats-json",
@@ -161,6 +168,7 @@ def main(args: argparse.Namespace) -> int:
         args.trail_points,
         stats_json=args.stats_json,
         log_window_s=args.log_window_ms * 1e-3,
+        plot_window_s=args.plot_window_ms * 1e-3,
     )
     stop = StopSignal()
     web = None

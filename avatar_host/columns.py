@@ -1,28 +1,33 @@
 """The state streams logged as columns: rows gathered per entity, sent as one chunk per entity.
 
-`rec.log` costs ≈ 60 µs a row (building the archetype in Python), so a pose and a joints message
-(nine rows) cost about half a millisecond. Here each row is a few floats appended to a list, and a
-flush sends each entity's rows with one `rr.send_columns` call built straight from arrays, with the
-`stamp` and `seq/<key>` time columns of every row. `send_columns` bypasses Rerun's batcher: what is
-flushed goes to the sinks at once, so the flush cadence (the avatar's window) is the added delay.
+`rec.log` costs ≈ 60 µs a row (building the archetype in Python). Here a row is a few floats appended
+to a list, and a flush sends each entity's rows as one chunk (`rerun_bindings.send_arrow_chunk`, what
+`rr.send_columns` does less its per-call Python), with the `stamp` and `seq/<key>` time columns of
+every row. What is flushed goes to the sinks at once, past Rerun's batcher.
+
+The cost is per chunk, hardly per row: building its arrow arrays, Rerun converting and encoding it
+(measured on the avatar-bench machine: ≈ 0.15 ms of CPU per one-row chunk, ≈ 0.17 ms for twenty
+rows). So the avatar sends few chunks: the joints as rows of one entity (their named frames place
+them, not the entity), and its plots less often than its scene (see `daemon.AvatarConfig`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun_bindings as bindings
-from numpy.typing import NDArray
 
 from avatar_host.recording import STAMP_TIMELINE, seq_timeline
 
 TRANSLATION_WIDTH = 3
 QUATERNION_WIDTH = 4
 TRANSFORM_WIDTH = TRANSLATION_WIDTH + QUATERNION_WIDTH
+FRAME_CACHE_ENTRIES = 256  # distinct frame lists of a flush: a handful per entity
 
 
 def _descriptors() -> dict[str, tuple[rr.ComponentDescriptor, pa.DataType]]:
@@ -42,23 +47,33 @@ def _descriptors() -> dict[str, tuple[rr.ComponentDescriptor, pa.DataType]]:
 
 
 _COMPONENTS = _descriptors()
-TRANSLATION = "Transform3D:translation"
-QUATERNION = "Transform3D:quaternion"
-PARENT_FRAME = "Transform3D:parent_frame"
-CHILD_FRAME = "Transform3D:child_frame"
-SCALARS = "Scalars:scalars"
+TRANSLATION = _COMPONENTS["Transform3D:translation"]
+QUATERNION = _COMPONENTS["Transform3D:quaternion"]
+PARENT_FRAME = _COMPONENTS["Transform3D:parent_frame"][0]
+CHILD_FRAME = _COMPONENTS["Transform3D:child_frame"][0]
+SCALARS = _COMPONENTS["Scalars:scalars"][0]
+
+
+@lru_cache(maxsize=64)
+def _offsets(rows: int, width: int) -> pa.Array:
+    """List offsets of `rows` rows of `width` items each."""
+    return pa.array(np.arange(0, rows * width + 1, width, dtype=np.int32))
 
 
 def _unit_rows(values: pa.Array) -> pa.Array:
-    """One value per row (a send_columns component column holds a list per row)."""
-    return pa.ListArray.from_arrays(pa.array(np.arange(len(values) + 1, dtype=np.int32)), values)
+    """One value per row (a chunk's component column holds a list per row)."""
+    return pa.ListArray.from_arrays(_offsets(len(values), 1), values)
 
 
-def _fixed(component: str, values: NDArray[np.float64]) -> pa.Array:
-    """One fixed-size value (a translation, a quaternion) per logged row."""
-    _, item_type = _COMPONENTS[component]
-    flat = pa.array(np.ascontiguousarray(values, dtype=np.float32).ravel(), pa.float32())
-    return _unit_rows(pa.FixedSizeListArray.from_arrays(flat, type=item_type))
+@lru_cache(maxsize=FRAME_CACHE_ENTRIES)
+def _frames(names: tuple[str, ...]) -> pa.Array:
+    """A frame-name column (the same few lists come again each flush, so they are built once)."""
+    return _unit_rows(pa.array(names, pa.utf8()))
+
+
+def _fixed(kind: tuple[rr.ComponentDescriptor, pa.DataType], flat: pa.Array) -> pa.Array:
+    """One fixed-size value (a translation, a quaternion) per row, from its row-major floats."""
+    return _unit_rows(pa.FixedSizeListArray.from_arrays(flat, type=kind[1]))
 
 
 @dataclass(slots=True)
@@ -69,29 +84,26 @@ class EntityRows:
     key: str
     width: int  # floats per row
     transform: bool  # Transform3D rows (translation, quaternion), else Scalars rows
-    framed: bool = False  # transforms with parent and child frames
+    framed: bool  # transforms with parent and child frames
     stamps_ns: list[int] = field(default_factory=list)
     seqs: list[int] = field(default_factory=list)
     values: list[float] = field(default_factory=list)
-    frames: list[str] = field(default_factory=list)  # parent, child per row when framed
+    parents: list[str] = field(default_factory=list)
+    children: list[str] = field(default_factory=list)
 
     def columns(self) -> dict[rr.ComponentDescriptor, pa.Array]:
         if not self.transform:
-            return self._scalar_columns()
-        values = np.array(self.values, dtype=np.float64).reshape(len(self.stamps_ns), TRANSFORM_WIDTH)
+            values = pa.array(self.values, pa.float64())
+            return {SCALARS: pa.ListArray.from_arrays(_offsets(len(self.seqs), self.width), values)}
+        poses = np.array(self.values, dtype=np.float32).reshape(-1, TRANSFORM_WIDTH)
         columns = {
-            _COMPONENTS[TRANSLATION][0]: _fixed(TRANSLATION, values[:, :TRANSLATION_WIDTH]),
-            _COMPONENTS[QUATERNION][0]: _fixed(QUATERNION, values[:, TRANSLATION_WIDTH:]),
+            TRANSLATION[0]: _fixed(TRANSLATION, pa.array(poses[:, :TRANSLATION_WIDTH].ravel())),
+            QUATERNION[0]: _fixed(QUATERNION, pa.array(poses[:, TRANSLATION_WIDTH:].ravel())),
         }
         if self.framed:
-            columns[_COMPONENTS[PARENT_FRAME][0]] = _unit_rows(pa.array(self.frames[0::2], pa.utf8()))
-            columns[_COMPONENTS[CHILD_FRAME][0]] = _unit_rows(pa.array(self.frames[1::2], pa.utf8()))
+            columns[PARENT_FRAME] = _frames(tuple(self.parents))
+            columns[CHILD_FRAME] = _frames(tuple(self.children))
         return columns
-
-    def _scalar_columns(self) -> dict[rr.ComponentDescriptor, pa.Array]:
-        offsets = pa.array(np.arange(0, len(self.values) + 1, self.width, dtype=np.int32))
-        values = pa.ListArray.from_arrays(offsets, pa.array(self.values, pa.float64()))
-        return {_COMPONENTS[SCALARS][0]: values}
 
 
 @dataclass(slots=True)
@@ -103,19 +115,19 @@ class Columns:
     oldest_ns: int | None = None
     rows: int = 0
 
-    def _rows(self, entity: str, key: str, width: int, framed: bool | None, now_ns: int) -> EntityRows:
-        """The entity's waiting rows (`framed` None: Scalars rows)."""
-        transform, has_frames = framed is not None, bool(framed)
+    def _rows(
+        self, entity: str, key: str, width: int, transform: bool, framed: bool, now_ns: int
+    ) -> EntityRows:
         rows = self.pending.get(entity)
         if rows is None or (rows.key, rows.width, rows.transform, rows.framed) != (
             key,
             width,
             transform,
-            has_frames,
+            framed,
         ):
             if rows is not None:
                 self._send(rows)  # a different shape on the same entity: what waits goes first
-            rows = self.pending[entity] = EntityRows(entity, key, width, transform, has_frames)
+            rows = self.pending[entity] = EntityRows(entity, key, width, transform, framed)
         if self.oldest_ns is None:
             self.oldest_ns = now_ns
         self.rows += 1
@@ -124,7 +136,7 @@ class Columns:
     def scalars(
         self, entity: str, key: str, stamp_ns: int, seq: int, values: Sequence[float], now_ns: int
     ) -> None:
-        rows = self._rows(entity, key, len(values), None, now_ns)
+        rows = self._rows(entity, key, len(values), False, False, now_ns)
         rows.stamps_ns.append(stamp_ns)
         rows.seqs.append(seq)
         rows.values.extend(values)
@@ -139,13 +151,15 @@ class Columns:
         now_ns: int,
         frames: tuple[str, str] | None = None,
     ) -> None:
-        """`pose`: translation (m) then quaternion [x, y, z, w]; `frames`: (parent, child)."""
-        rows = self._rows(entity, key, TRANSFORM_WIDTH, frames is not None, now_ns)
+        """`pose`: translation (m) then quaternion [x, y, z, w]; `frames`: (parent, child), or the
+        entity's own frames. Several named child frames may share one entity (one row each)."""
+        rows = self._rows(entity, key, TRANSFORM_WIDTH, True, frames is not None, now_ns)
         rows.stamps_ns.append(stamp_ns)
         rows.seqs.append(seq)
         rows.values.extend(pose)
         if frames is not None:
-            rows.frames.extend(frames)
+            rows.parents.append(frames[0])
+            rows.children.append(frames[1])
 
     def due(self, now_ns: int, window_ns: int) -> bool:
         return self.oldest_ns is not None and now_ns - self.oldest_ns >= window_ns
@@ -166,7 +180,6 @@ class Columns:
         return sent
 
     def _send(self, rows: EntityRows) -> None:
-        """What rr.send_columns does, less its per-call Python (≈ 40 µs for the time columns alone)."""
         timelines = {
             STAMP_TIMELINE: pa.array(rows.stamps_ns, pa.timestamp("ns")),
             seq_timeline(rows.key): pa.array(rows.seqs, pa.int64()),

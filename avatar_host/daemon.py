@@ -50,9 +50,14 @@ STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY, WorldObjects.KE
 # (no buffering of its own), so a recording whose avatar is killed holds all but the last ~0.2 s.
 # Each flush starts a new chunk per entity: a shorter period means a bigger file, not a slower loop.
 RECORDING_FLUSH_PERIOD_S = 0.2
-# The state streams are gathered as columns and sent (past Rerun's batcher, so straight to the
-# sinks) once their oldest row has waited this long: the most the batching delays what is logged.
-LOG_WINDOW_S = 0.005
+# The state streams are gathered as columns and sent past Rerun's batcher, straight to the sinks
+# (see columns.py: the cost is per chunk sent). The scene (the robot's, the vehicle's and the objects'
+# transforms) goes once its oldest row has waited LOG_WINDOW_S: 0, at the end of the loop pass that
+# took the message in (a pass takes in all that came meanwhile, so at 200 Hz one pose and one joints
+# message). The plots and delay series, which no one reads to the millisecond, go every
+# PLOT_WINDOW_S: ~40 rows a chunk instead of one.
+LOG_WINDOW_S = 0.0
+PLOT_WINDOW_S = RECORDING_FLUSH_PERIOD_S  # as late as what goes through Rerun's batcher
 log = logging.getLogger("avatar_host")
 
 
@@ -67,6 +72,7 @@ class AvatarConfig:
     # taken in, validated and counted; every status is handled, so no event is missed).
     draw_rate_hz: float = 0.0
     log_window_s: float = LOG_WINDOW_S
+    plot_window_s: float = PLOT_WINDOW_S
 
 
 def open_recording(save: Path | None, spawn: bool, viewer_urls: Sequence[str]) -> rr.RecordingStream:
@@ -117,8 +123,9 @@ class AvatarHost:
         self.last_pose_ns = 0
         self.stale = True
         self.next_freshness = self.next_rate = self.next_trail = 0.0
-        self.columns = Columns(rec)
-        self.waiting_received_ns: list[int] = []  # arrival of each message whose rows wait in columns
+        self.scene = Columns(rec)  # the transforms the 3-D views draw
+        self.plots = Columns(rec)  # the time series: plots and delays
+        self.waiting_received_ns: list[int] = []  # arrival of each message whose scene rows wait
 
     def state_inboxes(
         self,
@@ -181,13 +188,19 @@ class AvatarHost:
         self._periodic(time.monotonic())
         return handled
 
-    def flush_columns(self, force: bool = False) -> int:
-        """Send the waiting rows when the oldest has waited the window (or now, if `force`); each
-        message's processing (taken in → sent) is counted here. Returns the rows sent."""
+    def flush_columns(self, force: bool = False, scene_now: bool = False) -> int:
+        """Send the scene's rows when the oldest has waited its window (or now, if `scene_now`), the
+        plots' when theirs has (or both now, if `force`). Each message's processing (taken in → its
+        scene sent; a status, which draws none: → the end of the pass that took it in) is counted
+        here. Returns the rows sent."""
         now_ns = time.monotonic_ns()
-        if not force and not self.columns.due(now_ns, self._window_ns()):
-            return 0
-        sent = self.columns.flush()
+        sent = 0
+        if force or self.plots.due(now_ns, self._ns(self.config.plot_window_s)):
+            sent += self.plots.flush()
+        scene_due = self.scene.due(now_ns, self._ns(self.config.log_window_s))
+        if not (force or scene_now or scene_due or self.scene.rows == 0):
+            return sent
+        sent += self.scene.flush()
         sent_ns = time.time_ns()
         for received_ns in self.waiting_received_ns:
             self.processing.add(sent_ns - received_ns)
@@ -195,8 +208,15 @@ class AvatarHost:
         self.waiting_received_ns = []
         return sent
 
-    def _window_ns(self) -> int:
-        return int(self.config.log_window_s * 1e9)
+    def _wait_s(self) -> float:
+        """How long the loop may sleep before waiting rows are due."""
+        now_ns = time.monotonic_ns()
+        scene_s = self.scene.wait_s(now_ns, self._ns(self.config.log_window_s), IDLE_WAKE_S)
+        return self.plots.wait_s(now_ns, self._ns(self.config.plot_window_s), scene_s)
+
+    @staticmethod
+    def _ns(window_s: float) -> int:
+        return int(window_s * 1e9)
 
     def _begin(self, key: str, header: Header) -> None:
         scene.at_message(self.rec, key, header.stamp_ns, header.seq)
@@ -205,7 +225,7 @@ class AvatarHost:
         """The message's last row (its delay), batched; counted."""
         header = message.header
         delay_ms = [message.delay_ns * 1e-6]
-        self.columns.scalars(scene.delay_entity(key), key, header.stamp_ns, header.seq, delay_ms, now_ns)
+        self.plots.scalars(scene.delay_entity(key), key, header.stamp_ns, header.seq, delay_ms, now_ns)
         self.delays[key].add(message.delay_ns)
         self.waiting_received_ns.append(message.received_ns)
         self.counted[key] += 1
@@ -222,8 +242,8 @@ class AvatarHost:
         messages = self.poses.drain()
         now_ns = time.monotonic_ns()
         for message in self._drawn(messages, VehiclePose.KEY):
-            batch_base(self.columns, message.header, message.body, self.root_frame, now_ns)
-            scene.batch_pose_plots(self.columns, message.header, message.body, now_ns)
+            batch_base(self.scene, message.header, message.body, self.root_frame, now_ns)
+            scene.batch_pose_plots(self.plots, message.header, message.body, now_ns)
             self._done(VehiclePose.KEY, message, now_ns)
         if messages:
             self.last_pose = messages[-1].body
@@ -235,8 +255,8 @@ class AvatarHost:
         now_ns = time.monotonic_ns()
         for message in self._drawn(messages, ArmJoints.KEY):
             if self.robot is not None:
-                self.robot.batch_joints(self.columns, message.header, message.body, now_ns)
-            scene.batch_joint_plots(self.columns, message.header, message.body, now_ns)
+                self.robot.batch_joints(self.scene, message.header, message.body, now_ns)
+            scene.batch_joint_plots(self.plots, message.header, message.body, now_ns)
             self._done(ArmJoints.KEY, message, now_ns)
         return len(messages)
 
@@ -279,7 +299,7 @@ class AvatarHost:
         messages = self.objects.drain()
         now_ns = time.monotonic_ns()
         for message in self._drawn(messages, WorldObjects.KEY):
-            batch_objects(self.columns, message.header, message.body, now_ns)
+            batch_objects(self.scene, message.header, message.body, now_ns)
             self._done(WorldObjects.KEY, message, now_ns)
         return len(messages)
 
@@ -347,11 +367,9 @@ class AvatarHost:
         period_s = 1.0 / self.config.draw_rate_hz if self.config.draw_rate_hz > 0 else 0.0
         while not stop.is_set():
             woken = time.monotonic()
-            self.bus.wait_for_messages(
-                self.columns.wait_s(time.monotonic_ns(), self._window_ns(), IDLE_WAKE_S)
-            )
+            self.bus.wait_for_messages(self._wait_s())
             self.poll()
-            self.flush_columns(force=period_s > 0)  # a thinned avatar sleeps past the window: send now
+            self.flush_columns(scene_now=period_s > 0)  # a thinned avatar sleeps past the window
             if period_s:
                 stop.wait(max(0.0, woken + period_s - time.monotonic()))
         self.poll()

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from rerun.chunk import Chunk, RrdReader
 
 STAMP_TIMELINE = "stamp"
+CHILD_FRAME_COLUMN = "Transform3D:child_frame"
 SEQ_TIMELINE_PREFIX = "seq/"
 # The .rrd framing (Rerun 0.41): a 12-byte stream header ("RRF2", version, options), then messages,
 # each a 16-byte header (kind: u64 LE, payload length: u64 LE) and its payload; a cleanly closed
@@ -110,8 +111,18 @@ def stream_chunks(path: Path, content: str | None = None) -> Iterator[Chunk]:
         yield from stream if content is None else stream.filter(content=content)
 
 
+def _rows_of_frame(batch: pa.RecordBatch, child_frame: str | None) -> NDArray[np.bool_]:
+    """Which rows of the batch set `child_frame` (all rows when it is None)."""
+    if child_frame is None:
+        return np.ones(batch.num_rows, dtype=bool)
+    if CHILD_FRAME_COLUMN not in batch.schema.names:
+        return np.zeros(batch.num_rows, dtype=bool)
+    frames = batch.column(CHILD_FRAME_COLUMN).to_pylist()
+    return np.array([row == [child_frame] for row in frames], dtype=bool)
+
+
 def _columns(
-    path: Path, entity: str, columns: tuple[str, ...]
+    path: Path, entity: str, columns: tuple[str, ...], child_frame: str | None = None
 ) -> tuple[NDArray[np.int64], list[NDArray[np.float64]]]:
     stamps: list[NDArray[np.int64]] = []
     values: list[list[NDArray[np.float64]]] = [[] for _ in columns]
@@ -119,9 +130,10 @@ def _columns(
         batch = chunk.to_record_batch()
         if not all(name in batch.schema.names for name in columns):
             continue
-        stamps.append(batch.column(STAMP_TIMELINE).cast(pa.int64()).to_numpy())
+        rows_kept = _rows_of_frame(batch, child_frame)
+        stamps.append(batch.column(STAMP_TIMELINE).cast(pa.int64()).to_numpy()[rows_kept])
         for index, name in enumerate(columns):
-            rows = batch.column(name).to_pylist()
+            rows = [row for row, kept in zip(batch.column(name).to_pylist(), rows_kept, strict=True) if kept]
             values[index].append(np.array(rows, dtype=np.float64).reshape(len(rows), -1))
     if not stamps:
         return np.zeros(0, dtype=np.int64), [np.zeros((0, 0)) for _ in columns]
@@ -130,11 +142,12 @@ def _columns(
 
 
 def read_transforms(
-    path: Path, entity: str
+    path: Path, entity: str, child_frame: str | None = None
 ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-    """Stamps (ns), translations (Nx3, m) and quaternions (Nx4, [x,y,z,w]) logged on `entity`."""
+    """Stamps (ns), translations (Nx3, m) and quaternions (Nx4, [x,y,z,w]) logged on `entity`
+    (only those of `child_frame`, if given: an entity may hold several named frames' transforms)."""
     stamps, (translations, quaternions) = _columns(
-        path, entity, ("Transform3D:translation", "Transform3D:quaternion")
+        path, entity, ("Transform3D:translation", "Transform3D:quaternion"), child_frame
     )
     return stamps, translations.reshape(-1, 3), quaternions.reshape(-1, 4)
 

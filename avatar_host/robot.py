@@ -14,13 +14,12 @@ from schemas import ArmJoints, Header, VehiclePose
 
 ROBOT_PREFIX = "robot"
 BASE_ENTITY = "world/vehicle"  # holds the world → base_link transform
+# Holds every moving joint's parent → child link transform, a row per joint: the frames place them,
+# and one entity makes one chunk per flush instead of one per joint.
+JOINTS_ENTITY = f"{ROBOT_PREFIX}/joints"
 WORLD_FRAME = "tf#/world"  # the implicit frame of the "world" entity, where the scenery lives
 ARM_JOINTS = ("arm_yaw", "arm_pitch", "wrist")
 FINGER_JOINTS = ("finger_left", "finger_right")
-
-
-def joint_entity(name: str) -> str:
-    return f"{ROBOT_PREFIX}/joints/{name}"
 
 
 def _quaternion_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -95,8 +94,8 @@ class RobotView:
         }
 
     def batch_joints(self, columns: Columns, header: Header, joints: ArmJoints, now_ns: int) -> None:
-        """One transform row per arm joint per message; the fingers only when they move (they
-        mostly rest open or closed)."""
+        """One transform row per arm joint per message, all on JOINTS_ENTITY; the fingers only when
+        they move (they mostly rest open or closed)."""
         values = dict(zip(ARM_JOINTS, joints.positions_rad, strict=True))
         fingers = tuple(round(value, 4) for value in joints.finger_positions_m)  # 0.1 mm
         if fingers != self._fingers_logged:
@@ -108,16 +107,9 @@ class RobotView:
             value = values[name]
             if joint.joint_type != "continuous":  # the sim sits on its limits within float noise
                 value = min(max(value, joint.limit_lower), joint.limit_upper)
+            pose = joint_pose(joint, value)
             frames = (joint.parent_link, joint.child_link)
-            columns.transform(
-                joint_entity(name),
-                ArmJoints.KEY,
-                header.stamp_ns,
-                header.seq,
-                joint_pose(joint, value),
-                now_ns,
-                frames,
-            )
+            columns.transform(JOINTS_ENTITY, ArmJoints.KEY, header.stamp_ns, header.seq, pose, now_ns, frames)
 
     def close(self) -> None:
         self._folder.cleanup()

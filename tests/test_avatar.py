@@ -17,7 +17,7 @@ from conftest import loopback_options, wait_until
 from PIL import Image
 
 from avatar_host.recording import read_scalars, read_transforms, stream_chunks
-from avatar_host.robot import BASE_ENTITY, joint_entity
+from avatar_host.robot import BASE_ENTITY, JOINTS_ENTITY
 from avatar_host.scene import JOINTS_PLOT, delay_entity
 from avatar_host.screenshot import screenshots
 from deploy.launch import free_tcp_port, loopback_flags, start_host, wait_for_hosts
@@ -146,7 +146,8 @@ def test_every_pose_the_sim_published_is_in_the_recording_with_the_same_values(f
 
 
 def test_joint_transforms_follow_arm_joints(flight: Flight) -> None:
-    stamps_ns, _, pitch_q = read_transforms(flight.recording, f"/{joint_entity('arm_pitch')}")
+    # arm_pitch moves arm_upper_link (sim_host/model/aerial_manipulator.urdf)
+    stamps_ns, _, pitch_q = read_transforms(flight.recording, f"/{JOINTS_ENTITY}", "arm_upper_link")
     plot_ns, joints_rad = read_scalars(flight.recording, f"/{JOINTS_PLOT}")
     assert np.array_equal(stamps_ns, plot_ns) and len(stamps_ns) > 3000
     # arm_pitch turns about x: its rotation is [sin(q/2), 0, 0, cos(q/2)].

@@ -18,7 +18,7 @@ from samples import SAMPLES
 
 from avatar_host.daemon import AvatarConfig, AvatarHost, open_recording
 from avatar_host.recording import read_scalars, read_seqs, read_stamped_seqs, read_transforms
-from avatar_host.robot import BASE_ENTITY, RobotView, joint_entity, joint_pose
+from avatar_host.robot import BASE_ENTITY, JOINTS_ENTITY, RobotView, joint_pose
 from avatar_host.scene import ATTITUDE_PLOT, JOINTS_PLOT, POSITION_PLOT, attitude_deg, delay_entity
 from schemas import ArmJoints, Header, KeySpace, VehiclePose
 from schemas.bus import Bus
@@ -43,12 +43,10 @@ class Running:
         self.host.rec.disconnect()
 
 
-def _start(pair: tuple[zenoh.Session, zenoh.Session], folder: Path, window_s: float) -> Running:
+def _start(pair: tuple[zenoh.Session, zenoh.Session], folder: Path, config: AvatarConfig) -> Running:
     recording = folder / "columns.rrd"
     rec = open_recording(recording, spawn=False, viewer_urls=[])
-    host = AvatarHost(
-        Bus(pair[1], KeySpace(), "avatar-host", "avatar"), rec, AvatarConfig(log_window_s=window_s)
-    )
+    host = AvatarHost(Bus(pair[1], KeySpace(), "avatar-host", "avatar"), rec, config)
     host.robot = RobotView(rec, URDF.read_text(), "aerial_manipulator")
     host.root_frame = host.robot.root_frame
     stop = StopSignal(signals=())
@@ -59,7 +57,7 @@ def _start(pair: tuple[zenoh.Session, zenoh.Session], folder: Path, window_s: fl
 
 @pytest.fixture
 def running(session_pair: tuple[zenoh.Session, zenoh.Session], tmp_path: Path) -> Iterator[Running]:
-    avatar = _start(session_pair, tmp_path, window_s=0.005)
+    avatar = _start(session_pair, tmp_path, AvatarConfig())
     try:
         yield avatar
     finally:
@@ -115,7 +113,8 @@ def test_every_message_is_in_the_batched_recording_with_its_seq_stamp_and_values
         assert len(delay_ns) == MESSAGES and np.all(delays_ms > 0), key
     _, joints_rad = read_scalars(running.recording, f"/{JOINTS_PLOT}")
     assert np.allclose(joints_rad, [_joints(i).positions_rad for i in range(MESSAGES)])
-    _, _, pitch_q = read_transforms(running.recording, f"/{joint_entity('arm_pitch')}")
+    pitch_ns, _, pitch_q = read_transforms(running.recording, f"/{JOINTS_ENTITY}", "arm_upper_link")
+    assert np.array_equal(pitch_ns, [h.stamp_ns for h in joint_headers])  # one row per message
     angles_rad = 2 * np.arctan2(pitch_q[:, 0], pitch_q[:, 3])  # arm_pitch turns about x
     assert np.allclose(angles_rad, [_joints(i).positions_rad[1] for i in range(MESSAGES)], atol=1e-5)
 
@@ -124,7 +123,7 @@ def test_a_lone_message_is_sent_within_the_window_without_more_traffic(
     session_pair: tuple[zenoh.Session, zenoh.Session], tmp_path: Path
 ) -> None:
     window_s = 0.2
-    avatar = _start(session_pair, tmp_path, window_s)
+    avatar = _start(session_pair, tmp_path, AvatarConfig(log_window_s=window_s, plot_window_s=0.3))
     try:
         poses = avatar.sender.publisher(VehiclePose)
         assert poses.wait_matched(5.0)
@@ -132,13 +131,16 @@ def test_a_lone_message_is_sent_within_the_window_without_more_traffic(
         assert wait_until(lambda: avatar.host.poses.stats.accepted == 1, 5.0)
         # Taken in but not yet sent: it waits for the window, and then goes with no other message.
         assert wait_until(lambda: avatar.host.processing.count == 1, window_s + 5.0)
-        assert avatar.host.columns.rows == 0
+        assert avatar.host.scene.rows == 0
         held_ms = avatar.host.processing.summary_ms()["max_ms"]
         assert held_ms >= window_s * 1e3  # it was held for the window (a lower bound, not a timing)
+        # Its plot rows follow on their own (longer) window, still with no other message.
+        assert wait_until(lambda: avatar.host.plots.rows == 0, 5.0)
     finally:
         avatar.close()
     stamps_ns, _, _ = read_transforms(avatar.recording, f"/{BASE_ENTITY}")
     assert len(stamps_ns) == 1
+    assert len(read_scalars(avatar.recording, f"/{delay_entity(VehiclePose.KEY)}")[0]) == 1
 
 
 def test_joint_pose_matches_rerun_urdf_transforms() -> None:
