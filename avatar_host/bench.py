@@ -62,7 +62,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stats = json.loads((out / "stats.json").read_text())
     processing = stats["processing"]
     print(
-        f"avatar processing (taken in → sent to Rerun's sinks): p50 {processing['p50_ms']:.3f} ms, "
+        f"avatar processing (taken in → its scene sent to Rerun's sinks): p50 {processing['p50_ms']:.3f} ms, "
         f"p99 {processing['p99_ms']:.3f} ms, max {processing['max_ms']:.2f} ms, "
         f"over {processing['count']} messages"
     )

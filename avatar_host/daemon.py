@@ -417,7 +417,9 @@ class AvatarHost:
         summary["keys"] = keys
         log.info(
             "%s",
-            format_summary("avatar processing (taken in → sent to the sinks)", self.processing.summary_ms()),
+            format_summary(
+                "avatar processing (taken in → its scene sent to the sinks)", self.processing.summary_ms()
+            ),
         )
         log.info("CPU share %.1f %% of one core over %.1f s", 100 * cpu_s / max(wall_s, 1e-9), wall_s)
         if self.config.stats_json is not None:
