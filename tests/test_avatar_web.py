@@ -371,6 +371,7 @@ def test_a_thinned_avatar_draws_the_newest_state_and_counts_every_message(
         publisher.publish(SAMPLES[VehiclePose])
     assert wait_until(lambda: len(host.poses._arrivals) == sent, 10.0)  # all waiting: one poll takes them
     assert host.poll() == sent
+    host.flush_columns(force=True)  # as the run loop ends each pass (the scene) and stops (the plots)
     rec.flush(timeout_sec=10.0)
     assert host.poses.stats.accepted == sent
     assert read_scalars(recording, rate_entity(VehiclePose.KEY))[1].tolist() == [[sent / 1.0]]  # all counted
