@@ -11,7 +11,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from avatar_host.daemon import ROLE, AvatarConfig, AvatarHost, open_recording
+from avatar_host.daemon import LOG_WINDOW_S, PLOT_WINDOW_S, ROLE, AvatarConfig, AvatarHost, open_recording
 from avatar_host.web_viewer import (
     DEFAULT_WEB_DRAW_RATE_HZ,
     DEFAULT_WEB_HOST,
@@ -110,6 +110,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="points in the fading trail of the vehicle's path (default: %(default)s)",
     )
     parser.add_argument(
+        "--log-window-ms",
+        type=float,
+        default=LOG_WINDOW_S * 1e3,
+        help="send the 3-D scene's transforms to Rerun once their oldest row has waited this long, ms; "
+        "0: at the end of the pass that took the message in (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--plot-window-ms",
+        type=float,
+        default=PLOT_WINDOW_S * 1e3,
+        help="send the plots and delay series to Rerun once their oldest row has waited this long, ms: "
+        "how late the time series may reach the viewer (default: %(default)s)",
+    )
+    parser.add_argument(
         "--stats-json",
         type=Path,
         default=None,
@@ -149,7 +163,13 @@ def main(args: argparse.Namespace) -> int:
             "no Rerun sink: give --save FILE.rrd, --spawn, --serve-web or --connect rerun+http://HOST:PORT/proxy"
         )
         return 2
-    config = AvatarConfig(args.stale_after_s, args.trail_points, stats_json=args.stats_json)
+    config = AvatarConfig(
+        args.stale_after_s,
+        args.trail_points,
+        stats_json=args.stats_json,
+        log_window_s=args.log_window_ms * 1e-3,
+        plot_window_s=args.plot_window_ms * 1e-3,
+    )
     stop = StopSignal()
     web = None
     if args.serve_web is not None:

@@ -15,9 +15,10 @@ import rerun as rr
 
 from avatar_host import scene
 from avatar_host.blueprint import DEFAULT_ROBOT, blueprint
+from avatar_host.columns import Columns
 from avatar_host.latency import DelayStats, format_summary
-from avatar_host.robot import RobotView, log_base
-from avatar_host.world import log_objects, log_world
+from avatar_host.robot import RobotView, batch_base
+from avatar_host.world import batch_objects, log_world
 from schemas import (
     ArmCommand,
     ArmJoints,
@@ -49,6 +50,14 @@ STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY, WorldObjects.KE
 # (no buffering of its own), so a recording whose avatar is killed holds all but the last ~0.2 s.
 # Each flush starts a new chunk per entity: a shorter period means a bigger file, not a slower loop.
 RECORDING_FLUSH_PERIOD_S = 0.2
+# The state streams are gathered as columns and sent past Rerun's batcher, straight to the sinks
+# (see columns.py: the cost is per chunk sent). The scene (the robot's, the vehicle's and the objects'
+# transforms) goes once its oldest row has waited LOG_WINDOW_S: 0, at the end of the loop pass that
+# took the message in (a pass takes in all that came meanwhile, so at 200 Hz one pose and one joints
+# message). The plots and delay series, which no one reads to the millisecond, go every
+# PLOT_WINDOW_S: ~40 rows a chunk instead of one.
+LOG_WINDOW_S = 0.0
+PLOT_WINDOW_S = RECORDING_FLUSH_PERIOD_S  # as late as what goes through Rerun's batcher
 log = logging.getLogger("avatar_host")
 
 
@@ -62,6 +71,8 @@ class AvatarConfig:
     # the newest pose, joints, objects and commands of what came meanwhile (every one is still
     # taken in, validated and counted; every status is handled, so no event is missed).
     draw_rate_hz: float = 0.0
+    log_window_s: float = LOG_WINDOW_S
+    plot_window_s: float = PLOT_WINDOW_S
 
 
 def open_recording(save: Path | None, spawn: bool, viewer_urls: Sequence[str]) -> rr.RecordingStream:
@@ -112,6 +123,9 @@ class AvatarHost:
         self.last_pose_ns = 0
         self.stale = True
         self.next_freshness = self.next_rate = self.next_trail = 0.0
+        self.scene = Columns(rec)  # the transforms the 3-D views draw
+        self.plots = Columns(rec)  # the time series: plots and delays
+        self.waiting_received_ns: list[int] = []  # arrival of each message whose scene rows wait
 
     def state_inboxes(
         self,
@@ -174,17 +188,46 @@ class AvatarHost:
         self._periodic(time.monotonic())
         return handled
 
+    def flush_columns(self, force: bool = False, scene_now: bool = False) -> int:
+        """Send the scene's rows when the oldest has waited its window (or now, if `scene_now`), the
+        plots' when theirs has (or both now, if `force`). Each message's processing (taken in → its
+        scene sent; a status, which draws none: → the end of the pass that took it in) is counted
+        here. Returns the rows sent."""
+        now_ns = time.monotonic_ns()
+        sent = 0
+        if force or self.plots.due(now_ns, self._ns(self.config.plot_window_s)):
+            sent += self.plots.flush()
+        scene_due = self.scene.due(now_ns, self._ns(self.config.log_window_s))
+        if not (force or scene_now or scene_due or self.scene.rows == 0):
+            return sent
+        sent += self.scene.flush()
+        sent_ns = time.time_ns()
+        for received_ns in self.waiting_received_ns:
+            self.processing.add(sent_ns - received_ns)
+            self.recent_processing_ns.append(sent_ns - received_ns)
+        self.waiting_received_ns = []
+        return sent
+
+    def _wait_s(self) -> float:
+        """How long the loop may sleep before waiting rows are due."""
+        now_ns = time.monotonic_ns()
+        scene_s = self.scene.wait_s(now_ns, self._ns(self.config.log_window_s), IDLE_WAKE_S)
+        return self.plots.wait_s(now_ns, self._ns(self.config.plot_window_s), scene_s)
+
+    @staticmethod
+    def _ns(window_s: float) -> int:
+        return int(window_s * 1e9)
+
     def _begin(self, key: str, header: Header) -> None:
         scene.at_message(self.rec, key, header.stamp_ns, header.seq)
 
-    def _done(self, key: str, message: Received[M]) -> None:
-        """The message's last row (its delay), then the end of its seq; counted."""
-        self.rec.log(scene.delay_entity(key), rr.Scalars([message.delay_ns * 1e-6]))
-        scene.end_message(self.rec, key)
+    def _done(self, key: str, message: Received[M], now_ns: int) -> None:
+        """The message's last row (its delay), batched; counted."""
+        header = message.header
+        delay_ms = [message.delay_ns * 1e-6]
+        self.plots.scalars(scene.delay_entity(key), key, header.stamp_ns, header.seq, delay_ms, now_ns)
         self.delays[key].add(message.delay_ns)
-        processing_ns = time.time_ns() - message.received_ns
-        self.processing.add(processing_ns)
-        self.recent_processing_ns.append(processing_ns)
+        self.waiting_received_ns.append(message.received_ns)
         self.counted[key] += 1
 
     def _drawn(self, messages: list[Received[M]], key: str | None = None) -> list[Received[M]]:
@@ -197,11 +240,11 @@ class AvatarHost:
 
     def _log_poses(self) -> int:
         messages = self.poses.drain()
+        now_ns = time.monotonic_ns()
         for message in self._drawn(messages, VehiclePose.KEY):
-            self._begin(VehiclePose.KEY, message.header)
-            log_base(self.rec, message.body, self.root_frame)
-            scene.log_pose_plots(self.rec, message.body)
-            self._done(VehiclePose.KEY, message)
+            batch_base(self.scene, message.header, message.body, self.root_frame, now_ns)
+            scene.batch_pose_plots(self.plots, message.header, message.body, now_ns)
+            self._done(VehiclePose.KEY, message, now_ns)
         if messages:
             self.last_pose = messages[-1].body
             self.last_pose_ns = messages[-1].received_ns
@@ -209,20 +252,20 @@ class AvatarHost:
 
     def _log_joints(self) -> int:
         messages = self.joints.drain()
+        now_ns = time.monotonic_ns()
         for message in self._drawn(messages, ArmJoints.KEY):
-            self._begin(ArmJoints.KEY, message.header)
             if self.robot is not None:
-                self.robot.log_joints(message.body)
-            scene.log_joint_plots(self.rec, message.body)
-            self._done(ArmJoints.KEY, message)
+                self.robot.batch_joints(self.scene, message.header, message.body, now_ns)
+            scene.batch_joint_plots(self.plots, message.header, message.body, now_ns)
+            self._done(ArmJoints.KEY, message, now_ns)
         return len(messages)
 
     def _log_status(self) -> int:
         messages = self.status.drain()
+        now_ns = time.monotonic_ns()
         for message in messages:
-            self._begin(VehicleStatus.KEY, message.header)
-            self._done(VehicleStatus.KEY, message)  # before the events, which are logged at their own time
-            self._status_events(message.body)
+            self._done(VehicleStatus.KEY, message, now_ns)
+            self._status_events(message.body)  # at once, at their own time
         return len(messages)
 
     def _status_events(self, status: VehicleStatus) -> None:
@@ -254,10 +297,10 @@ class AvatarHost:
 
     def _log_objects(self) -> int:
         messages = self.objects.drain()
+        now_ns = time.monotonic_ns()
         for message in self._drawn(messages, WorldObjects.KEY):
-            self._begin(WorldObjects.KEY, message.header)
-            log_objects(self.rec, message.body)
-            self._done(WorldObjects.KEY, message)
+            batch_objects(self.scene, message.header, message.body, now_ns)
+            self._done(WorldObjects.KEY, message, now_ns)
         return len(messages)
 
     def _log_commands(self) -> None:
@@ -324,11 +367,13 @@ class AvatarHost:
         period_s = 1.0 / self.config.draw_rate_hz if self.config.draw_rate_hz > 0 else 0.0
         while not stop.is_set():
             woken = time.monotonic()
-            self.bus.wait_for_messages(IDLE_WAKE_S)
+            self.bus.wait_for_messages(self._wait_s())
             self.poll()
+            self.flush_columns(scene_now=period_s > 0)  # a thinned avatar sleeps past the window
             if period_s:
                 stop.wait(max(0.0, woken + period_s - time.monotonic()))
         self.poll()
+        self.flush_columns(force=True)
         self.summarise(time.process_time() - started_cpu, time.monotonic() - started_wall)
 
     def summarise(self, cpu_s: float, wall_s: float) -> None:
@@ -370,7 +415,12 @@ class AvatarHost:
                 "overflowed": counts.overflowed,
             }
         summary["keys"] = keys
-        log.info("%s", format_summary("avatar processing (receive → logged)", self.processing.summary_ms()))
+        log.info(
+            "%s",
+            format_summary(
+                "avatar processing (taken in → its scene sent to the sinks)", self.processing.summary_ms()
+            ),
+        )
         log.info("CPU share %.1f %% of one core over %.1f s", 100 * cpu_s / max(wall_s, 1e-9), wall_s)
         if self.config.stats_json is not None:
             self.config.stats_json.write_text(json.dumps(summary, indent=2))
