@@ -33,6 +33,7 @@ from schemas import (
 from schemas.bus import Bus, Inbox, InboxStats, Received
 from schemas.cli import (
     StopSignal,
+    freeze_heap,
 )
 from schemas.codec import M
 
@@ -363,6 +364,7 @@ class AvatarHost:
         scene.log_series_styles(self.rec)
         self.bus.announce()
         log.info("running")
+        freeze_heap()
         started_wall, started_cpu = time.monotonic(), time.process_time()
         period_s = 1.0 / self.config.draw_rate_hz if self.config.draw_rate_hz > 0 else 0.0
         while not stop.is_set():

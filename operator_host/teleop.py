@@ -20,7 +20,7 @@ from operator_host.mapping import CLUTCH_EVENTS, Commands, Mapper, VehicleView
 from operator_host.sources import Feedback, InputSource, TraceRecorder
 from schemas import ArmJoints, VehiclePose, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import StopSignal
+from schemas.cli import StopSignal, freeze_heap
 
 FEEDBACK_EVERY_TICKS = 2  # 25 Hz at the default rate: the page notices a frozen operator quickly
 log = logging.getLogger("operator_host")
@@ -67,6 +67,7 @@ class Teleop(CommandLink):
 
     def run(self, stop: StopSignal) -> None:
         log.info("streaming commands from --input %s at %.0f Hz", self.source.name, 1.0 / self.period_s)
+        freeze_heap()
         self.clock.restart()
         tick = 0
         while not stop.is_set():

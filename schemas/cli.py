@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import signal
@@ -150,6 +151,15 @@ def keyspace(options: ZenohOptions) -> KeySpace:
 
 def setup_logging(level: str) -> None:
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
+
+
+def freeze_heap() -> None:
+    """Collect once, then keep everything alive now out of the collector's reach: a host's start-up
+    objects (libraries, compiled kernels, the model, its sessions) live as long as it does, and a
+    full collection over them paused a loop for ~24 ms (sim-host); after this, for microseconds.
+    Each host calls it once, as its loop starts."""
+    gc.collect()
+    gc.freeze()
 
 
 class StopSignal:

@@ -3,7 +3,6 @@ publishes its state, and answers queries for its model and world."""
 
 from __future__ import annotations
 
-import gc
 import logging
 import time
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from schemas import (
 from schemas.bus import Bus, Inbox, Received
 from schemas.cli import (
     StopSignal,
+    freeze_heap,
 )
 from schemas.codec import M
 from sim_host import scenarios
@@ -343,11 +343,7 @@ class SimHost:
             core.world_description.name,
         )
         flight = None if config.scenario is None else scenarios.SCENARIOS[config.scenario](core)
-        # What exists now (PyBullet, numba's kernels, Zenoh, the model) lives as long as the sim: kept
-        # out of the collector's reach, a full collection costs microseconds instead of the ~24 ms
-        # that made a tick in a thousand start late.
-        gc.collect()
-        gc.freeze()
+        freeze_heap()  # a full collection over the start-up objects made a tick in a thousand late
         scheduled = time.monotonic()
         while not stop.is_set() and (last_tick is None or self.ticks < last_tick):
             if not config.fast:
