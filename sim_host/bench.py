@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import threading
 import time
@@ -84,17 +85,26 @@ def run_loop(
         sim_session.close()
 
 
-def tick_rate(seconds: float = 20.0) -> dict[str, float]:
+def tick_rate(seconds: float = 20.0, rounds: int = 3) -> dict[str, float]:
     """SimCore.step() flying the 1 m step with the arm on, no network: steps per second of wall
-    time and of this thread's CPU time."""
-    core, hover = scenarios.airborne()
-    flight = scenarios.step(core, hover, 1.0, seconds)
-    wall_start, cpu_start = time.perf_counter(), time.thread_time()
-    scenarios.play(core, flight)
-    wall_s, cpu_s = time.perf_counter() - wall_start, time.thread_time() - cpu_start
+    time and of this thread's CPU time, the median of `rounds` flights (the first in a process runs
+    colder than the rest)."""
+    wall: list[float] = []
+    cpu: list[float] = []
+    for _ in range(rounds):
+        core, hover = scenarios.airborne()
+        flight = scenarios.step(core, hover, 1.0, seconds)
+        wall_start, cpu_start = time.perf_counter(), time.thread_time()
+        scenarios.play(core, flight)
+        wall.append(time.perf_counter() - wall_start)
+        cpu.append(time.thread_time() - cpu_start)
+        core.close()
     steps = round(seconds / core.dt_s)
-    core.close()
-    return {"steps": steps, "steps_per_s": steps / wall_s, "cpu_steps_per_s": steps / cpu_s}
+    return {
+        "steps": steps,
+        "steps_per_s": steps / statistics.median(wall),
+        "cpu_steps_per_s": steps / statistics.median(cpu),
+    }
 
 
 def flight_figures() -> dict[str, Any]:
@@ -181,7 +191,10 @@ def print_flight(flight: dict[str, Any]) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sim-bench", description=__doc__)
     parser.add_argument(
-        "--tick-seconds", type=float, default=20.0, help="sim seconds of the tick's own measure (default: 20)"
+        "--tick-seconds",
+        type=float,
+        default=20.0,
+        help="sim seconds of each of the tick's three measures, the median printed (default: 20)",
     )
     parser.add_argument(
         "--scenario",
@@ -210,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    print(f"speed: the tick ({args.tick_seconds:.0f} s simulated), sim-host --fast, real time", flush=True)
+    print(f"speed: the tick (3 x {args.tick_seconds:.0f} s simulated), sim-host --fast, real time")
     tick = tick_rate(args.tick_seconds)
     fast = {name: run_loop(None, True, name) for name in args.scenario or scenarios.SCENARIOS}
     real, policy = realtime_run(args.realtime_seconds, args.realtime_priority)
