@@ -161,7 +161,15 @@ class PhysicsWorld:
             body.mass_kg, collision, visual, list(body.position_enu_m), orientation, physicsClientId=client
         )
         if body.movable:
-            pybullet.changeDynamics(handle, -1, lateralFriction=1.0, physicsClientId=client)
+            # At rest (on the table) it sleeps, as Bullet lets bodies do: its contacts are not solved
+            # every tick (≈ 8 µs of a 40 µs step) until something touches it and wakes it.
+            pybullet.changeDynamics(
+                handle,
+                -1,
+                lateralFriction=1.0,
+                activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
+                physicsClientId=client,
+            )
         return handle
 
     def base_state(self) -> BaseState:
