@@ -28,20 +28,6 @@ def rate_limited_target(current_rad: Vec, commanded_rad: Vec, max_rate_rad_s: fl
     return current_rad + clip(commanded_rad - current_rad, -limit, limit)
 
 
-def pd_torque_nm(
-    angles_rad: Vec, rates_rad_s: Vec, target_rad: Vec, target_rate_rad_s: Vec, gains: ArmGains
-) -> Vec:
-    return _pd(
-        angles_rad,
-        rates_rad_s,
-        target_rad,
-        target_rate_rad_s,
-        gains.stiffness_nm_per_rad,
-        gains.damping_nms_per_rad,
-        gains.max_torque_nm,
-    )
-
-
 @kernel
 def _pd(
     angles_rad: Vec,

@@ -15,40 +15,9 @@ from sim_host.rotation import Vec
 from sim_host.vehicle import Airframe, RotorParams
 
 
-def commanded_speeds_rad_s(thrusts_n: Vec, rotor: RotorParams) -> Vec:
-    """Speeds that produce `thrusts_n` at steady state (T = k * omega**2), capped at the maximum."""
-    return _commanded(thrusts_n, rotor.thrust_coefficient_n_per_rad2s2, rotor.max_speed_rad_s)
-
-
-def step_speeds_rad_s(speeds: Vec, commanded: Vec, rotor: RotorParams, dt_s: float) -> Vec:
-    """Exact first-order lag over dt with the up or down time constant, per rotor."""
-    return _lagged(
-        speeds, commanded, _decay(rotor.time_constant_up_s, dt_s), _decay(rotor.time_constant_down_s, dt_s)
-    )
-
-
 @functools.cache
 def _decay(time_constant_s: float, dt_s: float) -> float:
     return math.exp(-dt_s / time_constant_s)
-
-
-def lag_compensated_rad_s(desired: Vec, previous_desired: Vec, rotor: RotorParams, dt_s: float) -> Vec:
-    """Speed command with a lead that cancels the motor's first-order lag (as an ESC speed loop
-    would): omega_cmd = omega_d + tau * d(omega_d)/dt, within [0, max]. Without it the slow spin-down
-    (25 ms) leaves extra thrust whenever the vehicle levels out, and it climbs."""
-    return _lead(
-        desired,
-        previous_desired,
-        rotor.time_constant_up_s,
-        rotor.time_constant_down_s,
-        rotor.max_speed_rad_s,
-        dt_s,
-    )
-
-
-def thrusts_n(speeds: Vec, rotor: RotorParams) -> Vec:
-    result: Vec = rotor.thrust_coefficient_n_per_rad2s2 * speeds**2
-    return result
 
 
 def tick(
@@ -109,11 +78,13 @@ def resultant(thrusts_n: Vec, allocation_matrix: Vec) -> tuple[float, Vec]:
 
 @kernel
 def _commanded(thrusts_n: Vec, coefficient: float, max_speed_rad_s: float) -> Vec:
+    """Speeds that produce `thrusts_n` at steady state (T = k * omega**2), capped at the maximum."""
     return np.minimum(np.sqrt(np.maximum(thrusts_n, 0.0) / coefficient), max_speed_rad_s)
 
 
 @kernel
 def _lagged(speeds: Vec, commanded: Vec, decay_up: float, decay_down: float) -> Vec:
+    """Exact first-order lag over a tick with the up or down time constant, per rotor."""
     return commanded + (speeds - commanded) * np.where(commanded > speeds, decay_up, decay_down)
 
 
@@ -126,6 +97,9 @@ def _lead(
     top: float,
     dt_s: float,
 ) -> Vec:
+    """Speed command with a lead that cancels the motor's first-order lag (as an ESC speed loop
+    would): omega_cmd = omega_d + tau * d(omega_d)/dt, within [0, max]. Without it the slow spin-down
+    (25 ms) leaves extra thrust whenever the vehicle levels out, and it climbs."""
     rate = (desired - previous) / dt_s
     time_constant = np.where(rate > 0.0, time_constant_up_s, time_constant_down_s)
     return clip(desired + time_constant * rate, 0.0, top)

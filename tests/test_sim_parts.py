@@ -64,17 +64,19 @@ def test_allocation_never_leaves_the_rotor_limits() -> None:
 
 def test_motor_lag_uses_the_up_and_down_time_constants() -> None:
     rotor = AIRFRAME.rotor
-    up = rotors.step_speeds_rad_s(np.zeros(1), np.array([1000.0]), rotor, rotor.time_constant_up_s)
-    down = rotors.step_speeds_rad_s(np.array([1000.0]), np.zeros(1), rotor, rotor.time_constant_down_s)
+    wanted = np.array([rotor.thrust_coefficient_n_per_rad2s2 * 1000.0**2])  # held: no lead
+    _, up, _ = rotors.tick(wanted, np.array([1000.0]), np.zeros(1), rotor, rotor.time_constant_up_s)
+    _, down, _ = rotors.tick(None, np.zeros(1), np.array([1000.0]), rotor, rotor.time_constant_down_s)
     assert up[0] == pytest.approx(1000 * (1 - math.exp(-1)))
     assert down[0] == pytest.approx(1000 * math.exp(-1))
 
 
 def test_thrust_and_reaction_torque_follow_the_motor_model() -> None:
     rotor = AIRFRAME.rotor
-    speeds = np.full(6, 1500.0)
-    assert rotors.thrusts_n(speeds, rotor) == pytest.approx(np.full(6, 8.54858e-06 * 1500**2))
-    assert rotors.commanded_speeds_rad_s(np.full(6, 1000.0), rotor) == pytest.approx(np.full(6, 1500.0))
+    top = np.full(6, 1500.0)
+    desired, _, thrusts = rotors.tick(np.full(6, 1000.0), top, top, rotor, 0.001)  # far above the maximum
+    assert desired == pytest.approx(top)
+    assert thrusts == pytest.approx(np.full(6, 8.54858e-06 * 1500**2))
     one_ccw = np.array([0.0, 10.0, 0.0, 0.0, 0.0, 0.0])  # rotor_1 spins ccw: pushes the body clockwise
     thrust_n, torque_flu_nm = rotors.resultant(one_ccw, AIRFRAME.allocation_matrix())
     assert thrust_n == pytest.approx(10.0)
@@ -164,7 +166,8 @@ def test_arm_target_is_rate_limited_and_the_torque_clipped() -> None:
     target = arm.rate_limited_target(np.zeros(3), np.array([1.0, -1.0, 0.0005]), 1.5, 0.001)
     assert target == pytest.approx([0.0015, -0.0015, 0.0005])
     gains = arm.ArmGains()
-    torque = arm.pd_torque_nm(np.zeros(3), np.zeros(3), np.array([10.0, -10.0, 0.01]), np.zeros(3), gains)
+    held = np.array([10.0, -10.0, 0.01])  # the target already at the goal: no rate, the PD alone
+    _, torque = arm.tick(np.zeros(3), np.zeros(3), held, held, gains, 0.001)
     assert torque == pytest.approx([gains.max_torque_nm[0], -gains.max_torque_nm[1], 0.03])
 
 
