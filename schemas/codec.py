@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
@@ -33,6 +31,10 @@ class Envelope(Generic[M]):
 
 _HEADER_FIELDS = dataclasses.fields(Header)
 _V1_HEADER_FIELDS = tuple(field for field in _HEADER_FIELDS if since_version(field) == 1)
+_ADDED_SINCE_V1 = {
+    version: tuple(field for field in _HEADER_FIELDS if 1 < since_version(field) <= version)
+    for version in READABLE_VERSIONS
+}
 
 
 def check_header(value: object) -> Header:
@@ -44,8 +46,7 @@ def check_header(value: object) -> Header:
         known = " and ".join(str(v) for v in READABLE_VERSIONS)
         raise FieldError("header.version", f"version {version} unknown, this reader knows {known}")
     assert isinstance(version, int)
-    later = tuple(field for field in _HEADER_FIELDS if 1 < since_version(field) <= version)
-    arguments |= check_fields(value, "header", later)
+    arguments |= check_fields(value, "header", _ADDED_SINCE_V1[version])
     return Header(**arguments)  # type: ignore[arg-type]
 
 
@@ -63,24 +64,6 @@ def encode(body: Message, header: Header) -> bytes:
     payload["header"] = header_wire(header)
     packed: bytes = msgpack.packb(payload, use_bin_type=True)
     return packed
-
-
-@contextmanager
-def _collection_paused() -> Iterator[None]:
-    """No garbage collection while a payload is unpacked and checked (msgpack's own advice).
-
-    64 KiB of msgpack can hold 60,000 nested or empty arrays; allocating them made CPython run
-    collections of the whole process meanwhile: 40-70 ms a payload with a host's heap, not 4.
-    Whatever decode unpacks is freed before collection resumes (by reference counting: it holds no
-    cycles), so there is nothing for it to catch up on.
-    """
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
 
 
 def _no_extension_types(code: int, data: bytes) -> object:
@@ -102,8 +85,19 @@ def decode(message_type: type[M], payload: bytes, key: str) -> Envelope[M]:
     too_large = size_error(message_type, len(payload), key)
     if too_large is not None:
         raise too_large
-    with _collection_paused():
+    # No garbage collection while a payload is unpacked and checked (msgpack's own advice): 64 KiB
+    # of msgpack can hold 60,000 nested or empty arrays, and allocating them made CPython run
+    # collections of the whole process meanwhile: 40-70 ms a payload with a host's heap, not 4.
+    # Whatever decode unpacks is freed before collection resumes (by reference counting: it holds
+    # no cycles), so there is nothing for it to catch up on. (Paused inline: a context manager
+    # cost a command's decode a quarter of its time.)
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
         outcome = _decode(message_type, payload, key)
+    finally:
+        if was_enabled:
+            gc.enable()
     if isinstance(outcome, MessageError):
         raise outcome
     return outcome

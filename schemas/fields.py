@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -58,12 +59,23 @@ def _number(value: object, path: str) -> float:
     return number
 
 
+def _finite_bounds(low: float, high: float) -> None:
+    # The fast paths below lean on it: a NaN or an infinity fails `low <= x <= high` only when both
+    # bounds are finite.
+    assert math.isfinite(low) and math.isfinite(high), f"bounds must be finite, got [{low}, {high}]"
+
+
 @dataclass(frozen=True, slots=True)
 class Float:
     low: float
     high: float
 
+    def __post_init__(self) -> None:
+        _finite_bounds(self.low, self.high)
+
     def check(self, value: object, path: str) -> float:
+        if type(value) is float and self.low <= value <= self.high:
+            return value  # the common case, in one comparison; anything else is looked at closely
         number = _number(value, path)
         if not self.low <= number <= self.high:
             raise FieldError(path, f"{number} is outside [{self.low}, {self.high}]")
@@ -79,6 +91,8 @@ class Int:
     high: int
 
     def check(self, value: object, path: str) -> int:
+        if type(value) is int and self.low <= value <= self.high:
+            return value
         if isinstance(value, bool) or not isinstance(value, int):
             raise FieldError(path, f"expected an integer, got {_type_name(value)}")
         if not self.low <= value <= self.high:
@@ -105,6 +119,8 @@ class Text:
     max_length: int
 
     def check(self, value: object, path: str) -> str:
+        if type(value) is str and len(value) <= self.max_length:
+            return value
         if not isinstance(value, str):
             raise FieldError(path, f"expected a string, got {_type_name(value)}")
         if len(value) > self.max_length:
@@ -138,7 +154,14 @@ class Vector:
     low: float
     high: float
 
+    def __post_init__(self) -> None:
+        _finite_bounds(self.low, self.high)
+
     def check(self, value: object, path: str) -> tuple[float, ...]:
+        if type(value) is list and len(value) == self.length:
+            low, high = self.low, self.high
+            if all(type(item) is float and low <= item <= high for item in value):
+                return tuple(value)  # every item a float in range: what the slow path returns too
         if not isinstance(value, list | tuple):
             raise FieldError(path, f"expected an array of {self.length} numbers, got {_type_name(value)}")
         if len(value) != self.length:
@@ -277,22 +300,41 @@ def spec_of(field: dataclasses.Field[Any]) -> Spec:
 
 def check_struct(struct: type, value: object, path: str) -> object:
     """Validate a decoded map against every field of `struct`; unknown keys are ignored."""
-    return struct(**check_fields(value, path, dataclasses.fields(struct)))
+    plan = _STRUCT_PLANS.get(struct)
+    if plan is None:
+        plan = _STRUCT_PLANS[struct] = _plan(dataclasses.fields(struct))
+    return struct(**_check_planned(value, path, plan))
 
 
 def check_fields(value: object, path: str, fields: tuple[dataclasses.Field[Any], ...]) -> dict[str, object]:
     """Validate the given fields of `struct` in a decoded map, in order; their checked values by name."""
+    plan = _FIELD_PLANS.get(fields)
+    if plan is None:
+        plan = _FIELD_PLANS[fields] = _plan(fields)
+    return _check_planned(value, path, plan)
+
+
+# What checking a field takes, read once from its metadata: (name, validator, may be absent, default).
+_Plan = tuple[tuple[str, Callable[[object, str], object], bool, object], ...]
+_STRUCT_PLANS: dict[type, _Plan] = {}
+_FIELD_PLANS: dict[tuple[dataclasses.Field[Any], ...], _Plan] = {}
+
+
+def _plan(fields: tuple[dataclasses.Field[Any], ...]) -> _Plan:
+    return tuple((f.name, spec_of(f).check, may_be_absent(f), f.default) for f in fields)
+
+
+def _check_planned(value: object, path: str, plan: _Plan) -> dict[str, object]:
     if not isinstance(value, dict):
         raise FieldError(path or "<payload>", f"expected a map, got {_type_name(value)}")
     arguments: dict[str, object] = {}
-    for field in fields:
-        field_path = f"{path}.{field.name}" if path else field.name
-        if field.name not in value:
-            if may_be_absent(field):
-                arguments[field.name] = field.default
-                continue
-            raise FieldError(field_path, "missing")
-        arguments[field.name] = spec_of(field).check(value[field.name], field_path)
+    for name, check, absent, default in plan:
+        if name in value:
+            arguments[name] = check(value[name], f"{path}.{name}" if path else name)
+        elif absent:
+            arguments[name] = default
+        else:
+            raise FieldError(f"{path}.{name}" if path else name, "missing")
     return arguments
 
 

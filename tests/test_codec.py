@@ -353,3 +353,38 @@ def test_the_largest_valid_command_is_well_inside_its_cap(message_type: type) ->
     payload = encode(largest(message_type), header)  # type: ignore[arg-type]
     assert decode(message_type, payload, message_type.KEY).header == header
     assert len(payload) <= message_type.MAX_BYTES // 2, f"{len(payload)} bytes, cap {message_type.MAX_BYTES}"
+
+
+@pytest.mark.parametrize(
+    ("spec", "value"),
+    [
+        (Float(-1.0, 1.0), 1.0),
+        (Float(-1.0, 1.0), 1),  # a whole number, read as a float
+        (Int(0, 10), 10),
+        (Text(3), "abc"),
+        (Vector(3, -1.0, 1.0), [1.0, -1.0, 0.0]),
+        (Vector(3, -1.0, 1.0), [1, 0.5, -1]),  # whole numbers among floats
+        (Vector(3, -1.0, 1.0), (0.0, 0.0, 0.0)),  # a tuple, as a TOML mission gives
+    ],
+)
+def test_each_validator_returns_the_same_value_whichever_path_it_takes(spec: Any, value: Any) -> None:
+    """The validators accept the common case (a float in range, a list of them) in one comparison;
+    whatever takes the careful path must come out the same: floats, arrays as tuples."""
+    checked = spec.check(value, "field")
+    if isinstance(value, list | tuple):
+        expected: Any = tuple(float(v) for v in value)
+    else:
+        expected = float(value) if isinstance(spec, Float) else value
+    assert checked == expected and type(checked) is type(expected)
+    if isinstance(checked, tuple):
+        assert all(type(item) is float for item in checked)
+
+
+@pytest.mark.parametrize("bound", [float("inf"), float("nan")])
+def test_number_specs_take_finite_bounds_only(bound: float) -> None:
+    """The quick acceptance relies on it: NaN and infinity fail `low <= x <= high` only between
+    finite bounds."""
+    with pytest.raises(AssertionError, match="finite"):
+        Float(0.0, bound)
+    with pytest.raises(AssertionError, match="finite"):
+        Vector(3, -bound, 1.0)
