@@ -272,6 +272,15 @@ def setpoint_cases() -> list[Case]:
             "fields a reader does not know, in the body and the header, are ignored",
             _with_unknown_fields(key),
         ),
+        *_number_cases(key),
+        *_shape_cases(key),
+        *header_cases(key),
+    ]
+
+
+def _number_cases(key: str) -> list[Case]:
+    """A setpoint's numbers: not finite, out of range, or not numbers at all."""
+    return [
         reject(
             key,
             "nan",
@@ -304,6 +313,12 @@ def setpoint_cases() -> list[Case]:
         reject(
             key, "nil-as-number", "nil where a number is expected", edited(key, ("yaw_rad",), None), "yaw_rad"
         ),
+    ]
+
+
+def _shape_cases(key: str) -> list[Case]:
+    """A setpoint's arrays of the wrong length, and a field left out."""
+    return [
         reject(
             key,
             "short-array",
@@ -321,6 +336,13 @@ def setpoint_cases() -> list[Case]:
         reject(
             key, "missing-field", "no position_enu_m", removed(key, ("position_enu_m",)), "position_enu_m"
         ),
+    ]
+
+
+def header_cases(key: str) -> list[Case]:
+    """The header's defects, the same on every key: missing, not a map, versions, epoch, seq,
+    stamp and source."""
+    return [
         reject(key, "missing-header", "no header", removed(key, ("header",)), "header"),
         reject(
             key,
@@ -329,21 +351,7 @@ def setpoint_cases() -> list[Case]:
             edited(key, ("header",), [1042, 0, "x", 1]),
             "header",
         ),
-        reject(key, "version-0", "header.version 0", edited(key, ("header", "version"), 0), "header.version"),
-        reject(
-            key,
-            "version-next",
-            f"header.version {SCHEMA_VERSION + 1}, a version this reader does not know",
-            edited(key, ("header", "version"), SCHEMA_VERSION + 1),
-            "header.version",
-        ),
-        *_version_1_cases(key),
-        reject(key, "epoch-missing", "a version-2 header without epoch", removed(key, ("header", "epoch")),
-               "header.epoch"),
-        reject(key, "epoch-negative", "header.epoch -1", edited(key, ("header", "epoch"), -1),
-               "header.epoch"),
-        reject(key, "epoch-float", "header.epoch as a float", edited(key, ("header", "epoch"), 1.5e18),
-               "header.epoch"),
+        *_version_cases(key),
         reject(key, "seq-negative", "header.seq -1", edited(key, ("header", "seq"), -1), "header.seq"),
         reject(
             key,
@@ -365,6 +373,38 @@ def setpoint_cases() -> list[Case]:
             "header.source of 65 characters",
             edited(key, ("header", "source"), "o" * 65),
             "header.source",
+        ),
+    ]
+
+
+def _version_cases(key: str) -> list[Case]:
+    """The header's version and epoch: versions this reader does not know, and version 1's."""
+    return [
+        reject(key, "version-0", "header.version 0", edited(key, ("header", "version"), 0), "header.version"),
+        reject(
+            key,
+            "version-next",
+            f"header.version {SCHEMA_VERSION + 1}, a version this reader does not know",
+            edited(key, ("header", "version"), SCHEMA_VERSION + 1),
+            "header.version",
+        ),
+        *_version_1_cases(key),
+        reject(
+            key,
+            "epoch-missing",
+            "a version-2 header without epoch",
+            removed(key, ("header", "epoch")),
+            "header.epoch",
+        ),
+        reject(
+            key, "epoch-negative", "header.epoch -1", edited(key, ("header", "epoch"), -1), "header.epoch"
+        ),
+        reject(
+            key,
+            "epoch-float",
+            "header.epoch as a float",
+            edited(key, ("header", "epoch"), 1.5e18),
+            "header.epoch",
         ),
     ]
 
@@ -400,8 +440,6 @@ def payload_cases() -> list[Case]:
     client decodes)."""
     key = VehiclePose.KEY
     good = encode(SAMPLES[key], header(key))
-    # Arrays of one item (0x91) around a nil: with the payload's map, MAX_NESTING_DEPTH levels, then one more.
-    deepest = b"\x91" * (MAX_NESTING_DEPTH - 1) + b"\xc0"
     return [
         reject(key, "not-msgpack", "0xc1, a byte msgpack never uses", b"\xc1\xc1 not msgpack", PAYLOAD),
         reject(key, "empty", "no bytes at all", b"", PAYLOAD),
@@ -417,6 +455,14 @@ def payload_cases() -> list[Case]:
             with_raw_entry(key, pack(7), pack(0)),
             PAYLOAD,
         ),
+        *_value_type_cases(key),
+        *_container_limit_cases(key),
+    ]
+
+
+def _value_type_cases(key: str) -> list[Case]:
+    """Values msgpack can carry and the protocol does not use (extension types, invalid UTF-8)."""
+    return [
         reject(
             key,
             "ext-type",
@@ -445,6 +491,14 @@ def payload_cases() -> list[Case]:
             with_raw_field(key, "extra", b"\xa2\xff\xfe"),
             PAYLOAD,
         ),
+    ]
+
+
+def _container_limit_cases(key: str) -> list[Case]:
+    """The decoder's limits on containers: items per array and map, and nesting depth."""
+    # Arrays of one item (0x91) around a nil: with the payload's map, MAX_NESTING_DEPTH levels, then one more.
+    deepest = b"\x91" * (MAX_NESTING_DEPTH - 1) + b"\xc0"
+    return [
         reject(
             key,
             "array-too-long",
@@ -522,6 +576,15 @@ def pose_cases() -> list[Case]:
             edited(key, ("orientation_xyzw",), [0.0, 0.0, 1.0]),
             "orientation_xyzw",
         ),
+        *_reflects_cases(key),
+        reject(key, "sim-time-negative", "sim_time_s -1", edited(key, ("sim_time_s",), -1.0), "sim_time_s"),
+        *payload_cases(),
+    ]
+
+
+def _reflects_cases(key: str) -> list[Case]:
+    """A state message's `reflects`, the command it shows applied: its defects."""
+    return [
         reject(
             key,
             "reflects-missing",
@@ -546,8 +609,6 @@ def pose_cases() -> list[Case]:
         reject(
             key, "reflects-not-a-map", "reflects is a string", edited(key, ("reflects",), "1041"), "reflects"
         ),
-        reject(key, "sim-time-negative", "sim_time_s -1", edited(key, ("sim_time_s",), -1.0), "sim_time_s"),
-        *payload_cases(),
     ]
 
 

@@ -146,6 +146,88 @@ def _vee_of_antisymmetric(m: Vec) -> Vec:
 
 
 @kernel
+def _force(
+    position: Vec,
+    velocity: Vec,
+    target_position: Vec,
+    target_velocity: Vec,
+    target_acceleration: Vec,
+    disturbance: Vec,
+    integral: Vec,
+    applied_force: Vec,
+    mass_kg: float,
+    kp: Vec,
+    kv: Vec,
+    bandwidth: float,
+    max_disturbance: float,
+    max_tilt: float,
+    min_thrust_per_weight: float,
+    dt_s: float,
+) -> tuple[Vec, Vec, Vec]:
+    """The force to make, world frame: weight plus PD on the position and velocity errors with the
+    acceleration feed-forward, less the observed disturbance, within the tilt limit; and the force
+    observer's next memory (disturbance, integral)."""
+    weight = np.array([0.0, 0.0, mass_kg * GRAVITY_MPS2])
+    disturbance, integral = _momentum_observer(
+        mass_kg * velocity, integral, applied_force - weight, disturbance, bandwidth, max_disturbance, dt_s
+    )
+    wanted = weight + mass_kg * (
+        target_acceleration - kp * (position - target_position) - kv * (velocity - target_velocity)
+    )
+    force = limit_tilt(wanted - disturbance, max_tilt, min_thrust_per_weight * mass_kg * GRAVITY_MPS2)
+    return force, disturbance, integral
+
+
+@kernel
+def _torque(
+    rotation: Vec,
+    omega: Vec,
+    rotation_d: Vec,
+    rotation_d_previous: Vec,
+    rate_d: Vec,
+    first: bool,
+    torque_disturbance: Vec,
+    angular_integral: Vec,
+    applied_torque: Vec,
+    inertia: Vec,
+    katt: Vec,
+    krate: Vec,
+    torque_bandwidth: float,
+    max_torque_disturbance: float,
+    rate_filter_s: float,
+    max_rate: float,
+    dt_s: float,
+) -> tuple[Vec, Vec, Vec, Vec]:
+    """The body torque that turns R onto R_d (the seed's SO(3) law, with the desired rate from R_d's
+    change, filtered), less the observed torque disturbance; and the torque observer's and the rate
+    filter's next memory."""
+    gyroscopic = cross(omega, inertia * omega)
+    torque_disturbance, angular_integral = _momentum_observer(
+        inertia * omega,
+        angular_integral,
+        applied_torque - gyroscopic,
+        torque_disturbance,
+        torque_bandwidth,
+        max_torque_disturbance,
+        dt_s,
+    )
+    if not first:
+        step = tmatmul3(rotation_d_previous, rotation_d)
+        raw = clip(0.5 * _vee_of_antisymmetric(step) / dt_s, -max_rate, max_rate)
+        rate_d = rate_d + dt_s / (rate_filter_s + dt_s) * (raw - rate_d)
+    relative = tmatmul3(rotation, rotation_d)  # R^T R_d, so R_d^T R is its transpose
+    attitude_error = -0.5 * _vee_of_antisymmetric(relative)
+    rate_d_body = matvec3(relative, rate_d)
+    torque = (
+        inertia * (-katt * attitude_error - krate * (omega - rate_d_body))
+        + gyroscopic
+        - inertia * cross(omega, rate_d_body)
+        - torque_disturbance
+    )
+    return torque, torque_disturbance, angular_integral, rate_d
+
+
+@kernel
 def _law(
     position: Vec,
     velocity: Vec,
@@ -181,40 +263,18 @@ def _law(
     dt_s: float,
 ) -> tuple[float, Vec, Vec, Vec, Vec, Vec, Vec, Vec]:
     """The law of control() on plain arrays: (thrust, torque, R_d, and the next memory)."""
-    weight = np.array([0.0, 0.0, mass_kg * GRAVITY_MPS2])
-    gyroscopic = cross(omega, inertia * omega)
-    disturbance, integral = _momentum_observer(
-        mass_kg * velocity, integral, applied_force - weight, disturbance, bandwidth, max_disturbance, dt_s
-    )
-    torque_disturbance, angular_integral = _momentum_observer(
-        inertia * omega,
-        angular_integral,
-        applied_torque - gyroscopic,
-        torque_disturbance,
-        torque_bandwidth,
-        max_torque_disturbance,
-        dt_s,
-    )
-    wanted = weight + mass_kg * (
-        target_acceleration - kp * (position - target_position) - kv * (velocity - target_velocity)
-    )
-    force = limit_tilt(wanted - disturbance, max_tilt, min_thrust_per_weight * mass_kg * GRAVITY_MPS2)
+    force, disturbance, integral = _force(
+        position, velocity, target_position, target_velocity, target_acceleration, disturbance, integral,
+        applied_force, mass_kg, kp, kv, bandwidth, max_disturbance, max_tilt, min_thrust_per_weight, dt_s,
+    )  # fmt: skip
     rotation_d = desired_rotation(force, yaw_rad)
     # Altitude first: the thrust whose vertical part is the desired one at the *actual* tilt.
     thrust_n = max(force[2] / max(rotation[2, 2], _MIN_UPRIGHT), 0.0)
-    if not first:
-        step = tmatmul3(rotation_d_previous, rotation_d)
-        raw = clip(0.5 * _vee_of_antisymmetric(step) / dt_s, -max_rate, max_rate)
-        rate_d = rate_d + dt_s / (rate_filter_s + dt_s) * (raw - rate_d)
-    relative = tmatmul3(rotation, rotation_d)  # R^T R_d, so R_d^T R is its transpose
-    attitude_error = -0.5 * _vee_of_antisymmetric(relative)
-    rate_d_body = matvec3(relative, rate_d)
-    torque = (
-        inertia * (-katt * attitude_error - krate * (omega - rate_d_body))
-        + gyroscopic
-        - inertia * cross(omega, rate_d_body)
-        - torque_disturbance
-    )
+    torque, torque_disturbance, angular_integral, rate_d = _torque(
+        rotation, omega, rotation_d, rotation_d_previous, rate_d, first, torque_disturbance,
+        angular_integral, applied_torque, inertia, katt, krate, torque_bandwidth, max_torque_disturbance,
+        rate_filter_s, max_rate, dt_s,
+    )  # fmt: skip
     return thrust_n, torque, rotation_d, disturbance, integral, torque_disturbance, angular_integral, rate_d
 
 

@@ -56,59 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="a long local run: memory, CPU and delays of every host sampled as it goes, and their trends",
     )
     for mode in (local, two, attach, soak_mode):
-        mode.add_argument(
-            "--duration",
-            type=float,
-            default=600.0 if mode is soak_mode else 10.0,
-            metavar="S",
-            help="measure S seconds (default: %(default)s)",
-        )
-        mode.add_argument(
-            "--warmup",
-            type=float,
-            default=0.5,
-            metavar="S",
-            help="leave out each stream's first S seconds (connection set-up; default: %(default)s)",
-        )
-        mode.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
-        if mode is not soak_mode:
-            mode.add_argument(
-                "--plot", type=Path, metavar="FILE.png", help="draw delay histograms and vehicle vs avatar"
-            )
-        mode.add_argument(
-            "--load", action="store_true", help="run a CPU hog beside each host (a busy machine)"
-        )
-        mode.add_argument(
-            "--floor-rate-hz", type=float, default=200.0, help="floor ping rate, Hz (default: %(default)s)"
-        )
-        mode.add_argument(
-            "--out",
-            type=Path,
-            default=Path("bench-output"),
-            metavar="DIR",
-            help="folder for host logs, the avatar's recording and raw samples (default: %(default)s)",
-        )
+        _add_measure_arguments(mode, soak=mode is soak_mode)
     for mode in (local, two, soak_mode):
-        mode.add_argument(
-            "--physics-rate-hz", type=float, default=1000.0, help="sim physics rate (default: %(default)s)"
-        )
-        mode.add_argument(
-            "--state-rate-hz",
-            type=float,
-            default=200.0,
-            help="sim vehicle/pose and arm/joints rate (default: %(default)s)",
-        )
-        mode.add_argument(
-            "--command-rate-hz", type=float, default=50.0, help="operator stream rate (default: %(default)s)"
-        )
-        mode.add_argument(
-            "--sim-realtime-priority",
-            type=int,
-            default=BENCH_PRIORITY,
-            metavar="N",
-            help="sim-host --realtime-priority: SCHED_FIFO for its tick thread, where permitted (0: the "
-            "normal policy; default: %(default)s)",
-        )
+        _add_started_arguments(mode)
     two.add_argument(
         "--layout",
         choices=("peer", "routed", "secure"),
@@ -126,6 +76,69 @@ def build_parser() -> argparse.ArgumentParser:
         "direction by MS (a stand-in for netem; default: none)",
     )
     add_common_arguments(attach, "teleop-bench")
+    _add_soak_arguments(soak_mode)
+    return parser
+
+
+def _add_measure_arguments(mode: argparse.ArgumentParser, soak: bool) -> None:
+    """What every measuring mode takes: how long, what to leave out, where to write, the floor."""
+    mode.add_argument(
+        "--duration",
+        type=float,
+        default=600.0 if soak else 10.0,
+        metavar="S",
+        help="measure S seconds (default: %(default)s)",
+    )
+    mode.add_argument(
+        "--warmup",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="leave out each stream's first S seconds (connection set-up; default: %(default)s)",
+    )
+    mode.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+    if not soak:
+        mode.add_argument(
+            "--plot", type=Path, metavar="FILE.png", help="draw delay histograms and vehicle vs avatar"
+        )
+    mode.add_argument("--load", action="store_true", help="run a CPU hog beside each host (a busy machine)")
+    mode.add_argument(
+        "--floor-rate-hz", type=float, default=200.0, help="floor ping rate, Hz (default: %(default)s)"
+    )
+    mode.add_argument(
+        "--out",
+        type=Path,
+        default=Path("bench-output"),
+        metavar="DIR",
+        help="folder for host logs, the avatar's recording and raw samples (default: %(default)s)",
+    )
+
+
+def _add_started_arguments(mode: argparse.ArgumentParser) -> None:
+    """The modes that start the hosts: their rates and the sim's scheduling."""
+    mode.add_argument(
+        "--physics-rate-hz", type=float, default=1000.0, help="sim physics rate (default: %(default)s)"
+    )
+    mode.add_argument(
+        "--state-rate-hz",
+        type=float,
+        default=200.0,
+        help="sim vehicle/pose and arm/joints rate (default: %(default)s)",
+    )
+    mode.add_argument(
+        "--command-rate-hz", type=float, default=50.0, help="operator stream rate (default: %(default)s)"
+    )
+    mode.add_argument(
+        "--sim-realtime-priority",
+        type=int,
+        default=BENCH_PRIORITY,
+        metavar="N",
+        help="sim-host --realtime-priority: SCHED_FIFO for its tick thread, where permitted (0: the "
+        "normal policy; default: %(default)s)",
+    )
+
+
+def _add_soak_arguments(soak_mode: argparse.ArgumentParser) -> None:
     soak_mode.add_argument(
         "--sample-s",
         type=float,
@@ -154,7 +167,6 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="leave the samples of the first S seconds out of the trends (start-up; default: %(default)s)",
     )
-    return parser
 
 
 def _clock_offsets(probe: dict[str, Any]) -> dict[str, Any]:
@@ -402,36 +414,52 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         plot.check_available()
     signal.signal(signal.SIGTERM, _terminate)
-    reporter = Reporter(args.duration)
-    if args.bench_mode == "attach":
-        flags = network_flags(args)
-        raw = _guarded(
-            reporter,
-            lambda: run_attached(
-                flags, args.namespace, args.duration, args.floor_rate_hz, args.load, args.out, reporter
-            ),
-        )
-    else:
-        setup = StartedSetup(
-            args.duration,
-            args.physics_rate_hz,
-            args.state_rate_hz,
-            args.command_rate_hz,
-            args.floor_rate_hz,
-            args.load,
-            getattr(args, "link_delay_ms", 0.0),
-            args.out,
-            getattr(args, "layout", "peer"),
-            realtime_priority=args.sim_realtime_priority,
-        )
-        raw = _guarded(
-            reporter, lambda: run_started(setup, two_hosts=args.bench_mode == "two-hosts", progress=reporter)
-        )
+    raw = _run(args, Reporter(args.duration))
     if isinstance(raw, int):
         return raw
     clocks = attach_clocks(raw.probe) if args.bench_mode == "attach" else Clocks()
     receiver = "teleop-bench" if args.bench_mode == "attach" else "avatar"
     result = figures(raw.probe, raw.receipts, raw.floor, clocks, args.warmup, receiver)
+    report = _print_report(args, raw, result)
+    if args.json is not None:
+        args.json.write_text(json.dumps(_without_nan(report), indent=2, allow_nan=False))
+        print(f"figures written to {args.json}")
+    if args.plot is not None:
+        from teleop_bench import plot
+
+        plot.draw(args.plot, raw, result, receiver)
+        print(f"plot written to {args.plot}")
+    return 0
+
+
+def _run(args: argparse.Namespace, reporter: Reporter) -> RawRun | int:
+    """local, two-hosts or attach, as the arguments say: the raw data, or the exit code of a failure."""
+    if args.bench_mode == "attach":
+        flags = network_flags(args)
+        return _guarded(
+            reporter,
+            lambda: run_attached(
+                flags, args.namespace, args.duration, args.floor_rate_hz, args.load, args.out, reporter
+            ),
+        )
+    setup = StartedSetup(
+        duration_s=args.duration,
+        physics_rate_hz=args.physics_rate_hz,
+        state_rate_hz=args.state_rate_hz,
+        command_rate_hz=args.command_rate_hz,
+        floor_rate_hz=args.floor_rate_hz,
+        load=args.load,
+        link_delay_ms=getattr(args, "link_delay_ms", 0.0),
+        out_dir=args.out,
+        layout=getattr(args, "layout", "peer"),
+        realtime_priority=args.sim_realtime_priority,
+    )
+    two_hosts = args.bench_mode == "two-hosts"
+    return _guarded(reporter, lambda: run_started(setup, two_hosts=two_hosts, progress=reporter))
+
+
+def _print_report(args: argparse.Namespace, raw: RawRun, result: Figures) -> dict[str, Any]:
+    """Print the hop table, the goals, the sim's loop and the clocks; the report for --json."""
     report = {
         "hops": result.hops,
         "end_to_end": result.end_to_end,
@@ -457,15 +485,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for host_id, offset in report["setup"]["clock_offsets"].items():
         if "offset_ms" in offset:
             print(f"clock {host_id}: {offset['offset_ms']:+.3f} ± {offset['uncertainty_ms']:.3f} ms")
-    if args.json is not None:
-        args.json.write_text(json.dumps(_without_nan(report), indent=2, allow_nan=False))
-        print(f"figures written to {args.json}")
-    if args.plot is not None:
-        from teleop_bench import plot
-
-        plot.draw(args.plot, raw, result, receiver)
-        print(f"plot written to {args.plot}")
-    return 0
+    return report
 
 
 def _without_nan(value: Any) -> Any:

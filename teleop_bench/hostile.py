@@ -215,6 +215,19 @@ def tick_policy(sim_log: str) -> str:
     return match.group(1) if match else "unknown"
 
 
+@dataclass(frozen=True, slots=True)
+class _Measured:
+    """What the quiet and the sprayed phases showed, read off the sim's own messages."""
+
+    hover_m: NDArray[np.float64]
+    quiet: PhaseFigures
+    sprayed: PhaseFigures
+    spray: dict[str, Any]
+    status_before: VehicleStatus  # the sim's counts as the spray began
+    status_after: VehicleStatus  # ... and once it had counted every sprayed payload
+    rejected_timeline: list[tuple[float, int]]  # (s since the spray began, rejections so far)
+
+
 def run(duration_s: float, rate_hz: float, out: Path, realtime_priority: int = 0) -> dict[str, Any]:
     """Quiet phase, then spray phase, each `duration_s`; the figures as JSON-ready data."""
     out.mkdir(parents=True, exist_ok=True)
@@ -223,46 +236,12 @@ def run(duration_s: float, rate_hz: float, out: Path, realtime_priority: int = 0
     stats_path = out / "sim-stats.json"
     flags = [*loopback_flags(port, listen=True), "--stats-json", str(stats_path)]
     sim = start_host("sim-host", [*flags, "--realtime-priority", str(realtime_priority)], out)
-    watch, stop = Watch(), threading.Event()
-    options = ZenohOptions(None, (f"tcp/127.0.0.1:{port}",), (), None, False, "", "teleop-bench", "WARNING")
     try:
-        with zenoh.open(zenoh_config(options)) as session:
-            bus = Bus(session, KeySpace(), "teleop-bench", "hostile-bench")
-            observer = threading.Thread(target=_observe, args=(bus, sim.process.pid, watch, stop))
-            observer.start()
-            try:
-                _fly_up(bus, watch, sim)
-                time.sleep(SETTLE_S)
-                quiet_start_ns = time.time_ns()
-                time.sleep(duration_s)
-                quiet_end_ns = time.time_ns()
-                spray = _spray(port, rate_hz, duration_s, out)
-                sprayed_before = _status_at(watch.statuses, spray["start_ns"])
-
-                def all_counted() -> bool:
-                    status = watch.newest_status()
-                    assert status is not None
-                    return rejected_total(status) - rejected_total(sprayed_before) >= int(spray["sent"])
-
-                _wait(all_counted, COUNT_TIMEOUT_S)
-                time.sleep(0.5)  # a status or two more, so the counts are the sim's final ones
-                with watch.lock:
-                    hover_m = hover_point_m(watch, quiet_start_ns, quiet_end_ns)
-                    quiet = phase_figures(watch, quiet_start_ns, quiet_end_ns, hover_m)
-                    sprayed = phase_figures(watch, spray["start_ns"], spray["end_ns"], hover_m)
-                    newest = watch.statuses[-1].body
-                    timeline = [
-                        ((m.header.stamp_ns - spray["start_ns"]) / NS_PER_S, rejected_total(m.body))
-                        for m in watch.statuses
-                        if m.header.stamp_ns >= spray["start_ns"] - NS_PER_S
-                    ]
-                    counted = rejected_total(newest) - rejected_total(sprayed_before)
-            finally:
-                stop.set()
-                observer.join(timeout=10.0)
+        measured = _measure(port, sim, duration_s, rate_hz, out)
     finally:
         exit_code = sim.stop(timeout_s=10.0)
     sim_stats: dict[str, Any] = json.loads(stats_path.read_text()) if stats_path.exists() else {}
+    before, after = measured.status_before, measured.status_after
     return {
         "setup": {
             "duration_s": duration_s,
@@ -273,18 +252,75 @@ def run(duration_s: float, rate_hz: float, out: Path, realtime_priority: int = 0
             "sim_exit_code": exit_code,
             "tick_thread": tick_policy(sim.log_text()),
         },
-        "hover_enu_m": hover_m.tolist(),
-        "quiet": asdict(quiet),
-        "sprayed": asdict(sprayed),
-        "spray": spray,
-        "rejected_by_sim": counted,
-        "rejected_timeline": [(t_s, total - rejected_total(sprayed_before)) for t_s, total in timeline],
+        "hover_enu_m": measured.hover_m.tolist(),
+        "quiet": asdict(measured.quiet),
+        "sprayed": asdict(measured.sprayed),
+        "spray": measured.spray,
+        "rejected_by_sim": rejected_total(after) - rejected_total(before),
+        "rejected_timeline": measured.rejected_timeline,
         "accepted_during_spray": {
-            key: newest.accepted.get(key, 0) - sprayed_before.accepted.get(key, 0) for key in COMMAND_KEYS
+            key: after.accepted.get(key, 0) - before.accepted.get(key, 0) for key in COMMAND_KEYS
         },
-        "last_rejection": newest.last_rejection,
+        "last_rejection": after.last_rejection,
         "sim_intake_ms": sim_stats.get("intake_ms", {}),
     }
+
+
+def _measure(port: int, sim: HostProcess, duration_s: float, rate_hz: float, out: Path) -> _Measured:
+    """Watch the sim (its messages and its process) through both phases."""
+    watch, stop = Watch(), threading.Event()
+    options = ZenohOptions(None, (f"tcp/127.0.0.1:{port}",), (), None, False, "", "teleop-bench", "WARNING")
+    with zenoh.open(zenoh_config(options)) as session:
+        bus = Bus(session, KeySpace(), "teleop-bench", "hostile-bench")
+        observer = threading.Thread(target=_observe, args=(bus, sim.process.pid, watch, stop))
+        observer.start()
+        try:
+            return _quiet_then_sprayed(bus, watch, sim, (port, rate_hz, duration_s), out)
+        finally:
+            stop.set()
+            observer.join(timeout=10.0)
+
+
+def _quiet_then_sprayed(
+    bus: Bus, watch: Watch, sim: HostProcess, spray_at: tuple[int, float, float], out: Path
+) -> _Measured:
+    """Fly up, hover quietly for the duration, then spray (port, rate, duration) and wait until the
+    sim has counted every sprayed payload."""
+    port, rate_hz, duration_s = spray_at
+    _fly_up(bus, watch, sim)
+    time.sleep(SETTLE_S)
+    quiet_start_ns = time.time_ns()
+    time.sleep(duration_s)
+    quiet_end_ns = time.time_ns()
+    spray = _spray(port, rate_hz, duration_s, out)
+    before = _status_at(watch.statuses, spray["start_ns"])
+
+    def all_counted() -> bool:
+        status = watch.newest_status()
+        assert status is not None
+        return rejected_total(status) - rejected_total(before) >= int(spray["sent"])
+
+    _wait(all_counted, COUNT_TIMEOUT_S)
+    time.sleep(0.5)  # a status or two more, so the counts are the sim's final ones
+    with watch.lock:
+        hover_m = hover_point_m(watch, quiet_start_ns, quiet_end_ns)
+        timeline = [
+            (
+                (m.header.stamp_ns - spray["start_ns"]) / NS_PER_S,
+                rejected_total(m.body) - rejected_total(before),
+            )
+            for m in watch.statuses
+            if m.header.stamp_ns >= spray["start_ns"] - NS_PER_S
+        ]
+        return _Measured(
+            hover_m,
+            phase_figures(watch, quiet_start_ns, quiet_end_ns, hover_m),
+            phase_figures(watch, spray["start_ns"], spray["end_ns"], hover_m),
+            spray,
+            before,
+            watch.statuses[-1].body,
+            timeline,
+        )
 
 
 def goal_lines(report: dict[str, Any]) -> list[str]:

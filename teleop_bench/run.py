@@ -221,156 +221,44 @@ def web_flags(setup: StartedSetup) -> list[str]:
     return ["--serve-web", str(free_port_pair()), "--web-memory-limit", setup.web_memory_limit]
 
 
+@dataclass(frozen=True, slots=True)
+class _Network:
+    """Where each side runs (a command prefix: `ip netns exec ...`, or none) and each role's Zenoh
+    flags; the floor's pong listens on `pong_endpoint`, its ping connects to `ground_pong` (through
+    the delaying relay, if any)."""
+
+    vehicle_prefix: list[str]
+    ground_prefix: list[str]
+    flags: dict[str, list[str]]
+    pong_endpoint: str
+    ground_pong: str
+
+
 def run_started(
     setup: StartedSetup, two_hosts: bool, progress: Progress, watch: Watch | None = None
 ) -> RawRun:
     """local / two-hosts: start everything, fly the bench mission for the duration, stop everything."""
+    _fresh_outputs(setup)
     out, logs = setup.out_dir, setup.out_dir / "logs"
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in ("probe.json", "floor.json", "probe.ready", "avatar.rrd", SIM_STATS):
-        (out / stale).unlink(missing_ok=True)
-    for chunks in (PROBE_CHUNKS, FLOOR_CHUNKS):
-        clear(out / chunks)
-    (out / "mission.toml").write_text(mission_toml(setup.duration_s))
     size = payload_bytes()
     processes = hosts.Processes()
     with ExitStack() as cleanup:
         cleanup.callback(processes.stop_all)
-        if two_hosts:
-            progress("creating network namespaces", 0.0)
-            pair = netns.create_pair()
-            cleanup.callback(pair.delete)
-            vehicle_prefix, ground_prefix = pair.prefix(pair.vehicle), pair.prefix(pair.ground)
-            address, (sim_port, pong_port) = pair.vehicle_address, NETNS_PORTS
-        else:
-            vehicle_prefix, ground_prefix = [], []
-            address, sim_port, pong_port = "127.0.0.1", free_tcp_port(), free_tcp_port()
-        sim_endpoint, pong_endpoint = f"tcp/{address}:{sim_port}", f"tcp/{address}:{pong_port}"
-        if setup.link_delay_ms > 0:
-            if two_hosts:
-                raise BenchError("--link-delay-ms works in local mode only")
-            relays = [
-                DelayingRelay((address, port), setup.link_delay_ms * 1e-3) for port in (sim_port, pong_port)
-            ]
-            for relay in relays:
-                cleanup.callback(relay.close)
-            ground_sim, ground_pong = (f"tcp/127.0.0.1:{relay.port}" for relay in relays)
-        else:
-            ground_sim, ground_pong = sim_endpoint, pong_endpoint
-        net = ["--no-multicast-scouting"]
-        flags = {role: ["--connect", ground_sim, *net] for role in ("avatar", "operator", "monitor")}
-        flags["vehicle"] = ["--listen", sim_endpoint, *net]
-        if setup.layout != "peer":
-            if not two_hosts:
-                raise BenchError("--layout works in two-hosts mode only")
-            flags = _start_layout(setup.layout, address, out, logs, processes, vehicle_prefix, progress)
+        network = _network(setup, two_hosts, processes, cleanup, progress)
         progress("starting sim-host, avatar-host and the floor's pong", 0.0)
-        sim_args = [
-            *flags["vehicle"],
-            "--physics-rate-hz",
-            str(setup.physics_rate_hz),
-            "--state-rate-hz",
-            str(setup.state_rate_hz),
-            *("--realtime-priority", str(setup.realtime_priority)),
-            *("--stats-json", str(out / SIM_STATS)),
-        ]
-        processes.add(
-            hosts.launch("sim-host", hosts.host_command("sim-host", *sim_args), logs, vehicle_prefix)
-        )
-        processes.add(
-            hosts.launch(
-                "floor-pong",
-                hosts.module_command("teleop_bench.floor", "pong", "--listen", pong_endpoint, *net),
-                logs,
-                vehicle_prefix,
-            )
-        )
-        avatar = processes.add(
-            hosts.launch(
-                "avatar-host",
-                hosts.host_command(
-                    "avatar-host", *flags["avatar"], "--save", str(out / "avatar.rrd"), *web_flags(setup)
-                ),
-                logs,
-                ground_prefix,
-            )
-        )
-        if setup.load:
-            for place, prefix in (
-                ("sim", vehicle_prefix),
-                ("operator", ground_prefix),
-                ("avatar", ground_prefix),
-            ):
-                processes.add(
-                    hosts.launch(f"load-{place}", [sys.executable, "-c", hosts.HOG_CODE], logs, prefix)
-                )
+        avatar = _start_vehicle_and_avatar(setup, network, processes)
         probe = _launch_probe(
-            processes,
-            flags["monitor"],
-            out,
-            ["sim-host", "avatar-host"],
-            ground_prefix,
+            processes, network.flags["monitor"], out, ["sim-host", "avatar-host"], network.ground_prefix,
             setup.spill_every_s,
-        )
+        )  # fmt: skip
         if not hosts.wait_for_file(out / "probe.ready", probe, START_TIMEOUT_S):
             raise BenchError(
                 f"sim-host and avatar-host did not come online in {START_TIMEOUT_S:.0f} s; see {logs}"
             )
         progress("starting operator-host and the floor's ping", 0.0)
-        operator = processes.add(
-            hosts.launch(
-                "operator-host",
-                hosts.host_command(
-                    "operator-host",
-                    *flags["operator"],
-                    "--mission",
-                    str(out / "mission.toml"),
-                    "--rate-hz",
-                    str(setup.command_rate_hz),
-                ),
-                logs,
-                ground_prefix,
-            )
-        )
-        ping = processes.add(
-            hosts.launch(
-                "floor-ping",
-                hosts.module_command(
-                    "teleop_bench.floor",
-                    "ping",
-                    "--connect",
-                    ground_pong,
-                    *net,
-                    "--out",
-                    str(out / "floor.json"),
-                    "--rate-hz",
-                    str(setup.floor_rate_hz),
-                    "--duration-s",
-                    str(setup.duration_s),
-                    "--payload-bytes",
-                    str(size),
-                    *spill_flags(out, FLOOR_CHUNKS, setup.spill_every_s),
-                ),
-                logs,
-                ground_prefix,
-            )
-        )
-        start = time.monotonic()
-        deadline = start + setup.duration_s + START_TIMEOUT_S
-        while operator.process.poll() is None or ping.process.poll() is None:
-            if time.monotonic() > deadline:
-                raise BenchError(f"the run did not end in time; see {logs}")
-            if watch is not None:
-                watch(processes)
-            progress("measuring", min(time.monotonic() - start, setup.duration_s))
-            time.sleep(POLL_S)
+        operator, ping = _start_operator_and_ping(setup, network, processes, size)
+        _measure(setup, (operator, ping), processes, progress, watch)
         progress("stopping hosts", setup.duration_s)
-        if operator.process.returncode != 0:
-            raise BenchError(
-                f"operator-host failed (exit {operator.process.returncode}); see {operator.log_path}"
-            )
-        if ping.process.returncode != 0:
-            raise BenchError(f"the floor's ping failed; see {ping.log_path}")
         _stop(processes, probe, "the probe")
         _stop(processes, avatar, "avatar-host")
         raw = RawRun(
@@ -384,6 +272,131 @@ def run_started(
             raise BenchError(f"{', '.join(unclean)} did not stop cleanly; see {logs}")
         raw.notes["sim"] = json.loads((out / SIM_STATS).read_text())  # its loop, over the whole run
     return raw
+
+
+def _fresh_outputs(setup: StartedSetup) -> None:
+    """The output folder without an earlier run's results, and this run's mission."""
+    out = setup.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("probe.json", "floor.json", "probe.ready", "avatar.rrd", SIM_STATS):
+        (out / stale).unlink(missing_ok=True)
+    for chunks in (PROBE_CHUNKS, FLOOR_CHUNKS):
+        clear(out / chunks)
+    (out / "mission.toml").write_text(mission_toml(setup.duration_s))
+
+
+def _network(
+    setup: StartedSetup, two_hosts: bool, processes: hosts.Processes, cleanup: ExitStack, progress: Progress
+) -> _Network:
+    """The vehicle and the ground: loopback (local), or a pair of network namespaces over a veth
+    (two-hosts), with a delaying relay between them (--link-delay-ms) or a deploy/ layout's router."""
+    if two_hosts:
+        progress("creating network namespaces", 0.0)
+        pair = netns.create_pair()
+        cleanup.callback(pair.delete)
+        vehicle_prefix, ground_prefix = pair.prefix(pair.vehicle), pair.prefix(pair.ground)
+        address, (sim_port, pong_port) = pair.vehicle_address, NETNS_PORTS
+    else:
+        vehicle_prefix, ground_prefix = [], []
+        address, sim_port, pong_port = "127.0.0.1", free_tcp_port(), free_tcp_port()
+    sim_endpoint, pong_endpoint = f"tcp/{address}:{sim_port}", f"tcp/{address}:{pong_port}"
+    ground_sim, ground_pong = sim_endpoint, pong_endpoint
+    if setup.link_delay_ms > 0:
+        if two_hosts:
+            raise BenchError("--link-delay-ms works in local mode only")
+        relays = [
+            DelayingRelay((address, port), setup.link_delay_ms * 1e-3) for port in (sim_port, pong_port)
+        ]
+        for relay in relays:
+            cleanup.callback(relay.close)
+        ground_sim, ground_pong = (f"tcp/127.0.0.1:{relay.port}" for relay in relays)
+    net = ["--no-multicast-scouting"]
+    flags = {role: ["--connect", ground_sim, *net] for role in ("avatar", "operator", "monitor")}
+    flags["vehicle"] = ["--listen", sim_endpoint, *net]
+    if setup.layout != "peer":
+        if not two_hosts:
+            raise BenchError("--layout works in two-hosts mode only")
+        out = setup.out_dir
+        flags = _start_layout(setup.layout, address, out, out / "logs", processes, vehicle_prefix, progress)
+    return _Network(vehicle_prefix, ground_prefix, flags, pong_endpoint, ground_pong)
+
+
+def _start_vehicle_and_avatar(
+    setup: StartedSetup, network: _Network, processes: hosts.Processes
+) -> HostProcess:
+    """sim-host and the floor's pong on the vehicle side, avatar-host on the ground (and a CPU hog
+    beside each host with --load); the avatar's process."""
+    out, logs = setup.out_dir, setup.out_dir / "logs"
+    vehicle, ground = network.vehicle_prefix, network.ground_prefix
+    sim_args = [
+        *network.flags["vehicle"],
+        *("--physics-rate-hz", str(setup.physics_rate_hz), "--state-rate-hz", str(setup.state_rate_hz)),
+        *("--realtime-priority", str(setup.realtime_priority)),
+        *("--stats-json", str(out / SIM_STATS)),
+    ]
+    processes.add(hosts.launch("sim-host", hosts.host_command("sim-host", *sim_args), logs, vehicle))
+    pong = hosts.module_command(
+        "teleop_bench.floor", "pong", "--listen", network.pong_endpoint, "--no-multicast-scouting"
+    )
+    processes.add(hosts.launch("floor-pong", pong, logs, vehicle))
+    avatar_args = [*network.flags["avatar"], "--save", str(out / "avatar.rrd"), *web_flags(setup)]
+    avatar = processes.add(
+        hosts.launch("avatar-host", hosts.host_command("avatar-host", *avatar_args), logs, ground)
+    )
+    if setup.load:
+        for place, prefix in (("sim", vehicle), ("operator", ground), ("avatar", ground)):
+            processes.add(hosts.launch(f"load-{place}", [sys.executable, "-c", hosts.HOG_CODE], logs, prefix))
+    return avatar
+
+
+def _start_operator_and_ping(
+    setup: StartedSetup, network: _Network, processes: hosts.Processes, size_bytes: int
+) -> tuple[HostProcess, HostProcess]:
+    """operator-host flying the bench mission, and the floor's ping of `size_bytes` payloads."""
+    out, logs, ground = setup.out_dir, setup.out_dir / "logs", network.ground_prefix
+    operator_args = [
+        *network.flags["operator"],
+        *("--mission", str(out / "mission.toml"), "--rate-hz", str(setup.command_rate_hz)),
+    ]
+    operator = processes.add(
+        hosts.launch("operator-host", hosts.host_command("operator-host", *operator_args), logs, ground)
+    )
+    ping_args = [
+        *("ping", "--connect", network.ground_pong, "--no-multicast-scouting"),
+        *("--out", str(out / "floor.json"), "--rate-hz", str(setup.floor_rate_hz)),
+        *("--duration-s", str(setup.duration_s), "--payload-bytes", str(size_bytes)),
+        *spill_flags(out, FLOOR_CHUNKS, setup.spill_every_s),
+    ]
+    ping = processes.add(
+        hosts.launch("floor-ping", hosts.module_command("teleop_bench.floor", *ping_args), logs, ground)
+    )
+    return operator, ping
+
+
+def _measure(
+    setup: StartedSetup,
+    operator_and_ping: tuple[HostProcess, HostProcess],
+    processes: hosts.Processes,
+    progress: Progress,
+    watch: Watch | None,
+) -> None:
+    """Wait while the operator flies its mission and the ping pings; raise if either fails."""
+    operator, ping = operator_and_ping
+    start = time.monotonic()
+    deadline = start + setup.duration_s + START_TIMEOUT_S
+    while operator.process.poll() is None or ping.process.poll() is None:
+        if time.monotonic() > deadline:
+            raise BenchError(f"the run did not end in time; see {setup.out_dir / 'logs'}")
+        if watch is not None:
+            watch(processes)
+        progress("measuring", min(time.monotonic() - start, setup.duration_s))
+        time.sleep(POLL_S)
+    if operator.process.returncode != 0:
+        raise BenchError(
+            f"operator-host failed (exit {operator.process.returncode}); see {operator.log_path}"
+        )
+    if ping.process.returncode != 0:
+        raise BenchError(f"the floor's ping failed; see {ping.log_path}")
 
 
 def run_attached(
