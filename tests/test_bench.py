@@ -112,8 +112,12 @@ def test_an_injected_link_delay_adds_itself_to_every_hop_and_the_floor(
     keys = [key for key in HOPS if key != "vehicle/status"]  # 10 Hz: too few for a steady p50
     grown = {key: delayed["hops"][key]["p50_ms"] - baseline["hops"][key]["p50_ms"] for key in keys}
     grown["floor"] = delayed["floor"]["p50_ms"] - baseline["floor"]["p50_ms"]
+    # The relay's own forwarding (a Python thread per direction) adds to the 10 ms: 0.4-1.1 ms on an
+    # idle machine, more on a loaded or slower one. The floor crosses the same relay, so each hop that
+    # crosses the link grows as the floor does; the tick wait, which crosses none, not at all.
+    assert grown["floor"] == pytest.approx(INJECTED_DELAY_MS, abs=2.0), f"floor: {grown}"
     for name, growth_ms in grown.items():
-        expected_ms = 0.0 if name.endswith(TICK_WAIT) else INJECTED_DELAY_MS  # the tick wait crosses no link
+        expected_ms = 0.0 if name.endswith(TICK_WAIT) else grown["floor"]
         assert growth_ms == pytest.approx(expected_ms, abs=1.0), f"{name}: {grown}"
     end_to_end_growth_ms = delayed["end_to_end"]["p50_ms"] - baseline["end_to_end"]["p50_ms"]
     # Two crossings, plus some changed phase of the sim's tick (generous).
