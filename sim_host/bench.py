@@ -5,6 +5,7 @@ Prints the tick's cost flying (SimCore.step on the 1 m step, steps/s), the real-
 a subscriber attached), tick jitter and overruns in real time (the tick thread under SCHED_FIFO where
 permitted), and the flight figures (hover, 1 m step, arm sweep, pick and place, following a hand
 through the operator's shaping) from the deterministic scenarios; with --peers, RotorPy beside it.
+Everything is flown with the controller --controller names (sim_host/controllers.py).
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from schemas import KeySpace, VehiclePose
 from schemas.bus import Bus
 from schemas.cli import StopSignal, ZenohOptions, zenoh_config
 from sim_host import follow, scenarios
+from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER
+from sim_host.core import CoreConfig
 from sim_host.daemon import SimConfig, SimHost
 from sim_host.realtime import BENCH_PRIORITY, tick_thread_policy
 
@@ -45,7 +48,11 @@ def _sessions() -> tuple[zenoh.Session, zenoh.Session]:
 
 
 def run_loop(
-    seconds: float | None, fast: bool, scenario: str | None = None, realtime_priority: int = 0
+    seconds: float | None,
+    fast: bool,
+    scenario: str | None = None,
+    realtime_priority: int = 0,
+    core: CoreConfig | None = None,
 ) -> dict[str, float]:
     """Run the real daemon loop with a subscriber on vehicle/pose: flying `scenario` to its end, or
     for `seconds` of sim time after arming and taking off (then it hovers)."""
@@ -54,7 +61,11 @@ def run_loop(
         # A ring of one: the listener's samples are delivered on the Rust side and never block it.
         subscriber = listener.declare_subscriber(KeySpace().of(VehiclePose), zenoh.handlers.RingChannel(1))
         config = replace(
-            SimConfig(), fast=fast, duration_s=seconds, scenario=scenario, realtime_priority=realtime_priority
+            SimConfig(core=core or CoreConfig()),
+            fast=fast,
+            duration_s=seconds,
+            scenario=scenario,
+            realtime_priority=realtime_priority,
         )
         host = SimHost(Bus(sim_session, KeySpace(), "sim-host", "sim-bench"), config)
         if scenario is None:
@@ -85,14 +96,14 @@ def run_loop(
         sim_session.close()
 
 
-def tick_rate(seconds: float = 20.0, rounds: int = 3) -> dict[str, float]:
+def tick_rate(seconds: float = 20.0, rounds: int = 3, config: CoreConfig | None = None) -> dict[str, float]:
     """SimCore.step() flying the 1 m step with the arm on, no network: steps per second of wall
     time and of this thread's CPU time, the median of `rounds` flights (the first in a process runs
     colder than the rest)."""
     wall: list[float] = []
     cpu: list[float] = []
     for _ in range(rounds):
-        core, hover = scenarios.airborne()
+        core, hover = scenarios.airborne(config)
         flight = scenarios.step(core, hover, 1.0, seconds)
         wall_start, cpu_start = time.perf_counter(), time.thread_time()
         scenarios.play(core, flight)
@@ -107,25 +118,27 @@ def tick_rate(seconds: float = 20.0, rounds: int = 3) -> dict[str, float]:
     }
 
 
-def flight_figures() -> dict[str, Any]:
+def flight_figures(config: CoreConfig | None = None) -> dict[str, Any]:
+    """The deterministic scenarios' figures, flown with `config` (the default core's if None)."""
+    pick = scenarios.pick_and_place(config=config)
     return {
-        "hover_rms_m": scenarios.hover_rms_m(10.0),
-        "lateral_step_1m": asdict(scenarios.lateral_step(1.0)),
-        "arm_sweep": asdict(scenarios.arm_sweep(1.0)),
-        "pick_and_place": {
-            k: (v.item() if hasattr(v, "item") else v) for k, v in asdict(scenarios.pick_and_place()).items()
-        },
-        "hand_follow": asdict(follow.hand_follow()),
+        "hover_rms_m": scenarios.hover_rms_m(10.0, config),
+        "lateral_step_1m": asdict(scenarios.lateral_step(1.0, config)),
+        "arm_sweep": asdict(scenarios.arm_sweep(1.0, config)),
+        "pick_and_place": {k: (v.item() if hasattr(v, "item") else v) for k, v in asdict(pick).items()},
+        "hand_follow": asdict(follow.hand_follow(config=config)),
     }
 
 
-def realtime_run(seconds: float, priority: int) -> tuple[dict[str, float], str]:
+def realtime_run(
+    seconds: float, priority: int, core: CoreConfig | None = None
+) -> tuple[dict[str, float], str]:
     """run_loop() in real time on a thread of its own (SCHED_FIFO, where permitted, stays with it):
     its figures and the tick thread's policy."""
     result: list[tuple[dict[str, float], str]] = []
 
     def tick_thread() -> None:
-        figures = run_loop(seconds, False, None, priority)
+        figures = run_loop(seconds, False, None, priority, core)
         result.append((figures, tick_thread_policy()))
 
     thread = threading.Thread(target=tick_thread, name="sim-bench-tick")
@@ -216,6 +229,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures here")
     parser.add_argument(
+        "--controller",
+        choices=sorted(CONTROLLERS),
+        default=DEFAULT_CONTROLLER,
+        help="the flight controller the sim flies everything with (default: %(default)s)",
+    )
+    parser.add_argument(
         "--peers", action="store_true", help="also fly the 1 m step in RotorPy ([peers] extra), side by side"
     )
     return parser
@@ -223,15 +242,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    print(f"speed: the tick (3 x {args.tick_seconds:.0f} s simulated), sim-host --fast, real time")
-    tick = tick_rate(args.tick_seconds)
-    fast = {name: run_loop(None, True, name) for name in args.scenario or scenarios.SCENARIOS}
-    real, policy = realtime_run(args.realtime_seconds, args.realtime_priority)
+    core = CoreConfig(controller=args.controller)
+    print(
+        f"controller: {args.controller}\n"
+        f"speed: the tick (3 x {args.tick_seconds:.0f} s simulated), sim-host --fast, real time"
+    )
+    tick = tick_rate(args.tick_seconds, config=core)
+    fast = {name: run_loop(None, True, name, core=core) for name in args.scenario or scenarios.SCENARIOS}
+    real, policy = realtime_run(args.realtime_seconds, args.realtime_priority, core)
     print_speed(tick, fast, real, policy)
     print("flight figures (deterministic) ...", flush=True)
-    flight = flight_figures()
+    flight = flight_figures(core)
     print_flight(flight)
-    figures: dict[str, Any] = {"tick": tick, "fast": fast, "realtime": real, "flight": flight}
+    figures: dict[str, Any] = {
+        "controller": args.controller,
+        "tick": tick,
+        "fast": fast,
+        "realtime": real,
+        "flight": flight,
+    }
     if args.peers:
         from sim_host import peers  # RotorPy comes with the [peers] extra only
 

@@ -14,7 +14,8 @@ import numpy as np
 
 from sim_host import arm, land_detector, rotors, safety
 from sim_host.allocation import Allocator
-from sim_host.control import GRAVITY_MPS2, Applied, BaseState, ControllerState, Gains, Target, control
+from sim_host.control import GRAVITY_MPS2, Applied, BaseState, Gains, Target
+from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller
 from sim_host.physics import ARM_JOINTS, JointReadings, ObjectState, PhysicsWorld, default_urdf
 from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
 from sim_host.refusal import Refusal
@@ -31,7 +32,8 @@ class CoreConfig:
     start_position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.33)  # it settles onto its legs
     urdf_path: Path = field(default_factory=default_urdf)
     world_path: Path = field(default_factory=default_world_path)
-    gains: Gains = field(default_factory=Gains)
+    controller: str = DEFAULT_CONTROLLER  # a name in sim_host.controllers.CONTROLLERS
+    gains: Gains = field(default_factory=Gains)  # the geometric controller's
     arm_gains: arm.ArmGains = field(default_factory=arm.ArmGains)
     safety: safety.SafetyConfig = field(default_factory=safety.SafetyConfig)
     airframe: Airframe = field(default_factory=Airframe)
@@ -53,7 +55,7 @@ class SimCore:
         self.rotor_speeds_rad_s = np.zeros(len(config.airframe.rotors))
         self.desired_speeds_rad_s = np.zeros(len(config.airframe.rotors))
         self.rotor_thrusts_n = np.zeros(len(config.airframe.rotors))
-        self.controller = ControllerState()
+        self.controller = self._new_controller()
         self.applied = Applied(np.zeros(3), np.zeros(3))
         self.allocation_matrix = config.airframe.allocation_matrix()
         self.arm_command_rad = np.zeros(3)
@@ -84,17 +86,13 @@ class SimCore:
         keeping nothing: each loads on its first call (~10 ms from numba's cache), which must not
         happen on a tick in flight."""
         hold = Target(self.state.position_enu_m, np.zeros(3), 0.0)
-        command, _ = control(
-            self.state,
-            hold,
-            ControllerState(),
-            self.applied,
-            self.physics.mass_kg,
-            self.physics.base_inertia_kgm2,
-            self.config.gains,
-            self.dt_s,
-        )
+        command = self._new_controller().update(self.state, hold, self.applied, self.dt_s)
         self.allocator.rotor_thrusts(command.thrust_n, command.torque_flu_nm)
+
+    def _new_controller(self) -> Controller:
+        return CONTROLLERS[self.config.controller](
+            self.physics.mass_kg, self.physics.base_inertia_kgm2, self.config.gains
+        )
 
     @property
     def sim_time_s(self) -> float:
@@ -192,20 +190,11 @@ class SimCore:
         state = self.state
         wanted = None
         if motors_on:
-            command, self.controller = control(
-                state,
-                self.tracked_target(),
-                self.controller,
-                self.applied,
-                self.physics.mass_kg,
-                self.physics.base_inertia_kgm2,
-                config.gains,
-                self.dt_s,
-            )
+            command = self.controller.update(state, self.tracked_target(), self.applied, self.dt_s)
             wanted = self.allocator.rotor_thrusts(command.thrust_n, command.torque_flu_nm)
             self.thrust_command_n = command.thrust_n
         else:
-            self.controller = ControllerState()
+            self.controller.reset()
             self.thrust_command_n = 0.0
         self.desired_speeds_rad_s, self.rotor_speeds_rad_s, self.rotor_thrusts_n = rotors.tick(
             wanted, self.desired_speeds_rad_s, self.rotor_speeds_rad_s, config.airframe.rotor, self.dt_s

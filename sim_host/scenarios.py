@@ -93,8 +93,8 @@ def tilt_deg(core: SimCore) -> float:
     return float(np.degrees(np.arccos(np.clip(1 - 2 * (x * x + y * y), -1.0, 1.0))))
 
 
-def hover_rms_m(seconds: float = 10.0) -> float:
-    core, hover = airborne()
+def hover_rms_m(seconds: float = 10.0, config: CoreConfig | None = None) -> float:
+    core, hover = airborne(config)
     errors: list[float] = []
     run(
         core,
@@ -146,8 +146,8 @@ def step(core: SimCore, hover: Vec, step_m: float = 1.0, seconds: float = STEP_F
     yield from hold(core, seconds, hover_target(hover + np.array([step_m, 0.0, 0.0])))
 
 
-def lateral_step(step_m: float = 1.0) -> StepFigures:
-    core, hover = airborne()
+def lateral_step(step_m: float = 1.0, config: CoreConfig | None = None) -> StepFigures:
+    core, hover = airborne(config)
     x, z = fly_lateral_step(core, hover, step_m)
     core.close()
     return step_figures(x, z, step_m, core.dt_s)
@@ -159,9 +159,9 @@ class SweepFigures:
     max_tilt_deg: float
 
 
-def arm_sweep(yaw_rate_rad_s: float = 1.0) -> SweepFigures:
+def arm_sweep(yaw_rate_rad_s: float = 1.0, config: CoreConfig | None = None) -> SweepFigures:
     """Yaw the arm through a full turn at yaw_rate, then pitch it to +45° and -45°, hovering."""
-    core, hover = airborne()
+    core, hover = airborne(config)
     excursion: list[float] = []
     tilt: list[float] = []
 
@@ -232,9 +232,11 @@ def pick_and_place_flight(
     yield from hold(core, 3.0, hover_target(drop))
 
 
-def pick_and_place(object_name: str = "payload", zone_name: str = "drop_zone") -> PickAndPlaceFigures:
+def pick_and_place(
+    object_name: str = "payload", zone_name: str = "drop_zone", config: CoreConfig | None = None
+) -> PickAndPlaceFigures:
     """Fly above the object, descend, grasp, climb, fly to the zone and release it there."""
-    core, _ = airborne()
+    core, _ = airborne(config)
     log = PickAndPlaceLog()
     play(core, pick_and_place_flight(core, log, object_name, zone_name))
     zone = core.world_description.zone(zone_name)
