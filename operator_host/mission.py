@@ -5,7 +5,7 @@ File format (times in s from the mission start, positions world ENU in m, angles
     name = "demo"
     [[step]]
     at_s = 0.0
-    mode = "arm"                      # one of arm, takeoff, land, hold, disarm
+    mode = "arm"                      # one of arm, takeoff, land, hold, resume, disarm
     [[step]]
     at_s = 3.0
     setpoint = { position_enu_m = [1.0, 0.5, 1.5], yaw_rad = 0.5 }   # velocity_enu_mps optional

@@ -1,4 +1,5 @@
-"""The seed's airframe: PX4 Typhoon H480 hexarotor numbers (see shared/reference/typhoon_h480.md).
+"""The seed's airframe: PX4 Typhoon H480 hexarotor numbers, as PX4's Gazebo model
+(`typhoon_h480.sdf` of PX4-SITL_gazebo) has them.
 
 Body frame FLU (x forward, y left, z up), origin at the base link; lengths in m.
 """
@@ -65,4 +66,3 @@ class Airframe:
 
     def rotor_positions_flu_m(self) -> Vec:
         return np.array([rotor.position_flu_m for rotor in self.rotors])
-
