@@ -33,46 +33,51 @@ log = logging.getLogger("sim_host")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    core, safety = CoreConfig(), SafetyConfig()
+    """The flags; every default is read from SimConfig (and the CoreConfig and SafetyConfig in it)."""
     parser = argparse.ArgumentParser(
         prog="sim-host",
         description="Simulated aerial manipulator: PyBullet physics, rotor model, SE(3) control, arm, "
         "grasping and failsafe. Subscribes cmd/setpoint, cmd/arm, cmd/mode; publishes vehicle/pose, "
         "arm/joints, vehicle/status, world/objects; answers queries on vehicle/model and world/description.",
     )
+    defaults = SimConfig()
+    _add_rate_arguments(parser, defaults)
+    _add_run_arguments(parser, defaults)
+    _add_world_arguments(parser, defaults.core)
+    _add_safety_arguments(parser, defaults)
     parser.add_argument(
-        "--physics-rate-hz",
-        type=float,
-        default=1000.0,
-        help="physics and control rate, Hz (default: %(default)s)",
+        "--stats-json",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="on exit, write the run's figures (loop timing, accepted/invalid/refused per command key)",
     )
-    parser.add_argument(
-        "--state-rate-hz",
-        type=float,
-        default=200.0,
-        help="vehicle/pose and arm/joints publish rate, Hz (default: %(default)s)",
+    add_common_arguments(parser, ROLE)
+    return parser
+
+
+def _add_rate_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> None:
+    rates = (
+        ("--physics-rate-hz", defaults.core.physics_rate_hz, "physics and control rate"),
+        ("--state-rate-hz", defaults.state_rate_hz, "vehicle/pose and arm/joints publish rate"),
+        ("--status-rate-hz", defaults.status_rate_hz, "vehicle/status publish rate"),
+        ("--objects-rate-hz", defaults.objects_rate_hz, "world/objects publish rate"),
     )
-    parser.add_argument(
-        "--status-rate-hz",
-        type=float,
-        default=10.0,
-        help="vehicle/status publish rate, Hz (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--objects-rate-hz",
-        type=float,
-        default=50.0,
-        help="world/objects publish rate, Hz (default: %(default)s)",
-    )
+    for flag, default_hz, what in rates:
+        parser.add_argument(flag, type=float, default=default_hz, help=f"{what}, Hz (default: %(default)s)")
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> None:
     parser.add_argument(
         "--fast",
         action="store_true",
+        default=defaults.fast,
         help="step as fast as possible instead of in real time (tests, benchmarks)",
     )
     parser.add_argument(
         "--scenario",
         choices=sorted(SCENARIOS),
-        default=None,
+        default=defaults.scenario,
         help="fly this scripted flight (take off, then hover 10 s / a 1 m step / the pick and place) "
         "instead of taking commands, publishing as usual, and exit when it ends; with --fast, a batch "
         "run (commands sent meanwhile are refused, with the reason)",
@@ -80,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--realtime-priority",
         type=int,
-        default=0,
+        default=defaults.realtime_priority,
         metavar="N",
         help="run the tick thread under SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE), as "
         "an autopilot runs its control loop: far fewer late ticks on a busy machine. Not with --fast (it "
@@ -89,10 +94,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--duration",
         type=float,
-        default=None,
+        default=defaults.duration_s,
         metavar="S",
         help="exit after S simulated seconds (default: run until stopped)",
     )
+
+
+def _add_world_arguments(parser: argparse.ArgumentParser, core: CoreConfig) -> None:
     parser.add_argument(
         "--start-position",
         type=float,
@@ -113,12 +121,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="FILE",
-        help="robot model (default: the shipped aerial_manipulator.urdf)",
+        help=f"robot model (default: the shipped {core.urdf_path.name})",
     )
+
+
+def _add_safety_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> None:
+    safety = defaults.core.safety
     parser.add_argument(
         "--max-command-age-s",
         type=float,
-        default=0.5,
+        default=defaults.max_command_age_s,
         help="refuse commands stamped longer ago than this, s (default: %(default)s)",
     )
     parser.add_argument(
@@ -140,23 +152,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="disarm this long after touchdown (PX4 COM_DISARM_LAND; touchdown is the land detector's: "
         "not descending, thrust well below hover), s (default: %(default)s)",
     )
+    fence_m = [*safety.geofence_min_enu_m, *safety.geofence_max_enu_m]
     parser.add_argument(
         "--geofence",
         type=float,
         nargs=6,
-        default=[-50.0, -50.0, 0.0, 50.0, 50.0, 30.0],
+        default=fence_m,
         metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
-        help="box setpoints must stay in, world ENU, m (default: -50 -50 0 50 50 30)",
+        help=f"box setpoints must stay in, world ENU, m (default: {' '.join(f'{v:g}' for v in fence_m)})",
     )
-    parser.add_argument(
-        "--stats-json",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="on exit, write the run's figures (loop timing, accepted/invalid/refused per command key)",
-    )
-    add_common_arguments(parser, ROLE)
-    return parser
 
 
 def config_from(args: argparse.Namespace) -> SimConfig:
@@ -201,14 +205,14 @@ def config_from(args: argparse.Namespace) -> SimConfig:
     )
     return SimConfig(
         core,
-        args.state_rate_hz,
-        args.status_rate_hz,
-        args.objects_rate_hz,
-        args.fast,
-        args.duration,
-        args.max_command_age_s,
-        args.realtime_priority,
-        args.scenario,
+        state_rate_hz=args.state_rate_hz,
+        status_rate_hz=args.status_rate_hz,
+        objects_rate_hz=args.objects_rate_hz,
+        fast=args.fast,
+        duration_s=args.duration,
+        max_command_age_s=args.max_command_age_s,
+        realtime_priority=args.realtime_priority,
+        scenario=args.scenario,
     )
 
 

@@ -50,7 +50,7 @@ class SimConfig:
     objects_rate_hz: float = 50.0
     fast: bool = False
     duration_s: float | None = None
-    max_command_age_s: float = 0.5
+    max_command_age_s: float = 0.5  # older commands are refused as stale (the CommandGate's max_age_s)
     realtime_priority: int = 0  # SCHED_FIFO priority of the tick thread; 0: the default policy
     scenario: str | None = None  # a flight of scenarios.SCENARIOS flown instead of taking commands
 

@@ -17,7 +17,7 @@ STAMP_FIELD = "header.stamp_ns"
 
 @dataclass(slots=True)
 class CommandGate:
-    max_age_s: float = 0.5
+    max_age_s: float  # the sim's is SimConfig.max_command_age_s
     newest_stamp_ns: dict[str, int] = field(default_factory=dict)
     newest_seq: dict[str, int] = field(default_factory=dict)
 
