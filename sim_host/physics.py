@@ -13,7 +13,7 @@ import numpy as np
 import pybullet
 
 from sim_host.compiled import kernel, matvec3, tmatvec3
-from sim_host.control import BaseState
+from sim_host.control import GRAVITY_MPS2, BaseState
 from sim_host.rotation import Vec, cross, matrix_from_quaternion
 from sim_host.world import Body, World
 
@@ -24,7 +24,6 @@ GRIPPER_LINK = "gripper_base_link"
 FINGER_OPEN_M = 0.035
 FINGER_PAD_OFFSET_M = 0.01  # opening between the pads when both finger joints are at 0
 FINGER_MAX_FORCE_N = 10.0
-GRAVITY_MPS2 = 9.81
 Triple = tuple[float, float, float]
 
 

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-SHAPES = ("box", "cylinder")
+from schemas.messages import SHAPES
+
 _BODY_KEYS = {"name", "shape", "size_m", "position_enu_m", "yaw_rad", "mass_kg", "color_rgb", "graspable"}
 _ZONE_KEYS = {"name", "center_enu_m", "size_m", "color_rgb"}
 
