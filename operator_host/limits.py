@@ -15,16 +15,29 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from operator_host.frames import Array, wrap_angle
+from schemas.vehicle_limits import GEOFENCE_MAX_ENU_M, GEOFENCE_MIN_ENU_M, Triple
+
+# The operator's fence sits inside the vehicle's (schemas/vehicle_limits.py) by this much, m: 5 m in
+# from its sides and its ceiling, and its floor 0.3 m above the ground.
+FENCE_INSET_FROM_MIN_M: Triple = (5.0, 5.0, 0.3)
+FENCE_INSET_FROM_MAX_M: Triple = (5.0, 5.0, 5.0)
+
+
+def _moved(corner_m: Triple, by_m: Triple, sign: float) -> Triple:
+    return (corner_m[0] + sign * by_m[0], corner_m[1] + sign * by_m[1], corner_m[2] + sign * by_m[2])
+
+
+FENCE_MIN_ENU_M = _moved(GEOFENCE_MIN_ENU_M, FENCE_INSET_FROM_MIN_M, +1.0)
+FENCE_MAX_ENU_M = _moved(GEOFENCE_MAX_ENU_M, FENCE_INSET_FROM_MAX_M, -1.0)
 
 
 @dataclass(frozen=True, slots=True)
 class Limits:
-    max_speed_mps: float = 1.0  # the sim refuses > 5 m/s
+    max_speed_mps: float = 1.0  # the vehicle refuses setpoints above schemas.vehicle_limits.MAX_SPEED_MPS
     max_acceleration_mps2: float = 2.0
     max_yaw_rate_rps: float = 1.0
-    # Inside the sim's default fence (x, y ±50 m, z 0..30 m), with the floor above the ground.
-    geofence_min_enu_m: tuple[float, float, float] = (-45.0, -45.0, 0.3)
-    geofence_max_enu_m: tuple[float, float, float] = (45.0, 45.0, 25.0)
+    geofence_min_enu_m: Triple = FENCE_MIN_ENU_M
+    geofence_max_enu_m: Triple = FENCE_MAX_ENU_M
     # A moving target that stops this many times as hard as max_acceleration_mps2 (or softer) is
     # not overshot. At speed v the setpoint then trails it by v/2a (1 - 1/factor) s, and one that
     # stops dead is overshot by v²/(2a factor): 1 is no lag; the larger, the closer to v/2a of lag

@@ -22,9 +22,8 @@ from operator_host.controller import BUTTON_A, BUTTON_B, ControllerState, HandSt
 from operator_host.frames import Array, heading_and_elevation, tracking_to_enu, wrap_angle
 from operator_host.limits import Limits, ShapedSetpoint
 from schemas import ArmCommand, ModeCommand, Setpoint
+from schemas.vehicle_limits import ARM_PITCH_RANGE_RAD, WRIST_RANGE_RAD
 
-ARM_PITCH_RANGE_RAD = (-0.785, 0.785)  # the model's joint limits (sim_host/model)
-WRIST_RANGE_RAD = (-1.05, 2.09)
 CLUTCH_ENGAGED = "clutch engaged"
 CLUTCH_RELEASED = "clutch released: holding"
 CLUTCH_EVENTS = (CLUTCH_ENGAGED, CLUTCH_RELEASED)  # meaningless for a virtual hand (always held)

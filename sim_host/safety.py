@@ -1,16 +1,20 @@
 """Flight modes and the autopilot's safety rules, as pure functions of (state, event, time).
 
 disarmed --arm--> armed --takeoff--> takeoff --(altitude held)--> flying --land--> landing
---(on the ground 2 s)--> disarmed; and, as PX4's offboard take-off, armed --(setpoints streaming)-->
-flying on the stream. sim_host/state_table.py prints every state x request or event (schemas/README.md).
-Touchdown is the land detector's (land_detector.py), so the vehicle lands on whatever is below it;
-the descending target never leads it by more than 0.3 m. The arm is held stowed (folded up, clear of
-the ground under the feet) on the ground, in the take-off and in the landing; it follows the pilot's
-joint targets only while flying. Setpoints are taken in armed, takeoff and flying; once they
-stream at more than 2 Hz they fly the vehicle ("offboard"). If they stop for 1 s: hold position;
-5 s later: land; 2 s after touchdown: disarm (PX4's COM_OF_LOSS_T, COM_FAIL_ACT_T,
-COM_DISARM_LAND). Nothing resumes by itself: after a failsafe or a pilot's hold, setpoints are
-refused until a 'resume' request.
+--(on the ground disarm_after_touchdown_s)--> disarmed; and, as PX4's offboard take-off, armed
+--(setpoints streaming)--> flying on the stream. sim_host/state_table.py prints every state x
+request or event (schemas/README.md). Touchdown is the land detector's (land_detector.py), so the
+vehicle lands on whatever is below it; the descending target never leads it by more than
+landing_max_lead_m. The arm is held stowed (folded up, clear of the ground under the feet) on the
+ground, in the take-off and in the landing; it follows the pilot's joint targets only while
+flying. Setpoints are taken in armed, takeoff and flying; once they stream at more than
+min_stream_rate_hz they fly the vehicle ("offboard"). If they stop for setpoint_timeout_s: hold
+position; hold_before_land_s later: land; disarm_after_touchdown_s after touchdown: disarm (PX4's
+COM_OF_LOSS_T, COM_FAIL_ACT_T, COM_DISARM_LAND). Nothing resumes by itself: after a failsafe or a
+pilot's hold, setpoints are refused until a 'resume' request.
+Every number named here is a field of SafetyConfig, below, and its default the one place the value
+lives (sim-host's flags take theirs from it); the geofence and speed limit, which the operator
+must know too, come from schemas/vehicle_limits.py.
 Times are simulation seconds; every refusal comes back as a Refusal (its reason, and the field at fault).
 """
 
@@ -22,12 +26,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from schemas.vehicle_limits import GEOFENCE_MAX_ENU_M, GEOFENCE_MIN_ENU_M, MAX_SPEED_MPS
 from sim_host.control import Target
 from sim_host.land_detector import LandDetectorConfig
 from sim_host.refusal import Refusal
 from sim_host.rotation import Vec
 
-FAILSAFES = ("none", "hold", "land")
 # Why setpoints are blocked until 'resume' (FlightState.blocked, vehicle/status's setpoints_blocked).
 BLOCKED_BY_LANDING = "landing"
 BLOCKED_BY_PILOT_HOLD = "pilot hold"
@@ -51,9 +55,9 @@ class SafetyConfig:
     landing_max_lead_m: float = 0.3  # the descending target stays at most this far below the vehicle
     land_detector: LandDetectorConfig = field(default_factory=LandDetectorConfig)
     stowed_arm_rad: tuple[float, float, float] = (0.0, 0.78, 2.0)  # arm_yaw, arm_pitch, wrist
-    geofence_min_enu_m: tuple[float, float, float] = (-50.0, -50.0, 0.0)
-    geofence_max_enu_m: tuple[float, float, float] = (50.0, 50.0, 30.0)
-    max_speed_mps: float = 5.0
+    geofence_min_enu_m: tuple[float, float, float] = GEOFENCE_MIN_ENU_M
+    geofence_max_enu_m: tuple[float, float, float] = GEOFENCE_MAX_ENU_M
+    max_speed_mps: float = MAX_SPEED_MPS
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,7 +65,7 @@ class FlightState:
     mode: str
     target: Target
     offboard: bool = False  # flying on the setpoint stream
-    failsafe: str = "none"
+    failsafe: str = "none"  # one of schemas.messages.FAILSAFES
     failsafe_since_s: float = 0.0
     blocked: str = ""  # why setpoints are refused until 'resume' ('' = they are not)
     last_setpoint_s: float = -np.inf
