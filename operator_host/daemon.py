@@ -8,6 +8,7 @@ import math
 import time
 from collections.abc import Sequence
 
+from operator_host.config import OperatorConfig
 from operator_host.link import MAX_LAG_S, CommandLink, run_when_vehicle_online, timing_log
 from operator_host.mapping import Mapper
 from operator_host.mission import Mission, MissionError, load_mission
@@ -103,14 +104,18 @@ def build_parser() -> argparse.ArgumentParser:
         description="Operator station: maps pilot input to cmd/setpoint, cmd/arm and cmd/mode, "
         "streamed at a fixed rate.",
     )
+    defaults = OperatorConfig()
     add_input_arguments(parser)
     parser.add_argument(
-        "--rate-hz", type=float, default=50.0, help="command stream rate, Hz (default: %(default)s)"
+        "--rate-hz",
+        type=float,
+        default=defaults.rate_hz,
+        help="command stream rate, Hz (default: %(default)s)",
     )
     parser.add_argument(
         "--wait-for-vehicle-s",
         type=float,
-        default=60.0,
+        default=defaults.wait_for_vehicle_s,
         help="how long to wait for a vehicle before giving up, s (default: %(default)s)",
     )
     add_common_arguments(parser, ROLE)

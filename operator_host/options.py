@@ -7,54 +7,60 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
+from operator_host.config import INPUTS, OperatorConfig, WebConfig
 from operator_host.limits import Limits
 from operator_host.mapping import MappingConfig
 from operator_host.sources import InputSource, ReplaySource, load_trace
-
-INPUTS = ("script", "webxr", "gamepad", "keyboard", "replay")
+from schemas.vehicle_limits import MAX_SPEED_MPS
 
 
 def add_input_arguments(parser: argparse.ArgumentParser) -> None:
+    """The input and mapping flags; every default is read from OperatorConfig (and the MappingConfig,
+    Limits and WebConfig in it)."""
+    defaults = OperatorConfig()
+    _add_source_arguments(parser, defaults)
+    _add_web_arguments(parser.add_argument_group("webxr page"), defaults.web)
+    parser.add_argument(
+        "--gamepad-index",
+        type=int,
+        default=defaults.gamepad_index,
+        help="which gamepad (default: %(default)s)",
+    )
+    mapping = parser.add_argument_group("mapping")
+    _add_mapping_arguments(mapping, defaults.mapping)
+    _add_limit_arguments(mapping, defaults.mapping.limits)
+
+
+def _add_source_arguments(parser: argparse.ArgumentParser, defaults: OperatorConfig) -> None:
     parser.add_argument(
         "--input",
         choices=INPUTS,
-        default="script",
+        default=defaults.input,
         help="input source: 'script' plays --mission, 'webxr' serves the headset page, 'gamepad' "
         "(pygame), 'keyboard' (this terminal), 'replay' plays --trace (default: %(default)s)",
     )
-    parser.add_argument(
-        "--mission",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="mission file (TOML) for --input script; see operator_host/missions/",
+    files = (
+        ("--mission", "mission file (TOML) for --input script; see operator_host/missions/"),
+        ("--trace", "controller trace (JSON lines) for --input replay"),
+        ("--record", "record the controller trace of a live input to FILE (JSON lines)"),
     )
-    parser.add_argument(
-        "--trace",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="controller trace (JSON lines) for --input replay",
-    )
-    parser.add_argument(
-        "--record",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="record the controller trace of a live input to FILE (JSON lines)",
-    )
-    web = parser.add_argument_group("webxr page")
+    for flag, text in files:
+        parser.add_argument(flag, type=Path, default=None, metavar="FILE", help=text)
+
+
+def _add_web_arguments(web: argparse._ArgumentGroup, defaults: WebConfig) -> None:
     web.add_argument(
         "--web-host",
-        default="127.0.0.1",
+        default=defaults.host,
         help="address to serve the page on; 0.0.0.0 for a headset on the LAN (default: %(default)s)",
     )
     web.add_argument(
-        "--web-port", type=int, default=8080, help="port, 0 for any free one (default: %(default)s)"
+        "--web-port", type=int, default=defaults.port, help="port, 0 for any free one (default: %(default)s)"
     )
     web.add_argument(
         "--https",
         action="store_true",
+        default=defaults.https,
         help="serve https (needed off localhost) with --certificate, or a self-signed one made once",
     )
     web.add_argument(
@@ -64,51 +70,65 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
     web.add_argument(
         "--web-modules",
         type=Path,
-        default=None,
+        default=defaults.modules,
         metavar="DIR",
         help="node_modules holding three.js and urdf-loader for the page's avatar "
         "(default: ./node_modules, else the source checkout's, as `make setup` installs them)",
     )
-    parser.add_argument("--gamepad-index", type=int, default=0, help="which gamepad (default: %(default)s)")
-    mapping = parser.add_argument_group("mapping")
+
+
+def _add_mapping_arguments(mapping: argparse._ArgumentGroup, defaults: MappingConfig) -> None:
     mapping.add_argument(
-        "--scale", type=float, default=1.0, help="vehicle metres per controller metre (default: %(default)s)"
+        "--scale",
+        type=float,
+        default=defaults.translation_scale,
+        help="vehicle metres per controller metre (default: %(default)s)",
     )
     mapping.add_argument(
         "--pilot-heading-deg",
         type=float,
-        default=0.0,
+        default=math.degrees(defaults.pilot_heading_rad),
         help="world direction the pilot faces, deg, 0 = east, 90 = north (default: %(default)s)",
     )
     mapping.add_argument(
         "--no-controller-yaw",
-        action="store_true",
+        action="store_false",
+        dest="controller_yaw",
+        default=defaults.yaw_from_controller,
         help="turn the vehicle with the thumbstick only, not with the controller's heading",
     )
     mapping.add_argument(
         "--input-stale-s",
         type=float,
-        default=MappingConfig().stale_after_s,
+        default=defaults.stale_after_s,
         metavar="S",
         help="no new controller input for S seconds: the hands are lost and the vehicle holds "
         "(default: %(default)s)",
     )
+
+
+def _add_limit_arguments(mapping: argparse._ArgumentGroup, defaults: Limits) -> None:
     mapping.add_argument(
-        "--max-speed-mps", type=float, default=1.0, help="setpoint speed limit (default: %(default)s)"
+        "--max-speed-mps",
+        type=float,
+        default=defaults.max_speed_mps,
+        help=f"setpoint speed limit, m/s; the vehicle refuses above {MAX_SPEED_MPS:g} (default: %(default)s)",
     )
     mapping.add_argument(
         "--max-acceleration-mps2",
         type=float,
-        default=2.0,
+        default=defaults.max_acceleration_mps2,
         help="setpoint acceleration limit (default: %(default)s)",
     )
+    fence_m = [*defaults.geofence_min_enu_m, *defaults.geofence_max_enu_m]
     mapping.add_argument(
         "--geofence",
         type=float,
         nargs=6,
-        default=None,
+        default=fence_m,
         metavar=("XMIN", "YMIN", "ZMIN", "XMAX", "YMAX", "ZMAX"),
-        help="setpoints are clamped into this box, world ENU, m (default: ±45, ±45, 0.3..25)",
+        help="setpoints are clamped into this box, world ENU, m "
+        f"(default: {' '.join(f'{v:g}' for v in fence_m)})",
     )
 
 
@@ -118,9 +138,11 @@ def mapping_config(args: argparse.Namespace) -> MappingConfig:
         raise ValueError("--scale must be positive")
     if not args.input_stale_s > 0:
         raise ValueError("--input-stale-s must be positive")
-    if args.max_speed_mps > 5.0:
-        raise ValueError("--max-speed-mps above 5 m/s: the vehicle refuses setpoints that fast")
-    fence = args.geofence or [*Limits().geofence_min_enu_m, *Limits().geofence_max_enu_m]
+    if args.max_speed_mps > MAX_SPEED_MPS:
+        raise ValueError(
+            f"--max-speed-mps above {MAX_SPEED_MPS:g} m/s: the vehicle refuses setpoints that fast"
+        )
+    fence = args.geofence
     try:
         limits = Limits(
             max_speed_mps=args.max_speed_mps,
@@ -133,9 +155,9 @@ def mapping_config(args: argparse.Namespace) -> MappingConfig:
     return MappingConfig(
         translation_scale=args.scale,
         pilot_heading_rad=math.radians(args.pilot_heading_deg),
-        yaw_from_controller=not args.no_controller_yaw,
+        yaw_from_controller=args.controller_yaw,
         stale_after_s=args.input_stale_s,
-        frozen_pose_s=1.0 if args.input == "webxr" else None,
+        frozen_pose_s=MappingConfig().frozen_pose_s if args.input == "webxr" else None,
         limits=limits,
     )
 
@@ -160,7 +182,7 @@ def make_source(args: argparse.Namespace, clock: Callable[[], float], mapping: M
             raise ValueError("--record records a live input, not a replay")
         return ReplaySource(load_trace(args.trace))
     if args.input == "webxr":
-        from operator_host.webxr import WebConfig, WebXRSource
+        from operator_host.webxr import WebXRSource
 
         if (args.certificate is None) != (args.private_key is None):
             raise ValueError("--certificate and --private-key go together")

@@ -17,10 +17,6 @@ from cryptography.x509.oid import NameOID
 log = logging.getLogger(__name__)
 
 
-def default_directory() -> Path:
-    return Path.home() / ".local" / "state" / "aerial-avatar" / "webxr-tls"
-
-
 def local_names(bind_host: str) -> list[str]:
     """Names and addresses a headset may use to reach this machine (no network traffic)."""
     names = ["localhost", "127.0.0.1", "::1", socket.gethostname()]

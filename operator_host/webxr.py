@@ -38,10 +38,11 @@ from pathlib import Path
 import msgpack
 from aiohttp import WSMsgType, web
 
+from operator_host.config import WebConfig
 from operator_host.controller import ControllerState
-from operator_host.ingest import GateLimits, InputGate, PageMessage, TokenBucket
+from operator_host.ingest import InputGate, PageMessage, TokenBucket
 from operator_host.sources import Feedback, InputSource
-from operator_host.tls import default_directory, ensure_self_signed, local_names
+from operator_host.tls import ensure_self_signed, local_names
 
 OPERATOR_STATUS_KEY = "operator/status"
 IN_FLIGHT_S = 0.25  # a page that has not acknowledged a frame sent this long ago gets no more until it does
@@ -78,19 +79,6 @@ def find_web_modules(given: Path | None = None) -> Path | None:
         if has_web_modules(folder):
             return folder
     return None
-
-
-@dataclass(frozen=True, slots=True)
-class WebConfig:
-    host: str = "127.0.0.1"
-    port: int = 8080  # 0: any free port
-    https: bool = False
-    certificate: Path | None = None  # with https: your own; default: a self-signed one, made once
-    private_key: Path | None = None
-    tls_directory: Path = field(default_factory=default_directory)
-    gate: GateLimits = field(default_factory=GateLimits)
-    modules: Path | None = None  # node_modules with three.js and urdf-loader; None: find_web_modules()
-    page_settings: dict[str, object] = field(default_factory=dict)  # sent in operator/status
 
 
 @dataclass(slots=True, eq=False)
