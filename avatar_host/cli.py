@@ -11,12 +11,8 @@ from pathlib import Path
 
 import rerun as rr
 
-from avatar_host.daemon import LOG_WINDOW_S, PLOT_WINDOW_S, ROLE, AvatarConfig, AvatarHost, open_recording
+from avatar_host.daemon import ROLE, AvatarConfig, AvatarHost, open_recording
 from avatar_host.web_viewer import (
-    DEFAULT_WEB_DRAW_RATE_HZ,
-    DEFAULT_WEB_HOST,
-    DEFAULT_WEB_MEMORY_LIMIT,
-    DEFAULT_WEB_PORT,
     START_TIMEOUT_S,
     WEB_AVATAR,
     Child,
@@ -43,6 +39,7 @@ WATCH_PERIOD_S = 0.2
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The flags; every default is read from AvatarConfig and WebViewerConfig."""
     parser = argparse.ArgumentParser(
         prog="avatar-host",
         description="The robot's avatar: asks the sim for its model and world, subscribes to the state "
@@ -62,67 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     web = parser.add_argument_group(
         "web viewer", "no authentication: whoever reaches its two ports sees the flight"
     )
-    web.add_argument(
-        "--serve-web",
-        type=int,
-        nargs="?",
-        const=DEFAULT_WEB_PORT,
-        default=None,
-        metavar="PORT",
-        help=f"serve Rerun's web viewer on PORT (default {DEFAULT_WEB_PORT}) and its data over gRPC on "
-        "PORT+1, fed by a second avatar in a child process, so a slow or frozen browser cannot hold up "
-        "this one or its --save; the URL to open is logged",
-    )
-    web.add_argument(
-        "--web-host",
-        type=ip_address_text,
-        default=DEFAULT_WEB_HOST,
-        metavar="ADDRESS",
-        help="address both ports listen on; 0.0.0.0 opens them to the LAN, and the logged URL then "
-        "holds this machine's address (default: %(default)s, this machine only)",
-    )
-    web.add_argument(
-        "--web-memory-limit",
-        default=DEFAULT_WEB_MEMORY_LIMIT,
-        metavar="SIZE",
-        help="history the server keeps for viewers that connect later, e.g. 64MiB or 1GiB; past it the "
-        "oldest flight data is dropped, so a late viewer gets the robot, the world, the layout and only "
-        "the newest part of the flight (default: %(default)s, about 6 min)",
-    )
-    web.add_argument(
-        "--web-draw-rate-hz",
-        type=float,
-        default=DEFAULT_WEB_DRAW_RATE_HZ,
-        metavar="HZ",
-        help="the web viewer shows the newest state this often rather than every message (all are "
-        "still received and counted; --save keeps every one) (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--stale-after-s",
-        type=float,
-        default=0.5,
-        help="mark the avatar stale when no state arrives for this long, s (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--trail-points",
-        type=int,
-        default=300,
-        help="points in the fading trail of the vehicle's path (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--log-window-ms",
-        type=float,
-        default=LOG_WINDOW_S * 1e3,
-        help="send the 3-D scene's transforms to Rerun once their oldest row has waited this long, ms; "
-        "0: at the end of the pass that took the message in (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--plot-window-ms",
-        type=float,
-        default=PLOT_WINDOW_S * 1e3,
-        help="send the plots and delay series to Rerun once their oldest row has waited this long, ms: "
-        "how late the time series may reach the viewer (default: %(default)s)",
-    )
+    _add_web_arguments(web, WebViewerConfig())
+    _add_scene_arguments(parser, AvatarConfig())
     parser.add_argument(
         "--stats-json",
         type=Path,
@@ -139,6 +77,73 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _add_web_arguments(web: argparse._ArgumentGroup, defaults: WebViewerConfig) -> None:
+    web.add_argument(
+        "--serve-web",
+        type=int,
+        nargs="?",
+        const=defaults.port,
+        default=None,
+        metavar="PORT",
+        help=f"serve Rerun's web viewer on PORT (default {defaults.port}) and its data over gRPC on "
+        "PORT+1, fed by a second avatar in a child process, so a slow or frozen browser cannot hold up "
+        "this one or its --save; the URL to open is logged",
+    )
+    web.add_argument(
+        "--web-host",
+        type=ip_address_text,
+        default=defaults.host,
+        metavar="ADDRESS",
+        help="address both ports listen on; 0.0.0.0 opens them to the LAN, and the logged URL then "
+        "holds this machine's address (default: %(default)s, this machine only)",
+    )
+    web.add_argument(
+        "--web-memory-limit",
+        default=defaults.memory_limit,
+        metavar="SIZE",
+        help="history the server keeps for viewers that connect later, e.g. 64MiB or 1GiB; past it the "
+        "oldest flight data is dropped, so a late viewer gets the robot, the world, the layout and only "
+        "the newest part of the flight (default: %(default)s, about 6 min)",
+    )
+    web.add_argument(
+        "--web-draw-rate-hz",
+        type=float,
+        default=defaults.draw_rate_hz,
+        metavar="HZ",
+        help="the web viewer shows the newest state this often rather than every message (all are "
+        "still received and counted; --save keeps every one) (default: %(default)s)",
+    )
+
+
+def _add_scene_arguments(parser: argparse.ArgumentParser, defaults: AvatarConfig) -> None:
+    parser.add_argument(
+        "--stale-after-s",
+        type=float,
+        default=defaults.stale_after_s,
+        help="mark the avatar stale when no state arrives for this long, s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--trail-points",
+        type=int,
+        default=defaults.trail_points,
+        help="points in the fading trail of the vehicle's path (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--log-window-ms",
+        type=float,
+        default=defaults.log_window_s * 1e3,
+        help="send the 3-D scene's transforms to Rerun once their oldest row has waited this long, ms; "
+        "0: at the end of the pass that took the message in (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--plot-window-ms",
+        type=float,
+        default=defaults.plot_window_s * 1e3,
+        help="send the plots and delay series to Rerun once their oldest row has waited this long, ms: "
+        "how late the time series may reach the viewer (default: %(default)s)",
+    )
+
+
 def ip_address_text(text: str) -> str:
     """An IPv4 or IPv6 address, as given (the server binds to an address, not a name)."""
     try:
@@ -153,6 +158,16 @@ def split_connect(targets: Sequence[str]) -> tuple[list[str], list[str]]:
     return [target for target in targets if "://" not in target], viewers
 
 
+def avatar_config(args: argparse.Namespace) -> AvatarConfig:
+    return AvatarConfig(
+        stale_after_s=args.stale_after_s,
+        trail_points=args.trail_points,
+        stats_json=args.stats_json,
+        log_window_s=args.log_window_ms * 1e-3,
+        plot_window_s=args.plot_window_ms * 1e-3,
+    )
+
+
 def main(args: argparse.Namespace) -> int:
     args.connect, viewer_urls = split_connect(args.connect)
     options = options_from(args)
@@ -163,13 +178,7 @@ def main(args: argparse.Namespace) -> int:
             "no Rerun sink: give --save FILE.rrd, --spawn, --serve-web or --connect rerun+http://HOST:PORT/proxy"
         )
         return 2
-    config = AvatarConfig(
-        args.stale_after_s,
-        args.trail_points,
-        stats_json=args.stats_json,
-        log_window_s=args.log_window_ms * 1e-3,
-        plot_window_s=args.plot_window_ms * 1e-3,
-    )
+    config = avatar_config(args)
     stop = StopSignal()
     web = None
     if args.serve_web is not None:

@@ -64,7 +64,7 @@ log = logging.getLogger("avatar_host")
 
 @dataclass(frozen=True, slots=True)
 class AvatarConfig:
-    stale_after_s: float = 0.5
+    stale_after_s: float = 0.5  # no state for this long: the avatar shows STALE (not the sim's command age)
     trail_points: int = 300
     query_timeout_s: float = 3.0
     stats_json: Path | None = None
