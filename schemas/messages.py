@@ -195,7 +195,9 @@ class VehicleStatus:
     armed: bool = wire(Bool(), "motors armed")
     offboard: bool = wire(Bool(), "flying on the cmd/setpoint stream")
     failsafe: str = wire(
-        Choice(FAILSAFES), "link-loss failsafe: 'hold' after 1 s without setpoints, then 'land'"
+        Choice(FAILSAFES),
+        "link-loss failsafe: 'hold' once setpoints stop for the vehicle's setpoint timeout (the sim's "
+        "--setpoint-timeout-s), then 'land'",
     )
     setpoints_blocked: str = wire(
         Text(200), "why setpoints are refused until a 'resume' request, '' when they are accepted"
