@@ -57,10 +57,21 @@ def action(parser: argparse.ArgumentParser, dest: str) -> argparse.Action:
     return next(a for a in parser._actions if a.dest == dest)
 
 
+# schemas/cli.py's flags, the same on every host (the Zenoh session's, the log's).
+COMMON_FLAGS = {"mode", "connect", "listen", "zenoh_config", "no_multicast_scouting", "namespace"}
+COMMON_FLAGS |= {"host_id", "log_level"}
+
+
 def assert_flags(parser: argparse.ArgumentParser, expected: dict[str, Any]) -> None:
     defaults = flag_defaults(parser)
     wrong = {dest: (defaults[dest], value) for dest, value in expected.items() if defaults[dest] != value}
     assert not wrong, f"flag default != config default (dest: (flag, config)): {wrong}"
+    unchecked = {
+        dest: value
+        for dest, value in defaults.items()
+        if dest not in expected and dest not in COMMON_FLAGS and value not in (None, False, [], "")
+    }
+    assert not unchecked, f"flags with a default not compared with a config here: {unchecked}"
 
 
 def numbers_in(text: str | None, values: list[float]) -> bool:
