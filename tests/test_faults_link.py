@@ -20,13 +20,14 @@ from watcher import Follower, Seen, Watcher
 from deploy.launch import HostProcess, loopback_flags, start_host
 from deploy.netns import NamespacePair, namespace_pair, requirements_missing
 from sim_host.core import CoreConfig
+from sim_host.daemon import SimConfig
 
 ON_ITS_LEGS_M = CoreConfig().start_position_enu_m[2]  # it starts there and settles below
 
-SETPOINT_TIMEOUT_S = 1.0
-HOLD_WITHIN_S = 1.1
-HOLD_BEFORE_LAND_S = 5.0
-MAX_COMMAND_AGE_S = 0.5
+SETPOINT_TIMEOUT_S = CoreConfig().safety.setpoint_timeout_s  # the sim runs with its defaults
+HOLD_WITHIN_S = SETPOINT_TIMEOUT_S + 0.1
+HOLD_BEFORE_LAND_S = CoreConfig().safety.hold_before_land_s
+MAX_COMMAND_AGE_S = SimConfig().max_command_age_s
 WATCHER = Path(__file__).with_name("watcher.py")
 FLY_TO_A_M = (1.0, 0.0, 1.5)
 FLY_TO_B_M = (0.0, 1.0, 1.5)

@@ -34,12 +34,15 @@ from operator_host.sources import TraceRecorder
 from schemas import ArmCommand, Header, KeySpace, ModeCommand, Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus, PresenceEvent, Received
 from schemas.cli import zenoh_config
+from sim_host.daemon import SimConfig
+from sim_host.safety import SafetyConfig
 
 LEASE_S = 1.0  # transport/link/tx/lease in the default config and deploy/zenoh/*.json5
 NOTICED_WITHIN_S = 1.5  # a frozen host is noticed within the lease, plus a margin for a busy machine
 RECONNECT_WITHIN_S = 2.0
-HOLD_WITHIN_S = 1.1  # hold within 1.1 s of the last setpoint (PX4's COM_OF_LOSS_T is 1 s)
-MAX_COMMAND_AGE_S = 0.5  # sim-host --max-command-age-s: older commands are refused as stale
+# Hold within 0.1 s of the setpoint timeout after the last setpoint (PX4's COM_OF_LOSS_T).
+HOLD_WITHIN_S = SafetyConfig().setpoint_timeout_s + 0.1
+MAX_COMMAND_AGE_S = SimConfig().max_command_age_s  # sim-host --max-command-age-s: older ones are stale
 TICK_GRACE_S = 0.2  # a command already on its way when the vehicle went away (the loop ticks at 50 Hz)
 STARTUP_S = 40.0  # a host's start on a busy 2-core machine
 PRESENCE_SKEW_NS = 200_000_000  # how much earlier than this watcher another host may see a token
