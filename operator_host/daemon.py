@@ -8,7 +8,11 @@ import math
 import time
 from collections.abc import Sequence
 
+import numpy as np
+
 from operator_host.config import OperatorConfig
+from operator_host.frames import yaw_of
+from operator_host.limits import Limits, ShapedSetpoint
 from operator_host.link import MAX_LAG_S, CommandLink, run_when_vehicle_online, timing_log
 from operator_host.mapping import Mapper
 from operator_host.mission import Mission, MissionError, load_mission
@@ -16,7 +20,7 @@ from operator_host.options import add_input_arguments, make_source, mapping_conf
 from operator_host.relay import StateRelay
 from operator_host.sources import TraceError, TraceRecorder
 from operator_host.teleop import Clock, Teleop
-from schemas import VehicleStatus
+from schemas import Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import (
     StopSignal,
@@ -39,15 +43,23 @@ class MissionPlayer(CommandLink):
     The mission's clock runs on while no vehicle is online; nothing is sent then, and when a
     vehicle is back it gets the commands of the mission's time at that moment."""
 
-    def __init__(self, bus: Bus, mission: Mission, rate_hz: float) -> None:
+    def __init__(self, bus: Bus, mission: Mission, rate_hz: float, limits: Limits | None = None) -> None:
         self.bus = bus
         self.mission = mission
         super().__init__(bus)
         self.period_s = 1.0 / rate_hz
+        self.limits = limits or Limits()
         self.status = bus.inbox(VehicleStatus)
+        self.pose = bus.inbox(VehiclePose)
+        self._newest_pose: VehiclePose | None = None
+        # The mission's setpoints are shaped as the pilot's are (fence, speed, acceleration): a
+        # waypoint is flown to, not jumped to. None while the mission streams no setpoint.
+        self.shaped: ShapedSetpoint | None = None
 
     def _watch(self) -> bool:
         online = self.watch_presence()
+        if not online:  # a vehicle that comes back is flown on from its own pose, not the old one
+            self.shaped, self._newest_pose = None, None
         status = self.status.newest()
         if online and status is not None:
             self.log_status(status.body)
@@ -75,6 +87,27 @@ class MissionPlayer(CommandLink):
             next_tick = self._next_tick(next_tick)
             stop.wait(max(0.0, next_tick - time.monotonic()))
 
+    def _shaped(self, waypoint: Setpoint) -> Setpoint:
+        """One period on towards the mission's waypoint, from the vehicle's pose when the stream
+        (re)starts (from the waypoint itself if no pose has come)."""
+        if self.shaped is None:
+            self.shaped = ShapedSetpoint()
+            pose = self.vehicle_pose()
+            start = waypoint.position_enu_m if pose is None else pose.position_enu_m
+            yaw_rad = waypoint.yaw_rad if pose is None else yaw_of(pose.orientation_xyzw)
+            self.shaped.reset(np.array(start), yaw_rad, self.limits)
+        self.shaped.step_towards(
+            np.array(waypoint.position_enu_m), waypoint.yaw_rad, self.period_s, self.limits
+        )
+        return self.shaped.as_setpoint()
+
+    def vehicle_pose(self) -> VehiclePose | None:
+        """The newest vehicle/pose received (None before the first)."""
+        received = self.pose.newest()
+        if received is not None:
+            self._newest_pose = received.body
+        return self._newest_pose
+
     def _next_tick(self, scheduled: float) -> float:
         """The next tick's time; far behind the schedule (the host stalled), it restarts from now."""
         now = time.monotonic()
@@ -91,8 +124,10 @@ class MissionPlayer(CommandLink):
             log.info("t=%.2f s: request %s", now_s, request.request)
             self.mode_commands.publish(request)
         setpoint = self.mission.setpoint_at(now_s)
-        if setpoint is not None:
-            self.setpoints.publish(setpoint)
+        if setpoint is None:
+            self.shaped = None
+        else:
+            self.setpoints.publish(self._shaped(setpoint))
         arm = self.mission.arm_at(now_s)
         if arm is not None:
             self.arm_commands.publish(arm)
@@ -145,7 +180,7 @@ def _fly_mission(args: argparse.Namespace, options: ZenohOptions) -> int:
     stop = StopSignal()
     with open_session(options) as session:
         bus = Bus(session, keyspace(options), ROLE, options.host_id)
-        player = MissionPlayer(bus, mission, args.rate_hz)
+        player = MissionPlayer(bus, mission, args.rate_hz, mapping_config(args).limits)
         bus.announce()
         try:
             return run_when_vehicle_online(player, stop, args.wait_for_vehicle_s, player.play)

@@ -21,6 +21,12 @@ def wrap_angle(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def yaw_of(q_xyzw: tuple[float, ...]) -> float:
+    """The heading (rad, about world z, 0 = east) of an orientation in the world frame."""
+    x, y, z, w = q_xyzw
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def tracking_to_enu(pilot_heading_rad: float = 0.0) -> Array:
     """The rotation matrix taking tracking-frame vectors to world ENU."""
     c, s = math.cos(pilot_heading_rad), math.sin(pilot_heading_rad)

@@ -1,5 +1,7 @@
 """Setpoint shaping before publishing: geofence clamp, then speed and acceleration limits. Pure.
 
+Every source of setpoints goes through it: the pilot's inputs (through the Mapper) and missions.
+
 The pilot's target may jump (a re-clutch far away, a keyboard step); what is published moves
 towards it at most `max_speed_mps`, speeding up and braking at most `max_acceleration_mps2`, so
 the vehicle never sees a step, and never leaves the fence. A target that moves (a hand) is
@@ -15,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from operator_host.frames import Array, wrap_angle
+from schemas import Setpoint
 from schemas.vehicle_limits import GEOFENCE_MAX_ENU_M, GEOFENCE_MIN_ENU_M, Triple
 
 # The operator's fence sits inside the vehicle's (schemas/vehicle_limits.py) by this much, m: 5 m in
@@ -90,6 +93,14 @@ class ShapedSetpoint:
     def feed_forward_mps(self) -> Array:
         """The velocity to publish with the position (the sim's velocity feed-forward)."""
         return self.velocity_enu_mps * self.feed_forward_share
+
+    def as_setpoint(self) -> Setpoint:
+        """What is published: the shaped position, its feed-forward and yaw."""
+        return Setpoint(
+            tuple(float(v) for v in self.position_enu_m),
+            tuple(float(v) for v in self.feed_forward_mps),
+            float(self.yaw_rad),
+        )
 
     def reset(self, position_enu_m: Array, yaw_rad: float, limits: Limits) -> None:
         self.position_enu_m = clamp_to_fence(np.asarray(position_enu_m, dtype=float), limits)

@@ -154,11 +154,7 @@ class Mapper:
         setpoint = None
         if self.streaming:
             self.shaped.step_towards(self.target_enu_m, self.target_yaw_rad, dt_s, self.config.limits)
-            setpoint = Setpoint(
-                tuple(float(v) for v in self.shaped.position_enu_m),
-                tuple(float(v) for v in self.shaped.feed_forward_mps),
-                float(self.shaped.yaw_rad),
-            )
+            setpoint = self.shaped.as_setpoint()
         arm = ArmCommand(tuple(float(v) for v in self.arm_rad), self.gripper_closed)
         return Commands(setpoint, arm, modes, tuple(events), self._fly_latch is not None)
 

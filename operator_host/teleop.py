@@ -11,10 +11,10 @@ maps the same states to the same commands.
 from __future__ import annotations
 
 import logging
-import math
 import time
 
 from operator_host.controller import ControllerState
+from operator_host.frames import yaw_of
 from operator_host.link import MAX_LAG_S, CommandLink, timing_log
 from operator_host.mapping import CLUTCH_EVENTS, Commands, Mapper, VehicleView
 from operator_host.sources import Feedback, InputSource, TraceRecorder
@@ -37,11 +37,6 @@ class Clock:
 
     def __call__(self) -> float:
         return time.monotonic() - self.start
-
-
-def _yaw_from_quaternion(q_xyzw: tuple[float, ...]) -> float:
-    x, y, z, w = q_xyzw
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 class Teleop(CommandLink):
@@ -118,7 +113,7 @@ class Teleop(CommandLink):
             status.mode,
             status.setpoints_blocked,
             pose.position_enu_m if pose is not None else None,
-            _yaw_from_quaternion(pose.orientation_xyzw) if pose is not None else 0.0,
+            yaw_of(pose.orientation_xyzw) if pose is not None else 0.0,
         )
 
     def feedback(self, online: bool, commands: Commands) -> Feedback:
@@ -129,7 +124,7 @@ class Teleop(CommandLink):
             failsafe=status.failsafe if status is not None else "",
             setpoints_blocked=status.setpoints_blocked if status is not None else "",
             position_enu_m=tuple(round(v, 3) for v in pose.position_enu_m) if pose is not None else None,
-            yaw_rad=_yaw_from_quaternion(pose.orientation_xyzw) if pose is not None else 0.0,
+            yaw_rad=yaw_of(pose.orientation_xyzw) if pose is not None else 0.0,
             streaming=commands.setpoint is not None and online,
             clutched=commands.clutched,
             gripper_closed=commands.arm.gripper_closed,
