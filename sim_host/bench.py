@@ -22,10 +22,10 @@ from typing import Any
 
 import zenoh
 
-from deploy.launch import free_tcp_port
 from schemas import KeySpace, VehiclePose
 from schemas.bus import Bus
 from schemas.cli import StopSignal, ZenohOptions, zenoh_config
+from schemas.ports import free_tcp_port
 from sim_host import follow, scenarios
 from sim_host.daemon import SimConfig, SimHost
 from sim_host.realtime import BENCH_PRIORITY, tick_thread_policy

@@ -15,11 +15,12 @@ from pathlib import Path
 from typing import Any
 
 from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
+from harness import netns
 from schemas import ArmJoints, VehiclePose
 from schemas.cli import add_common_arguments
 from sim_host.bench import GOAL_JITTER_P99_MS, GOAL_OVERRUN_FRACTION
 from sim_host.realtime import BENCH_PRIORITY
-from teleop_bench import headset_bench, hostile, netns, soak
+from teleop_bench import headset_bench, hostile, soak
 from teleop_bench.analysis import Clocks, Figures, figures
 from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
 from teleop_bench.stats import format_table, progress_bar

@@ -29,7 +29,8 @@ from typing import Any
 import aiohttp
 import msgpack
 
-from deploy.launch import free_tcp_port, loopback_flags, start_host
+from harness.hosts import loopback_flags, start_host
+from schemas.ports import free_tcp_port
 from teleop_bench.headset import Headset, missing_browser_parts
 from teleop_bench.stats import delay_stats
 

@@ -27,11 +27,12 @@ import numpy as np
 import zenoh
 from numpy.typing import NDArray
 
-from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host
+from harness.hosts import HostProcess, loopback_flags, start_host
 from schemas import ModeCommand, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
 from schemas.cli import ZenohOptions, zenoh_config
 from schemas.keys import KeySpace
+from schemas.ports import free_tcp_port
 from sim_host.realtime import BENCH_PRIORITY
 from teleop_bench import procfs
 

@@ -17,12 +17,13 @@ import numpy as np
 from avatar_host.recording import read_scalars
 from avatar_host.scene import delay_entity
 from deploy import certs
-from deploy.launch import HostProcess, free_port_pair, free_tcp_port
 from deploy.layouts import LAYOUTS, config_files
 from deploy.layouts import PORT as LAYOUT_PORT
 from deploy.router import READY_MESSAGE
+from harness import hosts, netns
+from harness.hosts import HostProcess
 from schemas import encode
-from teleop_bench import hosts, netns
+from schemas.ports import free_port_pair, free_tcp_port
 from teleop_bench.analysis import STATE_KEYS, Receipts, probe_rows
 from teleop_bench.relay import DelayingRelay
 from teleop_bench.sample import representative_pose

@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from harness import hosts
 from schemas import ArmJoints, Setpoint, VehiclePose
-from teleop_bench import hosts
 from teleop_bench.analysis import (
     CHAINS,
     PART_NAMES,

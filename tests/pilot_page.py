@@ -19,8 +19,9 @@ import pytest
 from conftest import wait_until
 from vehicle_watch import VehicleWatch
 
-from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host
+from harness.hosts import HostProcess, loopback_flags, start_host
 from operator_host.frames import quaternion_matrix
+from schemas.ports import free_tcp_port
 from teleop_bench.headset import Headset, missing_browser_parts
 
 Array = npt.NDArray[np.float64]

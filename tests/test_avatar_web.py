@@ -43,17 +43,11 @@ from avatar_host.web_viewer import (
     sdk_url,
     zenoh_flags,
 )
-from deploy.launch import (
-    HostProcess,
-    free_port_pair,
-    free_tcp_port,
-    loopback_flags,
-    start_host,
-    wait_for_hosts,
-)
+from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_hosts
 from schemas import KeySpace, VehiclePose, VehicleStatus
 from schemas.bus import Bus
 from schemas.cli import ZenohOptions
+from schemas.ports import free_port_pair, free_tcp_port
 from teleop_bench.headset import Headset, HeadsetError
 from teleop_bench.procfs import children, command_line
 from teleop_bench.soak import web_parts

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from deploy.launch import BIN_DIR
+from harness.hosts import BIN_DIR
 from teleop_bench.analysis import TICK_WAIT
 
 HOPS = (

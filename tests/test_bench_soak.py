@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from deploy.launch import BIN_DIR
+from harness.hosts import BIN_DIR
 
 DURATION_S, SAMPLE_S, SETTLE_S = 40, 5, 10
 HOSTS = ("sim-host", "avatar-host", "operator-host")

@@ -13,8 +13,9 @@ import pytest
 from conftest import wait_until
 from test_bench import HOPS, assert_ordered, run_bench
 
-from deploy.launch import BIN_DIR
-from teleop_bench import cli, netns
+from harness import netns
+from harness.hosts import BIN_DIR
+from teleop_bench import cli
 
 needs_root = pytest.mark.skipif(
     os.geteuid() != 0 or shutil.which("ip") is None,
@@ -23,7 +24,7 @@ needs_root = pytest.mark.skipif(
 
 
 def bench_namespaces(pid: int) -> list[str]:
-    return [name for name in (f"tbench{pid}v", f"tbench{pid}g") if netns.exists(name)]
+    return [name for name in netns.listed() if netns.owner(name) == pid]
 
 
 @needs_root
@@ -38,7 +39,7 @@ def test_two_hosts_measures_every_hop_across_the_veth_and_removes_its_namespaces
         assert hop["lost"] <= max(2, 0.01 * hop["count"]), key
     assert_ordered(figures["end_to_end"], "end_to_end")
     assert_ordered(figures["floor"], "floor")
-    assert not [line for line in netns_list() if line.startswith("tbench") and _is_dead_owner(line)]
+    assert netns.stale() == []
 
 
 @needs_root
@@ -55,20 +56,6 @@ def test_two_hosts_through_the_secure_layout_measures_every_hop(tmp_path: Path) 
     assert_ordered(figures["end_to_end"], "end_to_end")
     router_log = (tmp_path / "logs" / "zenoh-router.log").read_text()
     assert "Traceback" not in router_log
-
-
-def netns_list() -> list[str]:
-    result = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=False)
-    return [line.split()[0] for line in result.stdout.splitlines() if line.split()]
-
-
-def _is_dead_owner(name: str) -> bool:
-    digits = "".join(c for c in name if c.isdigit())
-    try:
-        os.kill(int(digits), 0)
-    except (ProcessLookupError, ValueError):
-        return True
-    return False
 
 
 @needs_root

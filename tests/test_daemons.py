@@ -18,8 +18,8 @@ from conftest import loopback_options, wait_until
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.robot import BASE_ENTITY
 from avatar_host.scene import JOINTS_PLOT, delay_entity
-from deploy.demo import fly
-from deploy.launch import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
+from harness.demo import fly
+from harness.hosts import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import load_mission
 from schemas import SCHEMA_VERSION, Header, KeySpace, Setpoint, VehiclePose, VehicleStatus, encode
 from schemas.bus import Bus

@@ -16,11 +16,13 @@ from conftest import wait_until
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from deploy import certs, pingpong, secure
-from deploy.launch import free_tcp_port, start_host
+from deploy import certs, secure
 from deploy.layouts import CONFIG_DIR, LAYOUTS
 from deploy.router import READY_MESSAGE
+from harness import pingpong
+from harness.hosts import start_host
 from schemas import ArmJoints, RobotModel, VehiclePose, VehicleStatus, WorldDescription, WorldObjects
+from schemas.ports import free_tcp_port
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMD_DIR = ROOT / "deploy" / "systemd"

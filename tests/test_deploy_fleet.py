@@ -23,10 +23,10 @@ from test_daemons import SHORT_MISSION
 
 from deploy import certs, secure
 from deploy.check import LinkReport
-from deploy.launch import BIN_DIR, HostProcess, start_host
-from deploy.layouts import START_TIMEOUT_S, Site
-from deploy.netns import NamespacePair, namespace_pair, requirements_missing
 from deploy.router import READY_MESSAGE
+from harness.deployment import START_TIMEOUT_S, Site
+from harness.hosts import BIN_DIR, HostProcess, start_host
+from harness.netns import NamespacePair, namespace_pair, requirements_missing
 
 pytestmark = pytest.mark.skipif(requirements_missing() is not None, reason=str(requirements_missing()))
 

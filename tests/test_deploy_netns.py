@@ -19,8 +19,9 @@ from avatar_host.scene import JOINTS_PLOT, delay_entity
 from avatar_host.web_viewer import DEFAULT_WEB_PORT
 from deploy import certs
 from deploy.check import LinkReport
-from deploy.layouts import LAYOUTS, Deployment, Site, config_files
-from deploy.netns import NamespacePair, namespace_pair, requirements_missing
+from deploy.layouts import LAYOUTS, config_files
+from harness.deployment import Deployment, Site
+from harness.netns import NamespacePair, namespace_pair, requirements_missing
 from operator_host.mission import load_mission
 from sim_host.core import CoreConfig
 

@@ -19,9 +19,10 @@ from conftest import wait_until
 from intruder import FAKE_POSE_ENU_M
 
 from deploy import certs
-from deploy.launch import HostProcess, free_tcp_port, start_host
-from deploy.layouts import LAYOUTS, START_TIMEOUT_S, config_files
+from deploy.layouts import LAYOUTS, config_files
 from deploy.router import READY_MESSAGE
+from harness.deployment import START_TIMEOUT_S
+from harness.hosts import HostProcess, start_host
 from schemas import (
     ArmJoints,
     Envelope,
@@ -36,6 +37,7 @@ from schemas import (
 from schemas.bus import Bus
 from schemas.cli import ZenohOptions, zenoh_config
 from schemas.codec import M
+from schemas.ports import free_tcp_port
 
 PAGE_STREAMS = (VehiclePose, ArmJoints, WorldObjects, VehicleStatus)
 SIM_ID = "sim-under-test"
@@ -67,7 +69,7 @@ class VehicleSide:
 
 
 def start_vehicle_side(layout_name: str, out: Path) -> VehicleSide:
-    """As deploy/pingpong.py does: the layout's configs with fresh certificates, on a free port."""
+    """As harness/pingpong.py does: the layout's configs with fresh certificates, on a free port."""
     layout = LAYOUTS[layout_name]
     certs_dir = None
     if layout.scheme == "tls":

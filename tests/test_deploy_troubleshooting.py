@@ -17,9 +17,10 @@ import pytest
 from conftest import wait_until
 
 from deploy import certs, secure
-from deploy.launch import BIN_DIR, HostProcess, free_tcp_port, start_host
-from deploy.layouts import START_TIMEOUT_S
 from deploy.router import READY_MESSAGE
+from harness.deployment import START_TIMEOUT_S
+from harness.hosts import BIN_DIR, HostProcess, start_host
+from schemas.ports import free_tcp_port
 
 README = Path(__file__).resolve().parent.parent / "deploy" / "README.md"
 CHECK_TIMEOUT_S = 2.0

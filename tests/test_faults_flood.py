@@ -18,7 +18,7 @@ import zenoh
 from conftest import loopback_options, wait_until
 from sprayer import flood_position_m
 
-from deploy.launch import loopback_flags, start_host
+from harness.hosts import loopback_flags, start_host
 from schemas import KeySpace, ModeCommand, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
 from schemas.cli import zenoh_config

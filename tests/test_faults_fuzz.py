@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 
 from avatar_host.recording import read_transforms
 from avatar_host.robot import BASE_ENTITY
-from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host, wait_for_hosts
+from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_hosts
+from schemas.ports import free_tcp_port
 from sim_host.daemon import SimConfig
 
 # Each waypoint is reached and settled before the next, so the path does not depend on when, to

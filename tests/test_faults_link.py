@@ -17,8 +17,8 @@ import pytest
 from conftest import wait_until
 from watcher import Follower, Seen, Watcher
 
-from deploy.launch import HostProcess, loopback_flags, start_host
-from deploy.netns import NamespacePair, namespace_pair, requirements_missing
+from harness.hosts import HostProcess, loopback_flags, start_host
+from harness.netns import NamespacePair, namespace_pair, requirements_missing
 from sim_host.core import CoreConfig
 
 ON_ITS_LEGS_M = CoreConfig().start_position_enu_m[2]  # it starts there and settles below
@@ -216,7 +216,8 @@ def _commands_flow_again_s(seen: Seen, back_ns: int) -> float:
 
 
 def _set_link(pair: NamespacePair, up: bool) -> None:
-    subprocess.run(["ip", "-n", pair.vehicle, "link", "set", "eth0", "up" if up else "down"], check=True)
+    state = "up" if up else "down"
+    subprocess.run(["ip", "-n", pair.vehicle, "link", "set", pair.vehicle_link, state], check=True)
 
 
 @pytest.mark.skipif(requirements_missing() is not None, reason=str(requirements_missing()))

@@ -28,12 +28,13 @@ from conftest import loopback_options, wait_until
 from avatar_host.recording import read_events, read_scalars, read_transforms, stream_chunks
 from avatar_host.robot import BASE_ENTITY
 from avatar_host.scene import delay_entity
-from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host
+from harness.hosts import HostProcess, loopback_flags, start_host
 from operator_host.controller import ControllerState, HandState
 from operator_host.sources import TraceRecorder
 from schemas import ArmCommand, Header, KeySpace, ModeCommand, Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus, PresenceEvent, Received
 from schemas.cli import zenoh_config
+from schemas.ports import free_tcp_port
 
 LEASE_S = 1.0  # transport/link/tx/lease in the default config and deploy/zenoh/*.json5
 NOTICED_WITHIN_S = 1.5  # a frozen host is noticed within the lease, plus a margin for a busy machine

@@ -38,10 +38,11 @@ from avatar_host.recording import (
 )
 from avatar_host.robot import BASE_ENTITY
 from avatar_host.scene import at_message, delay_entity, end_message
-from deploy.launch import HostProcess, free_tcp_port, loopback_flags, start_host, wait_for_hosts
+from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_hosts
 from schemas import ArmCommand, ArmJoints, KeySpace, Setpoint, VehiclePose
 from schemas.bus import Bus
 from schemas.cli import zenoh_config
+from schemas.ports import free_tcp_port
 
 FLIGHT_S = 60.0
 STATE_RATE_HZ = 200.0

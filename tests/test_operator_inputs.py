@@ -13,7 +13,7 @@ import pytest
 from conftest import wait_until
 from vehicle_watch import VehicleWatch
 
-from deploy.launch import free_tcp_port, loopback_flags, start_host
+from harness.hosts import loopback_flags, start_host
 from operator_host.controller import ControllerState, HandState, InputError, parse_controller_state
 from operator_host.frames import yaw_quaternion_tracking
 from operator_host.gamepad import GamepadLayout, PadSnapshot, apply_gamepad
@@ -23,6 +23,7 @@ from operator_host.mapping import Commands, Mapper, MappingConfig, VehicleView
 from operator_host.pilot_screen import PilotView, render
 from operator_host.sources import Feedback, ReplaySource, TraceError, TraceRecorder, load_trace
 from operator_host.virtual import VirtualRig
+from schemas.ports import free_tcp_port
 
 PICK_AND_PLACE = Path(__file__).resolve().parent.parent / "operator_host" / "missions" / "pick_and_place.toml"
 FLYING = VehicleView("flying", "", (0.0, 0.0, 1.5), 0.0)

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from deploy.launch import BIN_DIR, free_tcp_port, loopback_flags, start_host
+from harness.hosts import BIN_DIR, loopback_flags, start_host
+from schemas.ports import free_tcp_port
 from sim_host.realtime import request_realtime
 
 

@@ -12,7 +12,7 @@ import pytest
 import zenoh
 from conftest import loopback_options, wait_until
 
-from deploy.launch import start_host
+from harness.hosts import start_host
 from schemas import KeySpace, ModeCommand, Setpoint, VehiclePose, VehicleStatus, WorldObjects
 from schemas.bus import Bus
 from schemas.cli import zenoh_config

@@ -16,8 +16,9 @@ import pytest
 from conftest import wait_until
 from vehicle_watch import VehicleWatch
 
-from deploy.launch import free_tcp_port, loopback_flags, start_host
+from harness.hosts import loopback_flags, start_host
 from operator_host.keyboard import ARM_STEP_RAD, STEP_M
+from schemas.ports import free_tcp_port
 
 pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux (make test installs it)")
 OPERATOR = Path(sys.executable).parent / "operator-host"

@@ -23,11 +23,12 @@ import numpy as np
 import zenoh
 
 from deploy import certs
-from deploy.launch import HostProcess, free_tcp_port, start_host
 from deploy.layouts import LAYOUTS, config_files
 from deploy.router import READY_MESSAGE
+from harness.hosts import HostProcess, start_host
 from schemas import Header, Setpoint, encode
 from schemas.cli import ZenohOptions, zenoh_config
+from schemas.ports import free_tcp_port
 
 PING_KEY, PONG_KEY = "cmd/setpoint", "vehicle/pose"
 STOP_PAYLOAD = b"stop"

@@ -1,15 +1,18 @@
-"""Start and stop the three hosts as separate processes on loopback (demo, tests, benchmarks)."""
+"""Start and stop the hosts, and any other program, as processes (demo, tests, benchmarks).
+
+Each one's output goes to LOG_DIR/NAME.log; `prefix` runs it through a command that execs it, e.g.
+`ip netns exec NS` (harness/netns.py).
+"""
 
 from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import zenoh
@@ -19,26 +22,8 @@ from schemas.cli import ZenohOptions, zenoh_config
 from schemas.keys import KeySpace
 
 BIN_DIR = Path(sys.executable).parent
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
-
-
-def free_port_pair() -> int:
-    """A port P with P+1 free too (avatar-host --serve-web P serves its data on P+1), on every address."""
-    while True:
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as first, socket.socket() as second:
-            first.bind(("", 0))
-            port: int = first.getsockname()[1]
-            try:
-                second.bind(("", port + 1))
-            except (OSError, OverflowError):  # taken, or past 65535
-                continue
-            return port
+# A CPU hog for the benchmarks' --load: spins until SIGINT.
+HOG_CODE = "import signal, sys\nsignal.signal(signal.SIGINT, lambda *_: sys.exit(0))\nwhile True: pass"
 
 
 def loopback_flags(port: int, listen: bool) -> list[str]:
@@ -79,6 +64,30 @@ class HostProcess:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
 
 
+def launch(name: str, argv: Sequence[str], log_dir: Path, prefix: Sequence[str] = ()) -> HostProcess:
+    """Start argv (behind `prefix`) with its output in log_dir/NAME.log."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f"{name}.log"
+    with log_path.open("wb") as log_file:
+        process = subprocess.Popen(
+            [*prefix, *argv],
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+    return HostProcess(name, process, log_path)
+
+
+def host_command(executable: str, *arguments: str) -> list[str]:
+    """A console script of this project (in the running interpreter's bin folder) with its arguments."""
+    return [str(BIN_DIR / executable), *arguments]
+
+
+def module_command(module: str, *arguments: str) -> list[str]:
+    return [sys.executable, "-m", module, *arguments]
+
+
 def start_host(
     executable: str,
     arguments: list[str],
@@ -86,22 +95,46 @@ def start_host(
     name: str | None = None,
     prefix: Sequence[str] = (),
 ) -> HostProcess:
-    """Start `executable` (a console script of this project) with its output in log_dir/NAME.log.
+    """Start `executable` (a console script of this project) with its output in log_dir/NAME.log."""
+    return launch(name or executable, host_command(executable, *arguments), log_dir, prefix)
 
-    `prefix` runs it through another command that then execs it, e.g. `ip netns exec NS`.
-    """
-    name = name or executable
-    log_dir.mkdir(parents=True, exist_ok=True)
-    log_path = log_dir / f"{name}.log"
-    with log_path.open("wb") as log_file:
-        process = subprocess.Popen(
-            [*prefix, str(BIN_DIR / executable), *arguments],
-            stdout=log_file,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-    return HostProcess(name, process, log_path)
+
+@dataclass
+class Processes:
+    """Everything started, stopped in reverse order (SIGINT, then SIGKILL after a timeout)."""
+
+    started: list[HostProcess] = field(default_factory=list)
+
+    def add(self, process: HostProcess) -> HostProcess:
+        self.started.append(process)
+        return process
+
+    def stop(self, process: HostProcess) -> int:
+        code = process.stop()
+        if process in self.started:
+            self.started.remove(process)
+        return code
+
+    def stop_all(self) -> list[str]:
+        """Stop everything still running; names of those that did not exit cleanly."""
+        unclean = []
+        for process in reversed(list(self.started)):
+            if process.stop() not in (0, -2):  # -2: died of a SIGINT it got directly (Ctrl-C)
+                unclean.append(process.name)
+        self.started.clear()
+        return unclean
+
+
+def wait_for_file(path: Path, process: HostProcess, timeout_s: float) -> bool:
+    """Wait until `path` exists, giving up early when `process` exits."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists():
+            return True
+        if process.process.poll() is not None:
+            return False
+        time.sleep(0.02)
+    return path.exists()
 
 
 def wait_for_hosts(port: int, roles: list[str], timeout_s: float, namespace: str = "") -> bool:

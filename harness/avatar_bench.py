@@ -14,7 +14,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from deploy.launch import free_tcp_port, loopback_flags, start_host, wait_for_hosts
+from harness.hosts import loopback_flags, start_host, wait_for_hosts
+from schemas.ports import free_tcp_port
 
 
 def main(argv: Sequence[str] | None = None) -> int:

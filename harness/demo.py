@@ -19,9 +19,10 @@ import numpy as np
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.robot import BASE_ENTITY
 from avatar_host.scene import delay_entity
-from deploy.launch import free_tcp_port, loopback_flags, start_host, wait_for_hosts
+from harness.hosts import loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import Mission, load_mission
 from schemas import ArmJoints, VehiclePose, VehicleStatus
+from schemas.ports import free_tcp_port
 
 WAYPOINT_TOLERANCE_M = 0.10
 
