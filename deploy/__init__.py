@@ -1,1 +1,1 @@
-"""deploy: launching the hosts (demo, tests, benchmarks) and the files for running them on real machines."""
+"""deploy: what ships to the machines (Zenoh configs, service units, certificates, router, link check)."""
