@@ -1,4 +1,4 @@
-"""deploy/: configs, access-control policy, certificates, service units, the router and ping-pong."""
+"""deploy/: configs, access-control policy, certificates, service units, the router; the ping-pong."""
 
 from __future__ import annotations
 
