@@ -117,6 +117,31 @@ def _subject_alternative_names(names: Sequence[str]) -> list[x509.GeneralName]:
     return out
 
 
+def _load_ca(directory: Path) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:
+    """The CA's certificate and key in `directory`, as `create_ca` wrote them."""
+    ca_certificate = x509.load_pem_x509_certificate(certificate_path(directory, CA_NAME).read_bytes())
+    ca_key = serialization.load_pem_private_key(key_path(directory, CA_NAME).read_bytes(), password=None)
+    if not isinstance(ca_key, ec.EllipticCurvePrivateKey):
+        raise ValueError(f"{key_path(directory, CA_NAME)} is not an EC key made by this tool")
+    return ca_certificate, ca_key
+
+
+def _host_extensions(
+    builder: x509.CertificateBuilder, ca_key: ec.EllipticCurvePrivateKey, usages: list[x509.ObjectIdentifier]
+) -> x509.CertificateBuilder:
+    """A host certificate's extensions: not a CA, for signatures, these usages, signed by the CA."""
+    return (
+        builder.add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(
+            x509.KeyUsage(True, False, False, False, False, False, False, False, False), critical=True
+        )
+        .add_extension(x509.ExtendedKeyUsage(usages), critical=False)
+        .add_extension(
+            x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False
+        )
+    )
+
+
 def issue(
     directory: Path,
     name: str,
@@ -136,10 +161,7 @@ def issue(
     secure.Fleet.of([namespace])  # a valid namespace
     if name == ROUTER_NAME and namespace:
         raise ValueError("the router serves the whole fleet: issue it without --vehicle")
-    ca_certificate = x509.load_pem_x509_certificate(certificate_path(directory, CA_NAME).read_bytes())
-    ca_key = serialization.load_pem_private_key(key_path(directory, CA_NAME).read_bytes(), password=None)
-    if not isinstance(ca_key, ec.EllipticCurvePrivateKey):
-        raise ValueError(f"{key_path(directory, CA_NAME)} is not an EC key made by this tool")
+    ca_certificate, ca_key = _load_ca(directory)
     key = ec.generate_private_key(ec.SECP256R1())
     start = valid_from or _now() - datetime.timedelta(minutes=5)
     usages = [ExtendedKeyUsageOID.CLIENT_AUTH]
@@ -160,15 +182,8 @@ def issue(
         .serial_number(x509.random_serial_number())
         .not_valid_before(start)
         .not_valid_after(start + datetime.timedelta(days=days))
-        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-        .add_extension(
-            x509.KeyUsage(True, False, False, False, False, False, False, False, False), critical=True
-        )
-        .add_extension(x509.ExtendedKeyUsage(usages), critical=False)
-        .add_extension(
-            x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False
-        )
     )
+    builder = _host_extensions(builder, ca_key, usages)
     if name == ROUTER_NAME:  # a client's names are checked by no one: its common name is its identity
         alternative_names = _subject_alternative_names([*server_names, *LOOPBACK_NAMES])
         builder = builder.add_extension(x509.SubjectAlternativeName(alternative_names), critical=False)

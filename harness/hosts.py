@@ -139,7 +139,9 @@ def wait_for_file(path: Path, process: HostProcess, timeout_s: float) -> bool:
 
 def wait_for_hosts(port: int, roles: list[str], timeout_s: float, namespace: str = "") -> bool:
     """Connect to the sim's endpoint and wait until a host of every role holds its token."""
-    options = ZenohOptions(None, (f"tcp/127.0.0.1:{port}",), (), None, False, namespace, "launcher", "INFO")
+    options = ZenohOptions(
+        connect=(f"tcp/127.0.0.1:{port}",), multicast_scouting=False, namespace=namespace, host_id="launcher"
+    )
     deadline = time.monotonic() + timeout_s
     with zenoh.open(zenoh_config(options)) as session:
         presence = Presence(session, KeySpace(namespace))

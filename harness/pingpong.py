@@ -42,7 +42,14 @@ def payload() -> bytes:
 
 
 def options(config: Path, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> ZenohOptions:
-    return ZenohOptions(None, tuple(connect), tuple(listen), config, False, "", "pingpong", "WARNING")
+    return ZenohOptions(
+        connect=tuple(connect),
+        listen=tuple(listen),
+        config_file=config,
+        multicast_scouting=False,
+        host_id="pingpong",
+        log_level="WARNING",
+    )
 
 
 def pong(config: Path, connect: Sequence[str], listen: Sequence[str]) -> None:

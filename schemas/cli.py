@@ -19,16 +19,18 @@ import zenoh
 from schemas.keys import KeySpace
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ZenohOptions:
-    mode: str | None
-    connect: tuple[str, ...]
-    listen: tuple[str, ...]
-    config_file: Path | None
-    multicast_scouting: bool
-    namespace: str
+    """How a process opens its Zenoh session; the defaults are the hosts' flags' (add_common_arguments)."""
+
     host_id: str
-    log_level: str
+    mode: str | None = None  # None: the config file's, else peer
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: Path | None = None
+    multicast_scouting: bool = True  # --no-multicast-scouting turns it off
+    namespace: str = ""
+    log_level: str = "INFO"
 
 
 def add_common_arguments(
@@ -36,31 +38,32 @@ def add_common_arguments(
     role: str,
     connect_help: str = "endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
 ) -> None:
+    defaults = ZenohOptions(host_id=role)
     group = parser.add_argument_group("network (Zenoh)")
     group.add_argument(
         "--mode",
         choices=("peer", "client", "router"),
-        default=None,
+        default=defaults.mode,
         help="Zenoh session mode (default: the config file's, else peer)",
     )
     group.add_argument(
         "--connect",
         action="append",
-        default=[],
+        default=list(defaults.connect),
         metavar="ENDPOINT",
         help=connect_help,
     )
     group.add_argument(
         "--listen",
         action="append",
-        default=[],
+        default=list(defaults.listen),
         metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
     )
     group.add_argument(
         "--zenoh-config",
         type=Path,
-        default=None,
+        default=defaults.config_file,
         metavar="FILE",
         help="Zenoh JSON5 config file; the flags above override it",
     )
@@ -71,7 +74,7 @@ def add_common_arguments(
     )
     group.add_argument(
         "--namespace",
-        default="",
+        default=defaults.namespace,
         metavar="NS",
         help="prefix every key with NS/ so several vehicles share one network (default: none)",
     )
@@ -83,7 +86,7 @@ def add_common_arguments(
     )
     group.add_argument(
         "--log-level",
-        default="INFO",
+        default=defaults.log_level,
         choices=("DEBUG", "INFO", "WARNING", "ERROR"),
         help="log verbosity (default: %(default)s)",
     )

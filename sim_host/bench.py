@@ -42,8 +42,16 @@ GOAL_JITTER_P99_MS = 0.2
 def _sessions() -> tuple[zenoh.Session, zenoh.Session]:
     port = free_tcp_port()
     endpoint = (f"tcp/127.0.0.1:{port}",)
-    sim = zenoh.open(zenoh_config(ZenohOptions(None, (), endpoint, None, False, "", "bench", "WARNING")))
-    listener = zenoh.open(zenoh_config(ZenohOptions(None, endpoint, (), None, False, "", "bench", "WARNING")))
+    sim = zenoh.open(
+        zenoh_config(
+            ZenohOptions(listen=endpoint, multicast_scouting=False, host_id="bench", log_level="WARNING")
+        )
+    )
+    listener = zenoh.open(
+        zenoh_config(
+            ZenohOptions(connect=endpoint, multicast_scouting=False, host_id="bench", log_level="WARNING")
+        )
+    )
     return sim, listener
 
 

@@ -270,7 +270,12 @@ def run(duration_s: float, rate_hz: float, out: Path, realtime_priority: int = 0
 def _measure(port: int, sim: HostProcess, duration_s: float, rate_hz: float, out: Path) -> _Measured:
     """Watch the sim (its messages and its process) through both phases."""
     watch, stop = Watch(), threading.Event()
-    options = ZenohOptions(None, (f"tcp/127.0.0.1:{port}",), (), None, False, "", "teleop-bench", "WARNING")
+    options = ZenohOptions(
+        connect=(f"tcp/127.0.0.1:{port}",),
+        multicast_scouting=False,
+        host_id="teleop-bench",
+        log_level="WARNING",
+    )
     with zenoh.open(zenoh_config(options)) as session:
         bus = Bus(session, KeySpace(), "teleop-bench", "hostile-bench")
         observer = threading.Thread(target=_observe, args=(bus, sim.process.pid, watch, stop))

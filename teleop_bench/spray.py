@@ -120,7 +120,11 @@ def main() -> None:
     args = parser.parse_args()
     zenoh.init_log_from_env_or("warn")  # Zenoh's own warnings (a link closed, ...) on stderr
     options = ZenohOptions(
-        None, (args.connect,), (), None, False, args.namespace, "hostile-sprayer", "WARNING"
+        connect=(args.connect,),
+        multicast_scouting=False,
+        namespace=args.namespace,
+        host_id="hostile-sprayer",
+        log_level="WARNING",
     )
     with zenoh.open(zenoh_config(options)) as session:
         report = spray(session, args.namespace, args.rate_hz, args.duration_s, args.seed)

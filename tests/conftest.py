@@ -17,14 +17,11 @@ from schemas.ports import free_tcp_port
 def loopback_options(port: int, listen: bool, namespace: str = "") -> ZenohOptions:
     endpoint = (f"tcp/127.0.0.1:{port}",)
     return ZenohOptions(
-        None,
-        () if listen else endpoint,
-        endpoint if listen else (),
-        None,
-        False,
-        namespace,
-        "test",
-        "INFO",
+        connect=() if listen else endpoint,
+        listen=endpoint if listen else (),
+        multicast_scouting=False,
+        namespace=namespace,
+        host_id="test",
     )
 
 

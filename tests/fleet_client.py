@@ -36,7 +36,13 @@ QUERY_TIMEOUT_S = 1.0
 
 
 def open_session(config: Path, endpoint: str) -> zenoh.Session:
-    options = ZenohOptions(None, (endpoint,), (), config, False, "", ROGUE_ID, "WARNING")
+    options = ZenohOptions(
+        connect=(endpoint,),
+        config_file=config,
+        multicast_scouting=False,
+        host_id=ROGUE_ID,
+        log_level="WARNING",
+    )
     return zenoh.open(zenoh_config(options))
 
 

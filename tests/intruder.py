@@ -51,7 +51,9 @@ def main() -> None:
     parser.add_argument("--connect", required=True)
     parser.add_argument("--attack-s", type=float, default=0.0, help="how long to attack once connected")
     args = parser.parse_args()
-    options = ZenohOptions(None, (args.connect,), (), args.zenoh_config, False, "", FAKE_HOST_ID, "INFO")
+    options = ZenohOptions(
+        connect=(args.connect,), config_file=args.zenoh_config, multicast_scouting=False, host_id=FAKE_HOST_ID
+    )
     report: dict[str, object] = {"connected": False, "routers": 0, "sent": 0, "error": ""}
     try:
         session = zenoh.open(zenoh_config(options))

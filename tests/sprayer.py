@@ -210,7 +210,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--key", default=None, help="flood: spray this key, not cmd/setpoint (a control)")
     args = parser.parse_args()
-    options = ZenohOptions(None, (args.connect,), (), None, False, "", SOURCE, "INFO")
+    options = ZenohOptions(connect=(args.connect,), multicast_scouting=False, host_id=SOURCE)
     with zenoh.open(zenoh_config(options)) as session:
         if args.mode == "flood":
             report = flood(session, args.rate_hz, args.duration_s, args.key)

@@ -341,7 +341,9 @@ def test_the_page_url_names_the_data_port_and_brackets_ipv6() -> None:
 
 
 def test_the_web_avatar_joins_the_avatars_network_by_connecting() -> None:
-    listening = ZenohOptions(None, (), ("tcp/0.0.0.0:7447",), None, False, "lab", "avatar-1", "INFO")
+    listening = ZenohOptions(
+        listen=("tcp/0.0.0.0:7447",), multicast_scouting=False, namespace="lab", host_id="avatar-1"
+    )
     assert zenoh_flags(listening) == [
         "--connect=tcp/127.0.0.1:7447", "--no-multicast-scouting", "--namespace=lab",
         "--host-id=avatar-1-web", "--log-level=INFO",

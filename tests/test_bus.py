@@ -220,7 +220,13 @@ def test_command_line_flags_override_the_config_file() -> None:
     from schemas.cli import ZenohOptions, zenoh_config
 
     config_file = Path(__file__).resolve().parent.parent / "deploy" / "zenoh" / "vehicle.json5"
-    options = ZenohOptions("peer", (), ("tcp/127.0.0.1:17999",), config_file, True, "", "h", "INFO")
+    options = ZenohOptions(
+        mode="peer",
+        listen=("tcp/127.0.0.1:17999",),
+        config_file=config_file,
+        multicast_scouting=True,
+        host_id="h",
+    )
     config = zenoh_config(options)
     assert config.get_json("listen/endpoints") == '["tcp/127.0.0.1:17999"]'
     assert config.get_json("transport/link/tx/lease") == "1000"
@@ -229,7 +235,7 @@ def test_command_line_flags_override_the_config_file() -> None:
 def test_hosts_run_without_a_config_file_get_the_one_second_lease_and_the_deeper_queue() -> None:
     from schemas.cli import ZenohOptions, zenoh_config
 
-    config = zenoh_config(ZenohOptions(None, (), (), None, False, "", "h", "INFO"))
+    config = zenoh_config(ZenohOptions(multicast_scouting=False, host_id="h"))
     assert config.get_json("transport/link/tx/lease") == "1000"
     assert config.get_json("transport/link/tx/queue/size/data") == "16"
 
@@ -240,7 +246,7 @@ def test_hosts_run_without_a_config_file_retry_a_lost_link_at_least_every_half_s
 
     from schemas.cli import ZenohOptions, zenoh_config
 
-    options = ZenohOptions(None, ("tcp/127.0.0.1:17999",), (), None, False, "", "h", "INFO")
+    options = ZenohOptions(connect=("tcp/127.0.0.1:17999",), multicast_scouting=False, host_id="h")
     retry = json.loads(zenoh_config(options).get_json("connect/retry"))
     assert retry == {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2.0}
 
@@ -250,7 +256,7 @@ def test_a_missing_config_file_is_named() -> None:
 
     from schemas.cli import ZenohOptions, zenoh_config
 
-    options = ZenohOptions(None, (), (), Path("/nonexistent/z.json5"), True, "", "h", "INFO")
+    options = ZenohOptions(config_file=Path("/nonexistent/z.json5"), multicast_scouting=True, host_id="h")
     with pytest.raises(FileNotFoundError, match=r"/nonexistent/z\.json5"):
         zenoh_config(options)
 
@@ -260,7 +266,7 @@ def test_every_shipped_config_and_the_default_keep_a_deep_transmit_queue() -> No
 
     from schemas.cli import ZenohOptions, zenoh_config
 
-    configs = [zenoh_config(ZenohOptions(None, (), (), None, False, "", "h", "INFO"))]
+    configs = [zenoh_config(ZenohOptions(multicast_scouting=False, host_id="h"))]
     folder = Path(__file__).resolve().parent.parent / "deploy" / "zenoh"
     configs += [zenoh.Config.from_file(str(path)) for path in sorted(folder.glob("*.json5"))]
     for config in configs:

@@ -57,7 +57,13 @@ class VehicleSide:
 
     def session(self, role: str) -> zenoh.Session:
         """A session with `role`'s config of the layout ('operator', 'avatar'), dialling the vehicle."""
-        options = ZenohOptions(None, (self.endpoint,), (), self.configs[role], False, "", role, "WARNING")
+        options = ZenohOptions(
+            connect=(self.endpoint,),
+            config_file=self.configs[role],
+            multicast_scouting=False,
+            host_id=role,
+            log_level="WARNING",
+        )
         return zenoh.open(zenoh_config(options))
 
     def logs(self) -> str:

@@ -39,7 +39,9 @@ def _record(body: VehiclePose | VehicleStatus, stamp_ns: int, received_ns: int) 
 
 
 def open_session(endpoint: str) -> zenoh.Session:
-    return zenoh.open(zenoh_config(ZenohOptions(None, (endpoint,), (), None, False, "", "watcher", "INFO")))
+    return zenoh.open(
+        zenoh_config(ZenohOptions(connect=(endpoint,), multicast_scouting=False, host_id="watcher"))
+    )
 
 
 def watch(session: zenoh.Session, stop: threading.Event, sink: Callable[[str, dict[str, Any]], None]) -> None:
