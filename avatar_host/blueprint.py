@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
-from avatar_host import scene
+from avatar_host import overlays
 from avatar_host.robot import ROBOT_PREFIX
 
 DEFAULT_ROBOT = "aerial_manipulator"  # the shipped model's name; the layout is sent again for another
@@ -35,31 +35,33 @@ def blueprint(robot_name: str = DEFAULT_ROBOT) -> rrb.Blueprint:
         ),
     )
     camera = rrb.Spatial2DView(
-        name="Onboard camera", origin=f"/{scene.CAMERA}", contents=["+ /**", hide_collisions]
+        name="Onboard camera", origin=f"/{overlays.CAMERA}", contents=["+ /**", hide_collisions]
     )
     plots = rrb.Vertical(
         rrb.TimeSeriesView(
             name="Position vs setpoint (m)",
             origin="/plots",
-            contents=[f"+ /{scene.POSITION_PLOT}", f"+ /{scene.SETPOINT_PLOT}"],
+            contents=[f"+ /{overlays.POSITION_PLOT}", f"+ /{overlays.SETPOINT_PLOT}"],
         ),
-        rrb.TimeSeriesView(name="Attitude (deg)", origin=f"/{scene.ATTITUDE_PLOT}"),
+        rrb.TimeSeriesView(name="Attitude (deg)", origin=f"/{overlays.ATTITUDE_PLOT}"),
         rrb.TimeSeriesView(
             name="Joints vs commands (rad)",
             origin="/plots",
-            contents=[f"+ /{scene.JOINTS_PLOT}", f"+ /{scene.JOINT_COMMANDS_PLOT}"],
+            contents=[f"+ /{overlays.JOINTS_PLOT}", f"+ /{overlays.JOINT_COMMANDS_PLOT}"],
         ),
         rrb.TimeSeriesView(
             name="Delay per key, and processing (ms)",
             origin="/",
-            contents=["+ /delay_ms/**", f"+ /{scene.PROCESSING_PLOT}"],
+            contents=["+ /delay_ms/**", f"+ /{overlays.PROCESSING_PLOT}"],
         ),
         rrb.TimeSeriesView(name="Rate (Hz) and gaps", origin="/", contents=["+ /rate_hz/**", "+ /gaps/**"]),
     )
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(world, rrb.Horizontal(follow, camera), row_shares=[3, 2]),
-            rrb.Vertical(plots, rrb.TextLogView(name="Events", origin=f"/{scene.EVENTS}"), row_shares=[4, 1]),
+            rrb.Vertical(
+                plots, rrb.TextLogView(name="Events", origin=f"/{overlays.EVENTS}"), row_shares=[4, 1]
+            ),
             column_shares=[3, 2],
         ),
         collapse_panels=True,

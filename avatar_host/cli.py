@@ -23,7 +23,7 @@ from avatar_host.web_viewer import (
     web_avatar_command,
 )
 from schemas.bus import Bus
-from schemas.cli import (
+from schemas.runtime import (
     StopSignal,
     ZenohOptions,
     add_common_arguments,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from avatar_host import scene
+from avatar_host import overlays
 from avatar_host.blueprint import DEFAULT_ROBOT, blueprint
 from avatar_host.columns import Columns
 from avatar_host.latency import DelayStats, format_summary
@@ -31,11 +31,11 @@ from schemas import (
     WorldObjects,
 )
 from schemas.bus import Bus, Inbox, InboxStats, Received
-from schemas.cli import (
+from schemas.codec import M
+from schemas.runtime import (
     StopSignal,
     freeze_heap,
 )
-from schemas.codec import M
 
 ROLE = "avatar-host"
 VEHICLE_ROLE = "sim-host"
@@ -140,7 +140,7 @@ class AvatarHost:
 
     def event(self, text: str, level: str = "INFO") -> None:
         log.log(logging.WARNING if level == "WARN" else logging.INFO, "%s", text)
-        scene.log_event(self.rec, time.time_ns(), text, level)
+        overlays.log_event(self.rec, time.time_ns(), text, level)
 
     def _ask(self, message_type: type[M]) -> Received[M] | None:
         """Query with a few tries: a sim that has just come online may not have its answer routed yet."""
@@ -163,7 +163,7 @@ class AvatarHost:
             if self.robot.tree.name != DEFAULT_ROBOT:
                 self.rec.send_blueprint(blueprint(self.robot.tree.name))
             self.root_frame = self.robot.root_frame
-            scene.log_onboard_camera(self.rec, self.root_frame)
+            overlays.log_onboard_camera(self.rec, self.root_frame)
             self.event(f"robot model '{model.body.name}' received ({len(self.robot.link_names)} links)")
         world = self._ask(WorldDescription)
         if world is None:
@@ -220,13 +220,13 @@ class AvatarHost:
         return int(window_s * 1e9)
 
     def _begin(self, key: str, header: Header) -> None:
-        scene.at_message(self.rec, key, header.stamp_ns, header.seq)
+        overlays.at_message(self.rec, key, header.stamp_ns, header.seq)
 
     def _done(self, key: str, message: Received[M], now_ns: int) -> None:
         """The message's last row (its delay), batched; counted."""
         header = message.header
         delay_ms = [message.delay_ns * 1e-6]
-        self.plots.scalars(scene.delay_entity(key), key, header.stamp_ns, header.seq, delay_ms, now_ns)
+        self.plots.scalars(overlays.delay_entity(key), key, header.stamp_ns, header.seq, delay_ms, now_ns)
         self.delays[key].add(message.delay_ns)
         self.waiting_received_ns.append(message.received_ns)
         self.counted[key] += 1
@@ -244,7 +244,7 @@ class AvatarHost:
         now_ns = time.monotonic_ns()
         for message in self._drawn(messages, VehiclePose.KEY):
             batch_base(self.scene, message.header, message.body, self.root_frame, now_ns)
-            scene.batch_pose_plots(self.plots, message.header, message.body, now_ns)
+            overlays.batch_pose_plots(self.plots, message.header, message.body, now_ns)
             self._done(VehiclePose.KEY, message, now_ns)
         if messages:
             self.last_pose = messages[-1].body
@@ -257,7 +257,7 @@ class AvatarHost:
         for message in self._drawn(messages, ArmJoints.KEY):
             if self.robot is not None:
                 self.robot.batch_joints(self.scene, message.header, message.body, now_ns)
-            scene.batch_joint_plots(self.plots, message.header, message.body, now_ns)
+            overlays.batch_joint_plots(self.plots, message.header, message.body, now_ns)
             self._done(ArmJoints.KEY, message, now_ns)
         return len(messages)
 
@@ -307,12 +307,12 @@ class AvatarHost:
     def _log_commands(self) -> None:
         for setpoint in self._drawn(self.setpoints.drain()):
             self._begin(Setpoint.KEY, setpoint.header)
-            scene.log_setpoint(self.rec, setpoint.body)
-            scene.end_message(self.rec, Setpoint.KEY)
+            overlays.log_setpoint(self.rec, setpoint.body)
+            overlays.end_message(self.rec, Setpoint.KEY)
         for command in self._drawn(self.arm_commands.drain()):
             self._begin(ArmCommand.KEY, command.header)
-            scene.log_arm_command(self.rec, command.body)
-            scene.end_message(self.rec, ArmCommand.KEY)
+            overlays.log_arm_command(self.rec, command.body)
+            overlays.end_message(self.rec, ArmCommand.KEY)
 
     def _periodic(self, now: float) -> None:
         now_ns = time.time_ns()
@@ -326,24 +326,24 @@ class AvatarHost:
                     "WARN" if stale else "INFO",
                 )
                 self.stale = stale
-            scene.at_stamp(self.rec, now_ns)
-            scene.log_freshness(self.rec, self.last_pose.position_enu_m, stale, age_s)
+            overlays.at_stamp(self.rec, now_ns)
+            overlays.log_freshness(self.rec, self.last_pose.position_enu_m, stale, age_s)
         if now >= self.next_trail and self.last_pose is not None:
             self.next_trail = now + TRAIL_PERIOD_S
             self.trail.append(self.last_pose.position_enu_m)
-            scene.at_stamp(self.rec, now_ns)
-            scene.log_trail(self.rec, list(self.trail))
+            overlays.at_stamp(self.rec, now_ns)
+            overlays.log_trail(self.rec, list(self.trail))
         if now >= self.next_rate:
             self.next_rate = now + RATE_PERIOD_S
-            scene.at_stamp(self.rec, now_ns)
+            overlays.at_stamp(self.rec, now_ns)
             for key, inbox in self.state_inboxes().items():
-                self.rec.log(scene.rate_entity(key), rr.Scalars([self.counted[key] / RATE_PERIOD_S]))
-                self.rec.log(scene.gaps_entity(key), rr.Scalars([inbox.stats.gaps]))
+                self.rec.log(overlays.rate_entity(key), rr.Scalars([self.counted[key] / RATE_PERIOD_S]))
+                self.rec.log(overlays.gaps_entity(key), rr.Scalars([inbox.stats.gaps]))
                 self.counted[key] = 0
                 self._loss_events(key, inbox.stats)
             if self.recent_processing_ns:
                 self.rec.log(
-                    scene.PROCESSING_PLOT, rr.Scalars(scene.processing_ms(self.recent_processing_ns))
+                    overlays.PROCESSING_PLOT, rr.Scalars(overlays.processing_ms(self.recent_processing_ns))
                 )
                 self.recent_processing_ns = []
 
@@ -361,7 +361,7 @@ class AvatarHost:
         self.reported_losses[key] = (stats.gaps, stats.missed, stats.restarts)
 
     def run(self, stop: StopSignal) -> None:
-        scene.log_series_styles(self.rec)
+        overlays.log_series_styles(self.rec)
         self.bus.announce()
         log.info("running")
         freeze_heap()

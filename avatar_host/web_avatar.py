@@ -21,7 +21,7 @@ from avatar_host.web_viewer import (
     sdk_url,
 )
 from schemas.bus import Bus
-from schemas.cli import (
+from schemas.runtime import (
     StopSignal,
     add_common_arguments,
     keyspace,

@@ -30,7 +30,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 from avatar_host.daemon import AvatarConfig
-from schemas.cli import ZenohOptions
+from schemas.runtime import ZenohOptions
 
 DEFAULT_WEB_PORT = 9090  # the page; its data on the next port
 DEFAULT_WEB_HOST = "127.0.0.1"  # loopback, as the other hosts' servers: 0.0.0.0 opens it to the LAN

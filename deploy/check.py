@@ -20,7 +20,7 @@ import zenoh
 
 from schemas import VehiclePose, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import (
+from schemas.runtime import (
     StartupError,
     add_common_arguments,
     keyspace,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-from schemas.cli import StartupError, StopSignal, ZenohOptions, open_session, setup_logging, zenoh_config
+from schemas.runtime import StartupError, StopSignal, ZenohOptions, open_session, setup_logging, zenoh_config
 
 log = logging.getLogger("zenoh-router")
 

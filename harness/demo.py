@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from avatar_host.overlays import delay_entity
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.robot import BASE_ENTITY
-from avatar_host.scene import delay_entity
 from harness.hosts import loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import Mission, load_mission
 from schemas import ArmJoints, VehiclePose, VehicleStatus

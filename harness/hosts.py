@@ -18,8 +18,8 @@ from pathlib import Path
 import zenoh
 
 from schemas.bus import Presence
-from schemas.cli import ZenohOptions, zenoh_config
 from schemas.keys import KeySpace
+from schemas.runtime import ZenohOptions, zenoh_config
 
 BIN_DIR = Path(sys.executable).parent
 # A CPU hog for the benchmarks' --load: spins until SIGINT.

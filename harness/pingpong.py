@@ -27,8 +27,8 @@ from deploy.layouts import LAYOUTS, config_files
 from deploy.router import READY_MESSAGE
 from harness.hosts import HostProcess, start_host
 from schemas import Header, Setpoint, encode
-from schemas.cli import ZenohOptions, zenoh_config
 from schemas.ports import free_tcp_port
+from schemas.runtime import ZenohOptions, zenoh_config
 
 PING_KEY, PONG_KEY = "cmd/setpoint", "vehicle/pose"
 STOP_PAYLOAD = b"stop"

@@ -22,7 +22,7 @@ from operator_host.sources import TraceError, TraceRecorder
 from operator_host.teleop import Clock, Teleop
 from schemas import Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import (
+from schemas.runtime import (
     StopSignal,
     ZenohOptions,
     add_common_arguments,

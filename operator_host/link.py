@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from schemas import ArmCommand, ModeCommand, Setpoint, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import StopSignal
+from schemas.runtime import StopSignal
 
 VEHICLE_ROLE = "sim-host"
 MAX_LAG_S = 0.2  # further behind the schedule than this: skip ahead rather than catch up in a burst

@@ -20,7 +20,7 @@ from operator_host.mapping import CLUTCH_EVENTS, Commands, Mapper, VehicleView
 from operator_host.sources import Feedback, InputSource, TraceRecorder
 from schemas import ArmJoints, VehiclePose, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import StopSignal, freeze_heap
+from schemas.runtime import StopSignal, freeze_heap
 
 FEEDBACK_EVERY_TICKS = 2  # 25 Hz at the default rate: the page notices a frozen operator quickly
 log = logging.getLogger("operator_host")

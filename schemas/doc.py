@@ -13,10 +13,10 @@ import textwrap
 from collections.abc import Iterator
 from pathlib import Path
 
-from schemas.cli import LINK_DEFAULTS_JSON5
 from schemas.codec import MAX_CONTAINER_ITEMS, MAX_NESTING_DEPTH, MAX_PAYLOAD_BYTES
 from schemas.fields import Items, Maybe, Nested, Spec, spec_of
 from schemas.messages import MESSAGE_TYPES, Header
+from schemas.runtime import LINK_DEFAULTS_JSON5
 
 README = Path(__file__).resolve().parent / "README.md"
 BEGIN = "<!-- generated field tables: python -m schemas.doc -->"

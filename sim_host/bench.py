@@ -25,8 +25,8 @@ import zenoh
 
 from schemas import KeySpace, VehiclePose
 from schemas.bus import Bus
-from schemas.cli import StopSignal, ZenohOptions, zenoh_config
 from schemas.ports import free_tcp_port
+from schemas.runtime import StopSignal, ZenohOptions, zenoh_config
 from sim_host import follow, scenarios
 from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from sim_host.core import CoreConfig

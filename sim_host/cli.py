@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from schemas.bus import Bus
-from schemas.cli import (
+from schemas.runtime import (
     StartupError,
     StopSignal,
     add_common_arguments,

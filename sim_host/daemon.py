@@ -24,11 +24,11 @@ from schemas import (
     WorldObjects,
 )
 from schemas.bus import Bus, Inbox, Received
-from schemas.cli import (
+from schemas.codec import M
+from schemas.runtime import (
     StopSignal,
     freeze_heap,
 )
-from schemas.codec import M
 from sim_host import scenarios
 from sim_host.control import Target
 from sim_host.core import CoreConfig, SimCore

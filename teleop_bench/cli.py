@@ -17,7 +17,7 @@ from typing import Any
 from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
 from harness import netns
 from schemas import ArmJoints, VehiclePose
-from schemas.cli import add_common_arguments
+from schemas.runtime import add_common_arguments
 from sim_host.bench import GOAL_JITTER_P99_MS, GOAL_OVERRUN_FRACTION
 from sim_host.realtime import BENCH_PRIORITY
 from teleop_bench import headset_bench, hostile, soak

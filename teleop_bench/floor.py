@@ -21,7 +21,14 @@ from pathlib import Path
 
 import zenoh
 
-from schemas.cli import StopSignal, add_common_arguments, keyspace, open_session, options_from, setup_logging
+from schemas.runtime import (
+    StopSignal,
+    add_common_arguments,
+    keyspace,
+    open_session,
+    options_from,
+    setup_logging,
+)
 from teleop_bench.spill import Spill
 
 PING_KEY = "bench/floor/ping"

@@ -30,9 +30,9 @@ from numpy.typing import NDArray
 from harness.hosts import HostProcess, loopback_flags, start_host
 from schemas import ModeCommand, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
-from schemas.cli import ZenohOptions, zenoh_config
 from schemas.keys import KeySpace
 from schemas.ports import free_tcp_port
+from schemas.runtime import ZenohOptions, zenoh_config
 from sim_host.realtime import BENCH_PRIORITY
 from teleop_bench import procfs
 

@@ -23,7 +23,14 @@ from typing import Any
 
 from schemas import ArmCommand, ArmJoints, CommandRef, Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
-from schemas.cli import StopSignal, add_common_arguments, keyspace, open_session, options_from, setup_logging
+from schemas.runtime import (
+    StopSignal,
+    add_common_arguments,
+    keyspace,
+    open_session,
+    options_from,
+    setup_logging,
+)
 from teleop_bench.clock import measure_offset
 from teleop_bench.spill import Spill
 

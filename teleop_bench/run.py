@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from avatar_host.overlays import delay_entity
 from avatar_host.recording import read_scalars
-from avatar_host.scene import delay_entity
 from deploy import certs
 from deploy.layouts import LAYOUTS, config_files
 from deploy.layouts import PORT as LAYOUT_PORT

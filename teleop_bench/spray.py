@@ -19,8 +19,8 @@ import time
 import msgpack
 import zenoh
 
-from schemas.cli import ZenohOptions, zenoh_config
 from schemas.keys import KeySpace
+from schemas.runtime import ZenohOptions, zenoh_config
 
 SIZE_RANGE_BYTES = (60 * 1024, 65 * 1024)
 KINDS = ("garbage", "msgpack")

@@ -10,8 +10,8 @@ import pytest
 import zenoh
 from hypothesis import HealthCheck, settings
 
-from schemas.cli import ZenohOptions, zenoh_config
 from schemas.ports import free_tcp_port
+from schemas.runtime import ZenohOptions, zenoh_config
 
 
 def loopback_options(port: int, listen: bool, namespace: str = "") -> ZenohOptions:

@@ -23,7 +23,7 @@ import zenoh
 
 from schemas import KeySpace, ModeCommand, RobotModel, Setpoint, VehiclePose, decode
 from schemas.bus import Bus
-from schemas.cli import ZenohOptions, zenoh_config
+from schemas.runtime import ZenohOptions, zenoh_config
 
 ROGUE_ID = "rogue"
 SKEW_S = 3600.0  # what a forged clock reply claims: an hour ahead

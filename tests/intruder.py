@@ -16,7 +16,7 @@ import zenoh
 
 from schemas import KeySpace, ModeCommand, Setpoint, VehiclePose
 from schemas.bus import Bus
-from schemas.cli import ZenohOptions, zenoh_config
+from schemas.runtime import ZenohOptions, zenoh_config
 
 ATTACK_TARGET_ENU_M = (5.0, 5.0, 3.0)
 FAKE_POSE_ENU_M = (50.0, 50.0, 50.0)

@@ -38,7 +38,7 @@ from schemas import (
     encode,
 )
 from schemas.bus import Bus
-from schemas.cli import ZenohOptions, zenoh_config
+from schemas.runtime import ZenohOptions, zenoh_config
 
 FLOOD_START_ENU_M = (0.0, 0.0, 1.6)
 FLOOD_SPEED_MPS = 0.1

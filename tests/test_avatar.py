@@ -16,15 +16,15 @@ import zenoh
 from conftest import loopback_options, wait_until
 from PIL import Image
 
+from avatar_host.overlays import JOINTS_PLOT, delay_entity
 from avatar_host.recording import read_scalars, read_transforms, stream_chunks
 from avatar_host.robot import BASE_ENTITY, JOINTS_ENTITY
-from avatar_host.scene import JOINTS_PLOT, delay_entity
 from avatar_host.screenshot import screenshots
 from harness.hosts import loopback_flags, start_host, wait_for_hosts
 from schemas import ArmJoints, KeySpace, VehiclePose, WorldObjects
 from schemas.bus import Bus
-from schemas.cli import zenoh_config
 from schemas.ports import free_tcp_port
+from schemas.runtime import zenoh_config
 
 MISSION = Path(__file__).resolve().parent.parent / "operator_host" / "missions" / "pick_and_place.toml"
 

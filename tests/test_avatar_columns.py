@@ -17,12 +17,12 @@ from conftest import wait_until
 from samples import SAMPLES
 
 from avatar_host.daemon import AvatarConfig, AvatarHost, open_recording
+from avatar_host.overlays import ATTITUDE_PLOT, JOINTS_PLOT, POSITION_PLOT, attitude_deg, delay_entity
 from avatar_host.recording import read_scalars, read_seqs, read_stamped_seqs, read_transforms
 from avatar_host.robot import BASE_ENTITY, JOINTS_ENTITY, RobotView, joint_pose
-from avatar_host.scene import ATTITUDE_PLOT, JOINTS_PLOT, POSITION_PLOT, attitude_deg, delay_entity
 from schemas import ArmJoints, Header, KeySpace, VehiclePose
 from schemas.bus import Bus
-from schemas.cli import StopSignal
+from schemas.runtime import StopSignal
 
 URDF = Path(__file__).resolve().parent.parent / "sim_host" / "model" / "aerial_manipulator.urdf"
 MESSAGES = 300

@@ -28,9 +28,9 @@ from pilot_page import png_pixels, skip_without_browser
 from samples import SAMPLES
 
 from avatar_host.daemon import AvatarConfig, AvatarHost
+from avatar_host.overlays import PROCESSING_PLOT, rate_entity
 from avatar_host.recording import read_events, read_scalars, read_stamped_seqs, read_transforms, sequence_gaps
 from avatar_host.robot import BASE_ENTITY
-from avatar_host.scene import PROCESSING_PLOT, rate_entity
 from avatar_host.web_viewer import (
     DEFAULT_WEB_DRAW_RATE_HZ,
     RERUN_SERVER,
@@ -46,8 +46,8 @@ from avatar_host.web_viewer import (
 from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_hosts
 from schemas import KeySpace, VehiclePose, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import ZenohOptions
 from schemas.ports import free_port_pair, free_tcp_port
+from schemas.runtime import ZenohOptions
 from teleop_bench.headset import Headset, HeadsetError
 from teleop_bench.procfs import children, command_line
 from teleop_bench.soak import web_parts

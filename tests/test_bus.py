@@ -217,7 +217,7 @@ def test_shipped_zenoh_configs_load_with_a_one_second_lease(name: str) -> None:
 def test_command_line_flags_override_the_config_file() -> None:
     from pathlib import Path
 
-    from schemas.cli import ZenohOptions, zenoh_config
+    from schemas.runtime import ZenohOptions, zenoh_config
 
     config_file = Path(__file__).resolve().parent.parent / "deploy" / "zenoh" / "vehicle.json5"
     options = ZenohOptions(
@@ -233,7 +233,7 @@ def test_command_line_flags_override_the_config_file() -> None:
 
 
 def test_hosts_run_without_a_config_file_get_the_one_second_lease_and_the_deeper_queue() -> None:
-    from schemas.cli import ZenohOptions, zenoh_config
+    from schemas.runtime import ZenohOptions, zenoh_config
 
     config = zenoh_config(ZenohOptions(multicast_scouting=False, host_id="h"))
     assert config.get_json("transport/link/tx/lease") == "1000"
@@ -244,7 +244,7 @@ def test_hosts_run_without_a_config_file_retry_a_lost_link_at_least_every_half_s
     """Zenoh's default backs off to a retry every 4 s: a restarted vehicle would wait that long."""
     import json
 
-    from schemas.cli import ZenohOptions, zenoh_config
+    from schemas.runtime import ZenohOptions, zenoh_config
 
     options = ZenohOptions(connect=("tcp/127.0.0.1:17999",), multicast_scouting=False, host_id="h")
     retry = json.loads(zenoh_config(options).get_json("connect/retry"))
@@ -254,7 +254,7 @@ def test_hosts_run_without_a_config_file_retry_a_lost_link_at_least_every_half_s
 def test_a_missing_config_file_is_named() -> None:
     from pathlib import Path
 
-    from schemas.cli import ZenohOptions, zenoh_config
+    from schemas.runtime import ZenohOptions, zenoh_config
 
     options = ZenohOptions(config_file=Path("/nonexistent/z.json5"), multicast_scouting=True, host_id="h")
     with pytest.raises(FileNotFoundError, match=r"/nonexistent/z\.json5"):
@@ -264,7 +264,7 @@ def test_a_missing_config_file_is_named() -> None:
 def test_every_shipped_config_and_the_default_keep_a_deep_transmit_queue() -> None:
     from pathlib import Path
 
-    from schemas.cli import ZenohOptions, zenoh_config
+    from schemas.runtime import ZenohOptions, zenoh_config
 
     configs = [zenoh_config(ZenohOptions(multicast_scouting=False, host_id="h"))]
     folder = Path(__file__).resolve().parent.parent / "deploy" / "zenoh"

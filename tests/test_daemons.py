@@ -15,15 +15,15 @@ import pytest
 import zenoh
 from conftest import loopback_options, wait_until
 
+from avatar_host.overlays import JOINTS_PLOT, delay_entity
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.robot import BASE_ENTITY
-from avatar_host.scene import JOINTS_PLOT, delay_entity
 from harness.demo import fly
 from harness.hosts import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import load_mission
 from schemas import SCHEMA_VERSION, Header, KeySpace, Setpoint, VehiclePose, VehicleStatus, encode
 from schemas.bus import Bus
-from schemas.cli import zenoh_config
+from schemas.runtime import zenoh_config
 
 SHORT_MISSION = """
 name = "short"

@@ -57,7 +57,7 @@ def action(parser: argparse.ArgumentParser, dest: str) -> argparse.Action:
     return next(a for a in parser._actions if a.dest == dest)
 
 
-# schemas/cli.py's flags, the same on every host (the Zenoh session's, the log's).
+# schemas/runtime.py's flags, the same on every host (the Zenoh session's, the log's).
 COMMON_FLAGS = {"mode", "connect", "listen", "zenoh_config", "no_multicast_scouting", "namespace"}
 COMMON_FLAGS |= {"host_id", "log_level"}
 

@@ -13,9 +13,9 @@ import pytest
 from intruder import ATTACK_TARGET_ENU_M, FAKE_HOST_ID, FAKE_POSE_ENU_M
 from test_daemons import SHORT_MISSION
 
+from avatar_host.overlays import JOINTS_PLOT, delay_entity
 from avatar_host.recording import read_scalars, read_transforms
 from avatar_host.robot import BASE_ENTITY
-from avatar_host.scene import JOINTS_PLOT, delay_entity
 from avatar_host.web_viewer import DEFAULT_WEB_PORT
 from deploy import certs
 from deploy.check import LinkReport

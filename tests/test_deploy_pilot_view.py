@@ -35,9 +35,9 @@ from schemas import (
     decode,
 )
 from schemas.bus import Bus
-from schemas.cli import ZenohOptions, zenoh_config
 from schemas.codec import M
 from schemas.ports import free_tcp_port
+from schemas.runtime import ZenohOptions, zenoh_config
 
 PAGE_STREAMS = (VehiclePose, ArmJoints, WorldObjects, VehicleStatus)
 SIM_ID = "sim-under-test"

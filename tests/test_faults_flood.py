@@ -21,7 +21,7 @@ from sprayer import flood_position_m
 from harness.hosts import loopback_flags, start_host
 from schemas import KeySpace, ModeCommand, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
-from schemas.cli import zenoh_config
+from schemas.runtime import zenoh_config
 
 FLOOD_RATE_HZ = 10_000.0
 FLOOD_S = 10.0

@@ -25,16 +25,16 @@ import pytest
 import zenoh
 from conftest import loopback_options, wait_until
 
+from avatar_host.overlays import delay_entity
 from avatar_host.recording import read_events, read_scalars, read_transforms, stream_chunks
 from avatar_host.robot import BASE_ENTITY
-from avatar_host.scene import delay_entity
 from harness.hosts import HostProcess, loopback_flags, start_host
 from operator_host.controller import ControllerState, HandState
 from operator_host.sources import TraceRecorder
 from schemas import ArmCommand, Header, KeySpace, ModeCommand, Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus, PresenceEvent, Received
-from schemas.cli import zenoh_config
 from schemas.ports import free_tcp_port
+from schemas.runtime import zenoh_config
 from sim_host.daemon import SimConfig
 from sim_host.safety import SafetyConfig
 

@@ -23,9 +23,9 @@ from conftest import loopback_options, wait_until
 from harness.hosts import HOG_CODE, HostProcess, loopback_flags, start_host, wait_for_hosts
 from schemas import ArmJoints, KeySpace, VehiclePose, VehicleStatus, WorldObjects
 from schemas.bus import Bus, Inbox, Received
-from schemas.cli import zenoh_config
 from schemas.messages import STATE_TYPES
 from schemas.ports import free_tcp_port
+from schemas.runtime import zenoh_config
 
 LATE_STARTS = 15
 STARTUP_S = 40.0  # a sim's start on a busy 2-core machine

@@ -27,6 +27,7 @@ from conftest import loopback_options, wait_until
 from numpy.typing import NDArray
 
 from avatar_host.daemon import RECORDING_FLUSH_PERIOD_S, STATE_KEYS, open_recording
+from avatar_host.overlays import at_message, delay_entity, end_message
 from avatar_host.recording import (
     complete_rrd_bytes,
     gaps_per_key,
@@ -37,12 +38,11 @@ from avatar_host.recording import (
     sequence_gaps,
 )
 from avatar_host.robot import BASE_ENTITY
-from avatar_host.scene import at_message, delay_entity, end_message
 from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_hosts
 from schemas import ArmCommand, ArmJoints, KeySpace, Setpoint, VehiclePose
 from schemas.bus import Bus
-from schemas.cli import zenoh_config
 from schemas.ports import free_tcp_port
+from schemas.runtime import zenoh_config
 
 FLIGHT_S = 60.0
 STATE_RATE_HZ = 200.0

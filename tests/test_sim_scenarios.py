@@ -15,7 +15,7 @@ from conftest import loopback_options, wait_until
 from harness.hosts import start_host
 from schemas import KeySpace, ModeCommand, Setpoint, VehiclePose, VehicleStatus, WorldObjects
 from schemas.bus import Bus
-from schemas.cli import zenoh_config
+from schemas.runtime import zenoh_config
 from sim_host import scenarios
 from sim_host.core import CoreConfig, SimCore
 

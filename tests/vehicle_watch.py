@@ -8,7 +8,7 @@ from conftest import loopback_options
 
 from schemas import KeySpace, VehiclePose, VehicleStatus, WorldObjects
 from schemas.bus import Bus
-from schemas.cli import zenoh_config
+from schemas.runtime import zenoh_config
 
 
 class VehicleWatch:

@@ -20,7 +20,7 @@ import zenoh
 
 from schemas import KeySpace, VehiclePose, VehicleStatus
 from schemas.bus import Bus
-from schemas.cli import ZenohOptions, zenoh_config
+from schemas.runtime import ZenohOptions, zenoh_config
 
 
 @dataclass
