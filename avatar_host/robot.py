@@ -11,6 +11,7 @@ import rerun.urdf as rru
 
 from avatar_host.columns import Columns
 from schemas import ArmJoints, Header, VehiclePose
+from schemas.vehicle_limits import ARM_JOINTS, FINGER_JOINTS
 
 ROBOT_PREFIX = "robot"
 BASE_ENTITY = "world/vehicle"  # holds the world → base_link transform
@@ -18,8 +19,6 @@ BASE_ENTITY = "world/vehicle"  # holds the world → base_link transform
 # and one entity makes one chunk per flush instead of one per joint.
 JOINTS_ENTITY = f"{ROBOT_PREFIX}/joints"
 WORLD_FRAME = "tf#/world"  # the implicit frame of the "world" entity, where the scenery lives
-ARM_JOINTS = ("arm_yaw", "arm_pitch", "wrist")
-FINGER_JOINTS = ("finger_left", "finger_right")
 
 
 def _quaternion_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:

@@ -16,11 +16,11 @@ from sim_host import arm, land_detector, rotors, safety
 from sim_host.allocation import Allocator
 from sim_host.control import GRAVITY_MPS2, Applied, BaseState, Gains, Target
 from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller
-from sim_host.physics import ARM_JOINTS, JointReadings, ObjectState, PhysicsWorld, default_urdf
+from sim_host.physics import JointReadings, ObjectState, PhysicsWorld, default_urdf
 from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
 from sim_host.refusal import Refusal
 from sim_host.rotation import Vec, yaw_of
-from sim_host.vehicle import Airframe
+from sim_host.vehicle import ARM_JOINTS, Airframe
 from sim_host.world import World, default_world_path, load_world
 
 SETTLE_S = 0.5

@@ -29,10 +29,9 @@ from rotorpy.vehicles.multirotor import Multirotor
 from sim_host import rotors, scenarios
 from sim_host.control import GRAVITY_MPS2, Gains
 from sim_host.core import CoreConfig, SimCore
-from sim_host.physics import ARM_JOINTS
 from sim_host.rotation import Vec, matrix_from_quaternion
 from sim_host.scenarios import StepFigures
-from sim_host.vehicle import Airframe
+from sim_host.vehicle import ARM_JOINTS, Airframe
 
 OURS = "ours (SimCore)"
 ROTORPY = "RotorPy SE3Control"

@@ -15,15 +15,17 @@ import pybullet
 from sim_host.compiled import kernel, matvec3, tmatvec3
 from sim_host.control import GRAVITY_MPS2, BaseState
 from sim_host.rotation import Vec, cross, matrix_from_quaternion
+from sim_host.vehicle import (
+    ARM_JOINTS,
+    FINGER_JOINTS,
+    FINGER_LINKS,
+    FINGER_MAX_FORCE_N,
+    FINGER_OPEN_M,
+    FINGER_PAD_OFFSET_M,
+    GRIPPER_LINK,
+)
 from sim_host.world import Body, World
 
-ARM_JOINTS = ("arm_yaw", "arm_pitch", "wrist")
-FINGER_JOINTS = ("finger_left", "finger_right")
-FINGER_LINKS = ("finger_left_link", "finger_right_link")
-GRIPPER_LINK = "gripper_base_link"
-FINGER_OPEN_M = 0.035
-FINGER_PAD_OFFSET_M = 0.01  # opening between the pads when both finger joints are at 0
-FINGER_MAX_FORCE_N = 10.0
 Triple = tuple[float, float, float]
 
 

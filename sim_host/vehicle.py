@@ -1,7 +1,10 @@
-"""The seed's airframe: PX4 Typhoon H480 hexarotor numbers, as PX4's Gazebo model
-(`typhoon_h480.sdf` of PX4-SITL_gazebo) has them.
+"""The vehicle's facts in one place: the seed's airframe (PX4 Typhoon H480 hexarotor numbers, as
+PX4's Gazebo model `typhoon_h480.sdf` has them), its rotors and motors, and the arm's gripper.
 
-Body frame FLU (x forward, y left, z up), origin at the base link; lengths in m.
+Body frame FLU (x forward, y left, z up), origin at the base link; lengths in m, masses in kg.
+The URDF (sim_host/model/aerial_manipulator.urdf) is what PyBullet simulates; tests/test_vehicle.py
+checks that it agrees with every number here. The arm's joint names and ranges, which the operator
+and the avatar need too, are in schemas/vehicle_limits.py; the arm's PD gains in sim_host/arm.py.
 """
 
 from __future__ import annotations
@@ -10,7 +13,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schemas.vehicle_limits import ARM_JOINTS as ARM_JOINTS
+from schemas.vehicle_limits import FINGER_JOINTS as FINGER_JOINTS
 from sim_host.rotation import Vec
+
+BASE_MASS_KG = 2.02  # the H480's body with its rotors and legs' mounts (the arm's links are apart)
+BASE_INERTIA_KGM2 = (0.011, 0.015, 0.021)  # diagonal, about the base link's origin
+FINGER_LINKS = ("finger_left_link", "finger_right_link")
+GRIPPER_LINK = "gripper_base_link"
+FINGER_OPEN_M = 0.035  # each finger's travel: the prismatic joint's upper limit
+FINGER_PAD_OFFSET_M = 0.01  # opening between the pads when both finger joints are at 0
+FINGER_MAX_FORCE_N = 10.0  # each finger's motor force (the joint's effort limit)
 
 
 @dataclass(frozen=True, slots=True)
