@@ -27,6 +27,7 @@ from schemas.runtime import (
     StopSignal,
     ZenohOptions,
     add_common_arguments,
+    add_number_arguments,
     keyspace,
     open_session,
     options_from,
@@ -116,31 +117,26 @@ def _add_web_arguments(web: argparse._ArgumentGroup, defaults: WebViewerConfig) 
 
 
 def _add_scene_arguments(parser: argparse.ArgumentParser, defaults: AvatarConfig) -> None:
-    parser.add_argument(
-        "--stale-after-s",
-        type=float,
-        default=defaults.stale_after_s,
-        help="mark the avatar stale when no state arrives for this long, s (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--trail-points",
-        type=int,
-        default=defaults.trail_points,
-        help="points in the fading trail of the vehicle's path (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--log-window-ms",
-        type=float,
-        default=defaults.log_window_s * 1e3,
-        help="send the 3-D scene's transforms to Rerun once their oldest row has waited this long, ms; "
-        "0: at the end of the pass that took the message in (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--plot-window-ms",
-        type=float,
-        default=defaults.plot_window_s * 1e3,
-        help="send the plots and delay series to Rerun once their oldest row has waited this long, ms: "
-        "how late the time series may reach the viewer (default: %(default)s)",
+    add_number_arguments(
+        parser,
+        (
+            "--stale-after-s",
+            defaults.stale_after_s,
+            "mark the avatar stale when no state arrives for this long, s",
+        ),
+        ("--trail-points", defaults.trail_points, "points in the fading trail of the vehicle's path"),
+        (
+            "--log-window-ms",
+            defaults.log_window_s * 1e3,
+            "send the 3-D scene's transforms to Rerun once their oldest row has waited this long, ms; "
+            "0: at the end of the pass that took the message in",
+        ),
+        (
+            "--plot-window-ms",
+            defaults.plot_window_s * 1e3,
+            "send the plots and delay series to Rerun once their oldest row has waited this long, ms: "
+            "how late the time series may reach the viewer",
+        ),
     )
 
 

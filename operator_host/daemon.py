@@ -26,6 +26,7 @@ from schemas.runtime import (
     StopSignal,
     ZenohOptions,
     add_common_arguments,
+    add_number_arguments,
     keyspace,
     open_session,
     options_from,
@@ -141,17 +142,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     defaults = OperatorConfig()
     add_input_arguments(parser)
-    parser.add_argument(
-        "--rate-hz",
-        type=float,
-        default=defaults.rate_hz,
-        help="command stream rate, Hz (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--wait-for-vehicle-s",
-        type=float,
-        default=defaults.wait_for_vehicle_s,
-        help="how long to wait for a vehicle before giving up, s (default: %(default)s)",
+    add_number_arguments(
+        parser,
+        ("--rate-hz", defaults.rate_hz, "command stream rate, Hz"),
+        (
+            "--wait-for-vehicle-s",
+            defaults.wait_for_vehicle_s,
+            "how long to wait for a vehicle before giving up, s",
+        ),
     )
     add_common_arguments(parser, ROLE)
     return parser

@@ -11,6 +11,7 @@ from operator_host.config import INPUTS, OperatorConfig, WebConfig
 from operator_host.limits import Limits
 from operator_host.mapping import MappingConfig
 from operator_host.sources import InputSource, ReplaySource, load_trace
+from schemas.runtime import add_number_arguments
 from schemas.vehicle_limits import MAX_SPEED_MPS
 
 
@@ -78,17 +79,14 @@ def _add_web_arguments(web: argparse._ArgumentGroup, defaults: WebConfig) -> Non
 
 
 def _add_mapping_arguments(mapping: argparse._ArgumentGroup, defaults: MappingConfig) -> None:
-    mapping.add_argument(
-        "--scale",
-        type=float,
-        default=defaults.translation_scale,
-        help="vehicle metres per controller metre (default: %(default)s)",
-    )
-    mapping.add_argument(
-        "--pilot-heading-deg",
-        type=float,
-        default=math.degrees(defaults.pilot_heading_rad),
-        help="world direction the pilot faces, deg, 0 = east, 90 = north (default: %(default)s)",
+    add_number_arguments(
+        mapping,
+        ("--scale", defaults.translation_scale, "vehicle metres per controller metre"),
+        (
+            "--pilot-heading-deg",
+            math.degrees(defaults.pilot_heading_rad),
+            "world direction the pilot faces, deg, 0 = east, 90 = north",
+        ),
     )
     mapping.add_argument(
         "--no-controller-yaw",
@@ -108,17 +106,14 @@ def _add_mapping_arguments(mapping: argparse._ArgumentGroup, defaults: MappingCo
 
 
 def _add_limit_arguments(mapping: argparse._ArgumentGroup, defaults: Limits) -> None:
-    mapping.add_argument(
-        "--max-speed-mps",
-        type=float,
-        default=defaults.max_speed_mps,
-        help=f"setpoint speed limit, m/s; the vehicle refuses above {MAX_SPEED_MPS:g} (default: %(default)s)",
-    )
-    mapping.add_argument(
-        "--max-acceleration-mps2",
-        type=float,
-        default=defaults.max_acceleration_mps2,
-        help="setpoint acceleration limit (default: %(default)s)",
+    add_number_arguments(
+        mapping,
+        (
+            "--max-speed-mps",
+            defaults.max_speed_mps,
+            f"setpoint speed limit, m/s; the vehicle refuses above {MAX_SPEED_MPS:g}",
+        ),
+        ("--max-acceleration-mps2", defaults.max_acceleration_mps2, "setpoint acceleration limit, m/s²"),
     )
     fence_m = [*defaults.geofence_min_enu_m, *defaults.geofence_max_enu_m]
     mapping.add_argument(

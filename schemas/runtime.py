@@ -33,6 +33,18 @@ class ZenohOptions:
     log_level: str = "INFO"
 
 
+NumberFlag = tuple[str, float | int, str]  # (flag, default, what it sets)
+
+
+def add_number_arguments(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, *flags: NumberFlag
+) -> None:
+    """Numeric flags from a table: each typed as its default is (int or float), its help the text and
+    the default. The default comes from the host's config dataclass, never a literal here."""
+    for flag, default, what in flags:
+        parser.add_argument(flag, type=type(default), default=default, help=f"{what} (default: %(default)s)")
+
+
 def add_common_arguments(
     parser: argparse.ArgumentParser,
     role: str,

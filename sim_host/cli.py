@@ -15,6 +15,7 @@ from schemas.runtime import (
     StartupError,
     StopSignal,
     add_common_arguments,
+    add_number_arguments,
     keyspace,
     open_session,
     options_from,
@@ -127,30 +128,29 @@ def _add_world_arguments(parser: argparse.ArgumentParser, core: CoreConfig) -> N
 
 def _add_safety_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> None:
     safety = defaults.core.safety
-    parser.add_argument(
-        "--max-command-age-s",
-        type=float,
-        default=defaults.max_command_age_s,
-        help="refuse commands stamped longer ago than this, s (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--setpoint-timeout-s",
-        type=float,
-        default=safety.setpoint_timeout_s,
-        help="no setpoint for this long → hold (PX4 COM_OF_LOSS_T), s (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--hold-before-land-s",
-        type=float,
-        default=safety.hold_before_land_s,
-        help="hold this long before landing (PX4 COM_FAIL_ACT_T), s (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--disarm-after-touchdown-s",
-        type=float,
-        default=safety.disarm_after_touchdown_s,
-        help="disarm this long after touchdown (PX4 COM_DISARM_LAND; touchdown is the land detector's: "
-        "not descending, thrust well below hover), s (default: %(default)s)",
+    add_number_arguments(
+        parser,
+        (
+            "--max-command-age-s",
+            defaults.max_command_age_s,
+            "refuse commands stamped longer ago than this, s",
+        ),
+        (
+            "--setpoint-timeout-s",
+            safety.setpoint_timeout_s,
+            "no setpoint for this long → hold (PX4 COM_OF_LOSS_T), s",
+        ),
+        (
+            "--hold-before-land-s",
+            safety.hold_before_land_s,
+            "hold this long before landing (PX4 COM_FAIL_ACT_T), s",
+        ),
+        (
+            "--disarm-after-touchdown-s",
+            safety.disarm_after_touchdown_s,
+            "disarm this long after touchdown (PX4 COM_DISARM_LAND; touchdown is the land detector's: "
+            "not descending, thrust well below hover), s",
+        ),
     )
     fence_m = [*safety.geofence_min_enu_m, *safety.geofence_max_enu_m]
     parser.add_argument(
