@@ -586,10 +586,13 @@ def test_a_frozen_operator_is_noticed_the_vehicle_holds_and_stays_until_resume(r
         f"refused ({stale} of them as stale), last: '{late.body.last_rejection}'; "
         f"moved {moved_m * 1e3:.0f} mm"
     )
-    commanded = rig.watch.setpoints_sent_after(continued_ns)
-    assert commanded and all(s.body.position_enu_m == B_ENU_M for s in commanded), (
-        "the operator did not ask for B"
-    )
+    # The operator flies on towards B, shaped as every setpoint is (from where it was, at most
+    # --max-speed-mps), and the sim refuses every one of them.
+    sent = sorted(rig.watch.setpoints_sent_after(continued_ns), key=lambda s: s.header.seq)
+    commanded = [s.body.position_enu_m for s in sent]
+    towards_b = all(abs(p[1] - B_ENU_M[1]) < 0.05 and abs(p[2] - B_ENU_M[2]) < 0.05 for p in commanded)
+    xs = [p[0] for p in commanded]
+    assert commanded and towards_b and xs[-1] > xs[0] and xs == sorted(xs), f"not towards B: {commanded}"
     assert late.body.last_setpoint_seq == before.last_setpoint_seq, "a setpoint was acted on before resume"
     assert late.body.failsafe == "hold", late.body
     assert "resume" in late.body.last_rejection or "stale" in late.body.last_rejection, late.body
