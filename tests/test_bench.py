@@ -124,4 +124,4 @@ def test_an_injected_link_delay_adds_itself_to_every_hop_and_the_floor(
     assert end_to_end_growth_ms == pytest.approx(2 * INJECTED_DELAY_MS, abs=5.0)
     assert delayed["end_to_end"]["parts"]["sim_to_avatar"]["p50_ms"] - baseline["end_to_end"]["parts"][
         "sim_to_avatar"
-    ]["p50_ms"] == pytest.approx(INJECTED_DELAY_MS, abs=1.0)
+    ]["p50_ms"] == pytest.approx(grown["floor"], abs=1.0)  # one crossing, as the floor's
