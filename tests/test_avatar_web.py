@@ -52,6 +52,10 @@ from teleop_bench.headset import Headset, HeadsetError
 from teleop_bench.procfs import children, command_line
 from teleop_bench.soak import web_parts
 
+# The module's run (hosts, the page in Chromium, the browser frozen until the server is held up) is
+# set up once, by the first test, and each of its steps waits with a deadline of its own: they add
+# up past the suite's 300 s per test on a slow machine, so the first test gets the sum.
+pytestmark = pytest.mark.timeout(900)
 PAGE_SIZE = (480, 270)
 GROUND_SHARE = 0.05  # of the page, at least, shows the ground once it draws the world
 MIN_POSES = 10  # the page holds this many poses (at the web draw rate) before it is read
