@@ -142,7 +142,9 @@ class InboxStats:
     gaps: int = 0  # messages missing by their seqs, within each run of each source
     restarts: int = 0  # a source seen again under a new epoch (a restarted host): not gaps
     missed: int = 0  # samples Zenoh detected as lost and could not recover (advanced subscribers)
-    overflowed: int = 0  # arrivals dropped because the consumer fell a whole capacity behind
+    # Arrivals dropped unread because the consumer fell behind: a whole capacity, or further than it
+    # chose to catch up on (drop_oldest). Each also shows as a gap in the seqs of what was read.
+    overflowed: int = 0
     last_rejection: str = ""
     last_rejection_ns: int = 0  # received_ns of the newest rejected payload (to order it among others)
     last_seq_by_source: dict[str, SeqMark] = field(default_factory=dict)
@@ -282,6 +284,16 @@ class Inbox(Generic[M]):
         queue is Zenoh's and cannot be counted)."""
         assert self._fifo is None and self._advanced_fifo is None, "a polled inbox cannot count"
         return len(self._arrivals)
+
+    def drop_oldest(self, keep: int) -> int:
+        """Drop all but the newest `keep` arrivals unread, counted in stats.overflowed, and return how
+        many: a consumer that can look at only so many before it must act keeps the newest. An inbox
+        that stamps arrivals only."""
+        dropped = max(0, self.waiting() - keep)
+        for _ in range(dropped):
+            self._arrivals.popleft()
+        self.stats.overflowed += dropped
+        return dropped
 
     def newest(self) -> Received[M] | None:
         """The newest valid message waiting now (older ones are counted and dropped)."""

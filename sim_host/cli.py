@@ -136,6 +136,12 @@ def _add_safety_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) 
             "refuse commands stamped longer ago than this, s",
         ),
         (
+            "--command-budget-s",
+            defaults.command_budget_s,
+            "CPU time a tick may spend checking setpoints and arm commands: under a flood it looks at "
+            "the newest it pays for and drops the older ones unread (counted), s",
+        ),
+        (
             "--setpoint-timeout-s",
             safety.setpoint_timeout_s,
             "no setpoint for this long → hold (PX4 COM_OF_LOSS_T), s",
@@ -170,6 +176,7 @@ def config_from(args: argparse.Namespace) -> SimConfig:
         "status_rate_hz",
         "objects_rate_hz",
         "max_command_age_s",
+        "command_budget_s",
         "setpoint_timeout_s",
     ):
         if getattr(args, name) <= 0:
@@ -211,6 +218,7 @@ def config_from(args: argparse.Namespace) -> SimConfig:
         fast=args.fast,
         duration_s=args.duration,
         max_command_age_s=args.max_command_age_s,
+        command_budget_s=args.command_budget_s,
         realtime_priority=args.realtime_priority,
         scenario=args.scenario,
     )

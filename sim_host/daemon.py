@@ -29,7 +29,7 @@ from schemas.runtime import (
     StopSignal,
     freeze_heap,
 )
-from sim_host import scenarios
+from sim_host import intake, scenarios
 from sim_host.control import Target
 from sim_host.core import CoreConfig, SimCore
 from sim_host.gate import CommandGate
@@ -51,6 +51,9 @@ class SimConfig:
     fast: bool = False
     duration_s: float | None = None
     max_command_age_s: float = 0.5  # older commands are refused as stale (the CommandGate's max_age_s)
+    # CPU time a tick may spend checking setpoints and arm commands; the oldest waiting beyond what it
+    # pays for are dropped unread, and counted (sim_host/intake.py).
+    command_budget_s: float = 0.3e-3
     realtime_priority: int = 0  # SCHED_FIFO priority of the tick thread; 0: the default policy
     scenario: str | None = None  # a flight of scenarios.SCENARIOS flown instead of taking commands
 
@@ -110,6 +113,7 @@ class SimHost:
         # CPU time each tick spent taking (and rejecting) commands: what input costs the loop, without
         # the time other processes held the core.
         self.intake_s = np.zeros(JITTER_WINDOW)
+        self.command_cost_s = intake.INITIAL_COST_S  # CPU time to check one command, learned
         self.ticks = 0
         self.scenario_failure = ""  # why the scenario stopped short, if it did
         rate_hz = config.core.physics_rate_hz
@@ -154,12 +158,28 @@ class SimHost:
         return self.gate.check(key, message.header, message.received_ns)
 
     def take_commands(self) -> None:
-        """Drain every inbox: mode requests in order, then setpoints and arm commands. Every valid
-        command is accepted or refused; of the accepted setpoints and arm commands, the newest acts."""
+        """Drain the mode requests in order, then the newest setpoints and arm commands the tick's
+        budget pays for (sim_host/intake.py; the older ones are dropped unread, counted). Every
+        command looked at is accepted or refused; of the accepted ones, the newest on each key acts."""
         for request in self.mode_commands.drain():
             self._take_mode(request)
-        self._take_setpoints(self.setpoints.drain())
-        self._take_arm_commands(self.arm_commands.drain())
+        inboxes: tuple[Inbox[Setpoint], Inbox[ArmCommand]] = (self.setpoints, self.arm_commands)
+        budget = intake.allowed(self.config.command_budget_s, self.command_cost_s)
+        keep = intake.shares((self.setpoints.waiting(), self.arm_commands.waiting()), budget)
+        self.setpoints.drop_oldest(keep[0])
+        self.arm_commands.drop_oldest(keep[1])
+        looked_before = sum(i.stats.accepted + i.stats.rejected for i in inboxes)
+        started_s = time.thread_time()
+        setpoint = self._checked_setpoints(self.setpoints.drain(keep[0]))
+        arm_command = self._checked_arm_commands(self.arm_commands.drain(keep[1]))
+        looked_at = sum(i.stats.accepted + i.stats.rejected for i in inboxes) - looked_before
+        spent_s = time.thread_time() - started_s
+        self.command_cost_s = intake.learned_cost(self.command_cost_s, spent_s, looked_at)
+        if setpoint is not None:
+            self._fly_setpoint(setpoint)
+        if arm_command is not None:
+            self.core.take_arm_command(joints(arm_command), arm_command.body.gripper_closed)
+            self.arm_ref = command_ref(arm_command)
 
     def _take_mode(self, request: Received[ModeCommand]) -> None:
         before = self.core.flight.mode
@@ -167,8 +187,9 @@ class SimHost:
         if self._settle(ModeCommand.KEY, request, refusal):
             log.info("%s: %s → %s", request.body.request, before, self.core.flight.mode)
 
-    def _take_setpoints(self, setpoints: list[Received[Setpoint]]) -> None:
-        """Check every setpoint (thousands a second in a flood: cheap checks); fly the newest accepted."""
+    def _checked_setpoints(self, setpoints: list[Received[Setpoint]]) -> Received[Setpoint] | None:
+        """Accept or refuse every setpoint (thousands a second in a flood: cheap checks); the newest
+        accepted, or None."""
         core, key = self.core, Setpoint.KEY
         mode_refusal = core.setpoint_refusal_in_mode()  # the mode is the same for the whole batch
 
@@ -178,15 +199,17 @@ class SimHost:
             return gate or core.fence_refusal(body.position_enu_m, body.velocity_enu_mps) or mode_refusal
 
         accepted = [message for message in setpoints if self._settle(key, message, check(message))]
-        if not accepted:
-            return
-        newest = accepted[-1]
+        return accepted[-1] if accepted else None
+
+    def _fly_setpoint(self, newest: Received[Setpoint]) -> None:
+        core = self.core
         self.last_setpoint_seq = newest.header.seq
         core.take_setpoint(target(newest))
         if core.flight.offboard:  # flown on; before the stream is live a setpoint is only counted
             self.setpoint_ref = command_ref(newest)
 
-    def _take_arm_commands(self, commands: list[Received[ArmCommand]]) -> None:
+    def _checked_arm_commands(self, commands: list[Received[ArmCommand]]) -> Received[ArmCommand] | None:
+        """Accept or refuse every arm command; the newest accepted, or None."""
         core, key = self.core, ArmCommand.KEY
         accepted = [
             message
@@ -195,10 +218,7 @@ class SimHost:
                 key, message, self._gate(key, message) or core.arm_refusal(message.body.joint_positions_rad)
             )
         ]
-        if accepted:
-            newest = accepted[-1]
-            core.take_arm_command(joints(newest), newest.body.gripper_closed)
-            self.arm_ref = command_ref(newest)
+        return accepted[-1] if accepted else None
 
     def last_rejection(self) -> str:
         """The newest reason any command was rejected for, malformed or refused ('' if none)."""
@@ -296,6 +316,7 @@ class SimHost:
                 "invalid": stats.rejected,
                 "refused": self.refused[inbox.key],
                 "gaps": stats.gaps,
+                "dropped_unread": stats.overflowed,
                 "restarts": stats.restarts,
                 "last_rejection": stats.last_rejection,
             }
@@ -307,6 +328,7 @@ class SimHost:
             "loop_overruns": self.loop_overruns,
             "lateness_ms": self.lateness_ms(),
             "intake_ms": self.intake_ms(),
+            "command_cost_ms": self.command_cost_s * 1e3,  # the intake's estimate, at the end
             "last_setpoint_seq": self.last_setpoint_seq,
             "keys": keys,
         }

@@ -94,6 +94,7 @@ def sim_flags(config: SimConfig) -> dict[str, Any]:
         "duration": config.duration_s,
         "start_position": list(core.start_position_enu_m),
         "max_command_age_s": config.max_command_age_s,
+        "command_budget_s": config.command_budget_s,
         "setpoint_timeout_s": safety.setpoint_timeout_s,
         "hold_before_land_s": safety.hold_before_land_s,
         "disarm_after_touchdown_s": safety.disarm_after_touchdown_s,

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import psutil
-import pytest
 import zenoh
 from conftest import loopback_options, wait_until
 from sprayer import flood_position_m
@@ -94,9 +93,10 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     assert sim.stop() == 0, sim.log_text()
     stats = json.loads(stats_path.read_text())
 
-    # The flood really was 10,000 a second, and the sim validated every setpoint that reached it:
-    # commands are sent drop-when-congested (only the newest matters), and each one Zenoh dropped
-    # on the way shows as a sequence gap.
+    # The flood really was 10,000 a second, and the sim accounted for every setpoint: it checked each
+    # one its tick's budget paid for, and dropped the older ones unread (counted); commands are sent
+    # drop-when-congested (only the newest matters), and each one Zenoh dropped on the way, or the
+    # sim dropped unread, shows as a sequence gap.
     assert report["rate_hz"] > 0.95 * FLOOD_RATE_HZ, report
     setpoints = stats["keys"]["cmd/setpoint"]
     assert setpoints["invalid"] == 0, setpoints
@@ -108,12 +108,11 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     rate_note = f"simulated/wall time during the flood {rate:.3f}, control {control:.3f}"
     rate_holds = rate > min(0.97, control - 0.03)
 
-    # Each setpoint that arrived is accepted or (stale, out of order: a sim behind) refused; what
-    # is left is the flood's tail still in flight (at most its last 10 ms), or, from a sim that fell
-    # behind, the tail Zenoh dropped as congested with no later message to show the gap.
+    # Each setpoint that arrived is accepted, refused (stale, out of order) or dropped unread; what
+    # is left is the flood's tail still in flight (at most its last 10 ms).
     unaccounted = report["sent"] - setpoints["accepted"] - setpoints["refused"] - setpoints["gaps"]
     assert unaccounted >= 0, (setpoints, report)
-    assert unaccounted <= 100 or not rate_holds, (setpoints, report)
+    assert unaccounted <= 100, (setpoints, report)
 
     # It flies on the newest setpoint: the applied one is never older than a few ticks, and the
     # vehicle ends where the last one points.
@@ -130,27 +129,20 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     # Memory stays flat once the flood is under way.
     rss = [(t, r) for t, r in watch.rss_bytes if started_s + 2.0 <= t <= ended_s]
     growth_mib = (max(r for _, r in rss) - rss[0][1]) / MIB
-    # A sim that falls behind holds the setpoints waiting for it (up to its inbox's capacity), and
-    # the newest it flies on is as old as that backlog: the memory and age bounds apply when the rate
-    # holds; otherwise both are reported with the rate below.
-    assert growth_mib < 8.0 or not rate_holds, f"sim-host RSS grew {growth_mib:.1f} MiB during the flood"
-    age_note = f"age of the applied setpoint p50 {p50:.2f} ms, p99 {p99:.2f} ms"
-    assert p99 < 20.0 or not rate_holds, age_note
+    assert growth_mib < 8.0, f"sim-host RSS grew {growth_mib:.1f} MiB during the flood"
+    dropped = setpoints["dropped_unread"]
     print(
         f"flood {report['rate_hz']:.0f}/s for {report['wall_s']:.1f} s: sim/wall time {rate:.3f} "
-        f"(control {control:.3f}), "
-        f"applied setpoint age p50 {p50:.2f} ms p99 {p99:.2f} ms, RSS growth {growth_mib:.1f} MiB, "
-        f"dropped on the way {setpoints['gaps']}, overruns {stats['loop_overruns']} in {stats['ticks']} ticks"
+        f"(control {control:.3f}), applied setpoint age p50 {p50:.2f} ms p99 {p99:.2f} ms, "
+        f"RSS growth {growth_mib:.1f} MiB, checked {setpoints['accepted'] + setpoints['refused']}, "
+        f"dropped unread {dropped}, lost on the way {max(0, setpoints['gaps'] - dropped)}, "
+        f"overruns {stats['loop_overruns']} in {stats['ticks']} ticks, "
+        f"a command's check {stats['command_cost_ms'] * 1e3:.0f} us"
     )
-    # Known and open (issue 13, speed): on this 2-vCPU VM (2026-12) taking in 10,000 setpoints/s
-    # costs the sim more CPU than the sprayer leaves it: 0.44-0.52 of real time, with the control at
-    # 1.000, both with this change and without it (the code as of e423e25). Everything above holds;
-    # the rate is reported as an expected failure, visible in the summary, until the intake is cheaper.
-    if not rate_holds:
-        pytest.xfail(
-            f"the physics rate does not hold under the flood: {rate_note}, RSS growth {growth_mib:.1f} MiB, "
-            f"{age_note}, {unaccounted} of the flood's tail dropped unseen"
-        )
+    # The physics rate holds: each tick checks no more setpoints than its budget pays for (before
+    # that budget, 10,000 setpoints a second ran the sim at 0.05-0.5 of real time on this VM).
+    assert rate_holds, rate_note
+    assert p99 < 20.0, f"age of the applied setpoint p50 {p50:.2f} ms, p99 {p99:.2f} ms"
 
 
 def _spray(port: int, duration_s: float, key: str | None = None) -> subprocess.CompletedProcess[str]:

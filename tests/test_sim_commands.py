@@ -77,7 +77,7 @@ def sim_and_pilot(session_pair: tuple[zenoh.Session, zenoh.Session]) -> Iterator
 
 def counted(host: SimHost, key: str) -> int:
     inbox = {i.key: i for i in (host.setpoints, host.arm_commands, host.mode_commands)}[key]
-    return host.accepted[key] + host.refused[key] + inbox.stats.rejected
+    return host.accepted[key] + host.refused[key] + inbox.stats.rejected + inbox.stats.overflowed
 
 
 def take(host: SimHost, key: str, total: int) -> None:
@@ -361,3 +361,40 @@ def test_under_a_flood_of_commands_each_tick_publishes_a_state_once_at_most_and_
         assert set(per_tick) == set(due), inbox.key
         for state in states:
             assert due[state.sim_time_s] in (None, state.reflects), (inbox.key, state.sim_time_s)
+
+
+def test_a_backlog_beyond_the_ticks_budget_flies_the_newest_and_counts_the_older_dropped_unread(
+    sim_and_pilot: tuple[SimHost, Pilot],
+) -> None:
+    """A tick that finds more setpoints waiting than its CPU budget pays for (here: one costs more
+    than the whole budget, so it may look at two) checks the newest, flies the newest of all, and
+    drops the rest unread, counted where the sim reports its keys."""
+    host, pilot = sim_and_pilot
+    fly_offboard(host, pilot)
+    before = counted(host, "cmd/setpoint")
+    headers = [pilot.setpoint(z_m=1.0 + 0.001 * n) for n in range(200)]
+    arrived(host, setpoints=200)
+    host.command_cost_s = 2 * host.config.command_budget_s
+    host.take_commands()
+    assert host.setpoints.stats.overflowed == 198
+    assert host.last_setpoint_seq == headers[-1].seq
+    assert host.setpoint_ref is not None and host.setpoint_ref.seq == headers[-1].seq
+    assert counted(host, "cmd/setpoint") == before + 200
+    keys = host.summary(1.0)["keys"]
+    assert isinstance(keys, dict) and keys["cmd/setpoint"]["dropped_unread"] == 198
+    # It learns what a command costs from those it checks, and comes down from the estimate above.
+    for n in range(40):
+        for _ in range(10):
+            pilot.setpoint(z_m=1.1 + 0.001 * n)
+        arrived(host, setpoints=10)
+        tick(host)
+    assert host.command_cost_s < host.config.command_budget_s / 2
+    # A backlog the budget pays for is looked at whole.
+    host.command_cost_s = host.config.command_budget_s / 20
+    dropped = host.setpoints.stats.overflowed
+    for n in range(10):
+        pilot.setpoint(z_m=1.2 + 0.001 * n)
+    arrived(host, setpoints=10)
+    host.take_commands()
+    assert counted(host, "cmd/setpoint") == before + 610
+    assert host.setpoints.stats.overflowed == dropped
