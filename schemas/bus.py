@@ -24,6 +24,7 @@ from schemas.messages import SCHEMA_VERSION, STATE_TYPES, Header
 _HOST_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 _LOG_FIRST_REJECTIONS = 10
 _LOG_EVERY_NTH_REJECTION = 100
+_LOG_EVERY_NTH_DROP = 10_000  # a flood drops thousands a second: a line every few seconds
 # The state keys (STATE_TYPES) use Zenoh's advanced pub/sub. The publisher keeps its newest
 # CACHE_SAMPLES samples (0.3 s of a 200 Hz stream) for late joiners and for recovering a loss, and
 # numbers its samples; a heartbeat every HEARTBEAT_S says what it published last, so a subscriber
@@ -290,9 +291,19 @@ class Inbox(Generic[M]):
         many: a consumer that can look at only so many before it must act keeps the newest. An inbox
         that stamps arrivals only."""
         dropped = max(0, self.waiting() - keep)
+        if dropped == 0:
+            return 0
         for _ in range(dropped):
             self._arrivals.popleft()
-        self.stats.overflowed += dropped
+        before, self.stats.overflowed = self.stats.overflowed, self.stats.overflowed + dropped
+        if (
+            before < _LOG_FIRST_REJECTIONS
+            or before // _LOG_EVERY_NTH_DROP != self.stats.overflowed // _LOG_EVERY_NTH_DROP
+        ):
+            log.warning(
+                "%s: %d dropped unread, the consumer behind (kept the newest %d); %d in all",
+                self.key, dropped, keep, self.stats.overflowed,
+            )  # fmt: skip
         return dropped
 
     def newest(self) -> Received[M] | None:
