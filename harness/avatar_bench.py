@@ -16,14 +16,14 @@ from pathlib import Path
 
 from harness.hosts import loopback_flags, start_host, wait_for_hosts
 from schemas.ports import free_tcp_port
+from schemas.runtime import add_number_arguments
+from sim_host.daemon import SimConfig
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="avatar-bench", description=__doc__)
     parser.add_argument("--duration", type=float, default=20.0, help="seconds to run (default: %(default)s)")
-    parser.add_argument(
-        "--state-rate-hz", type=float, default=200.0, help="sim state rate (default: %(default)s)"
-    )
+    add_number_arguments(parser, ("--state-rate-hz", SimConfig().state_rate_hz, "sim state rate, Hz"))
     parser.add_argument(
         "--log-window-ms", type=float, default=None, help="avatar-host's --log-window-ms (default: its own)"
     )

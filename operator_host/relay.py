@@ -37,8 +37,7 @@ class StateRelay:
         self.bus = bus
         self.show = show
         self.inboxes: list[Inbox[Message]] = [
-            bus.inbox(message_type, capacity=1024, stamp_arrival=True)
-            for message_type in STATE_TYPES
+            bus.inbox(message_type, capacity=1024, stamp_arrival=True) for message_type in STATE_TYPES
         ]
         self.presence: Presence = bus.presence()
         self._unanswered: set[type[Message]] = set()

@@ -60,8 +60,11 @@ WEB_MODULES = {
     "/vendor/msgpack": "@msgpack/msgpack/dist.esm",
     "/vendor/input-profiles": "@webxr-input-profiles/assets/dist/profiles",
 }
-REQUIRED_MODULE_FILES = ("three/build/three.module.js", "urdf-loader/src/URDFLoader.js",
-                         "@msgpack/msgpack/dist.esm/index.mjs")
+REQUIRED_MODULE_FILES = (
+    "three/build/three.module.js",
+    "urdf-loader/src/URDFLoader.js",
+    "@msgpack/msgpack/dist.esm/index.mjs",
+)
 INSTALL_HINT = "run `make setup` in the repository (npm ci), or pass --web-modules DIR"
 log = logging.getLogger(__name__)
 
@@ -155,8 +158,12 @@ class WebXRSource(InputSource):
         log.info("WebXR page: open %s in the headset's browser, then Enter VR", self.url)
         if self.modules is None:
             where = f" in {self.config.modules}" if self.config.modules is not None else ""
-            log.warning("the page's 3D avatar needs three.js and urdf-loader, not found%s: %s; "
-                        "until then the page shows its status view only", where, INSTALL_HINT)
+            log.warning(
+                "the page's 3D avatar needs three.js and urdf-loader, not found%s: %s; "
+                "until then the page shows its status view only",
+                where,
+                INSTALL_HINT,
+            )
         if self.config.host in ("0.0.0.0", "::"):
             port = self.url.rsplit(":", 1)[1]
             others = [n for n in local_names("") if n not in ("localhost", "127.0.0.1", "::1")]

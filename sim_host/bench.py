@@ -31,7 +31,7 @@ from sim_host import follow, scenarios
 from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from sim_host.core import CoreConfig
 from sim_host.daemon import SimConfig, SimHost
-from sim_host.realtime import BENCH_PRIORITY, tick_thread_policy
+from sim_host.realtime import add_bench_priority_argument, tick_thread_policy
 
 GOAL_STEPS_PER_S = 12_800  # a tick of <= 78 us flying with the arm: five times gym-pybullet-drones
 GOAL_REAL_TIME_FACTOR = 12.0
@@ -227,14 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--realtime-seconds", type=float, default=60.0, help="seconds in real time (default: 60)"
     )
-    parser.add_argument(
-        "--realtime-priority",
-        type=int,
-        default=BENCH_PRIORITY,
-        metavar="N",
-        help="the real-time run's sim-host --realtime-priority, where permitted (0: the normal policy; "
-        "default: %(default)s)",
-    )
+    add_bench_priority_argument(parser)
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures here")
     parser.add_argument(
         "--controller",

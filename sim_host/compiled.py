@@ -59,7 +59,6 @@ def clip(v: Vec, low: Vec | float, high: Vec | float) -> Vec:
     return np.minimum(np.maximum(v, low), high)
 
 
-
 def warm() -> float:
     """Compile (or load from the cache) every kernel the sim ticks with, by flying a core for a
     few ticks; returns the seconds it took. `make setup` and `make test` run it, so the first

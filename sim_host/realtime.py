@@ -9,6 +9,7 @@ its threads, and with SCHED_RESET_ON_FORK so no thread or process it starts late
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 
@@ -17,6 +18,18 @@ MAX_PRIORITY = 99  # Linux SCHED_FIFO priorities are 1..99
 # What the benchmarks (sim-bench, teleop-bench local/two-hosts/hostile) run the sim's tick thread at,
 # where permitted: above every normal thread, below the kernel's own real-time threads (50).
 BENCH_PRIORITY = 10
+
+
+def add_bench_priority_argument(parser: argparse.ArgumentParser, flag: str = "--realtime-priority") -> None:
+    """A benchmark's flag for the sim-host --realtime-priority it starts the sim with."""
+    parser.add_argument(
+        flag,
+        type=int,
+        default=BENCH_PRIORITY,
+        metavar="N",
+        help="the sim-host --realtime-priority: SCHED_FIFO for its tick thread, where permitted (0: "
+        "the normal policy; default: %(default)s)",
+    )
 
 
 def request_realtime(priority: int) -> str | None:

@@ -16,12 +16,15 @@ from typing import Any
 
 from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
 from harness import netns
+from operator_host.config import OperatorConfig
 from schemas import ArmJoints, VehiclePose
-from schemas.runtime import add_common_arguments
+from schemas.runtime import add_common_arguments, add_number_arguments
 from sim_host.bench import GOAL_JITTER_P99_MS, GOAL_OVERRUN_FRACTION
-from sim_host.realtime import BENCH_PRIORITY
+from sim_host.daemon import SimConfig
+from sim_host.realtime import add_bench_priority_argument
 from teleop_bench import headset_bench, hostile, soak
 from teleop_bench.analysis import Clocks, Figures, figures
+from teleop_bench.floor import FLOOR_RATE_HZ
 from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
 from teleop_bench.stats import format_table, progress_bar
 
@@ -103,9 +106,7 @@ def _add_measure_arguments(mode: argparse.ArgumentParser, soak: bool) -> None:
             "--plot", type=Path, metavar="FILE.png", help="draw delay histograms and vehicle vs avatar"
         )
     mode.add_argument("--load", action="store_true", help="run a CPU hog beside each host (a busy machine)")
-    mode.add_argument(
-        "--floor-rate-hz", type=float, default=200.0, help="floor ping rate, Hz (default: %(default)s)"
-    )
+    add_number_arguments(mode, ("--floor-rate-hz", FLOOR_RATE_HZ, "floor ping rate, Hz"))
     mode.add_argument(
         "--out",
         type=Path,
@@ -117,26 +118,14 @@ def _add_measure_arguments(mode: argparse.ArgumentParser, soak: bool) -> None:
 
 def _add_started_arguments(mode: argparse.ArgumentParser) -> None:
     """The modes that start the hosts: their rates and the sim's scheduling."""
-    mode.add_argument(
-        "--physics-rate-hz", type=float, default=1000.0, help="sim physics rate (default: %(default)s)"
+    sim = SimConfig()
+    add_number_arguments(
+        mode,
+        ("--physics-rate-hz", sim.core.physics_rate_hz, "sim physics rate, Hz"),
+        ("--state-rate-hz", sim.state_rate_hz, "sim vehicle/pose and arm/joints rate, Hz"),
+        ("--command-rate-hz", OperatorConfig().rate_hz, "operator stream rate, Hz"),
     )
-    mode.add_argument(
-        "--state-rate-hz",
-        type=float,
-        default=200.0,
-        help="sim vehicle/pose and arm/joints rate (default: %(default)s)",
-    )
-    mode.add_argument(
-        "--command-rate-hz", type=float, default=50.0, help="operator stream rate (default: %(default)s)"
-    )
-    mode.add_argument(
-        "--sim-realtime-priority",
-        type=int,
-        default=BENCH_PRIORITY,
-        metavar="N",
-        help="sim-host --realtime-priority: SCHED_FIFO for its tick thread, where permitted (0: the "
-        "normal policy; default: %(default)s)",
-    )
+    add_bench_priority_argument(mode, "--sim-realtime-priority")
 
 
 def _add_soak_arguments(soak_mode: argparse.ArgumentParser) -> None:

@@ -31,6 +31,8 @@ from schemas.runtime import (
 )
 from teleop_bench.spill import Spill
 
+FLOOR_RATE_HZ = 200.0  # pings a second by default: the sim's state rate, so the floor has its load
+
 PING_KEY = "bench/floor/ping"
 PONG_KEY = "bench/floor/pong"
 REPLY_TIMEOUT_S = 1.0
@@ -131,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("role", choices=("ping", "pong"))
     parser.add_argument("--out", type=Path, help="ping: JSON file for the results")
     parser.add_argument("--query", metavar="KEY", help="ping: query this clock queryable instead of a pong")
-    parser.add_argument("--rate-hz", type=float, default=200.0)
+    parser.add_argument("--rate-hz", type=float, default=FLOOR_RATE_HZ)
     parser.add_argument("--duration-s", type=float, default=5.0)
     parser.add_argument("--payload-bytes", type=int, default=300)
     parser.add_argument("--wait-timeout-s", type=float, default=60.0)

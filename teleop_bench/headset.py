@@ -79,8 +79,10 @@ class Headset:
         self.process.stdin.flush()
         answer = self._answers.get(timeout=timeout_s)
         if not answer.get("ok"):
-            raise HeadsetError(f"{command['op']} {command.get('js', '')[:200]!r}: {answer.get('error')} "
-                               f"(page errors: {self.console_errors[-5:]}) {self._stderr()}")
+            raise HeadsetError(
+                f"{command['op']} {command.get('js', '')[:200]!r}: {answer.get('error')} "
+                f"(page errors: {self.console_errors[-5:]}) {self._stderr()}"
+            )
         return answer.get("value")
 
     def eval(self, js: str, timeout_s: float = 60.0) -> Any:

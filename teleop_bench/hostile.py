@@ -33,7 +33,7 @@ from schemas.bus import Bus, Received
 from schemas.keys import KeySpace
 from schemas.ports import free_tcp_port
 from schemas.runtime import ZenohOptions, zenoh_config
-from sim_host.realtime import BENCH_PRIORITY
+from sim_host.realtime import add_bench_priority_argument
 from teleop_bench import procfs
 
 COMMAND_KEYS = ("cmd/setpoint", "cmd/arm", "cmd/mode")
@@ -408,14 +408,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rate-hz", type=float, default=1000.0, help="payloads a second (default: %(default)s)"
     )
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
-    parser.add_argument(
-        "--realtime-priority",
-        type=int,
-        default=BENCH_PRIORITY,
-        metavar="N",
-        help="sim-host --realtime-priority (SCHED_FIFO for its tick thread, where permitted; 0: off; "
-        "default: %(default)s)",
-    )
+    add_bench_priority_argument(parser)
     parser.add_argument(
         "--out",
         type=Path,

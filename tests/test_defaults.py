@@ -31,6 +31,7 @@ from sim_host.daemon import SimConfig
 from sim_host.physics import default_urdf
 from sim_host.safety import SafetyConfig
 from sim_host.scenarios import SCENARIOS
+from teleop_bench import cli as teleop_cli
 
 C = TypeVar("C")
 
@@ -249,3 +250,15 @@ def test_the_shared_joint_ranges_are_the_urdfs() -> None:
         limit = joints[name]
         assert limit is not None
         assert (float(limit.get("lower", "nan")), float(limit.get("upper", "nan"))) == (low, high), name
+
+
+# --- the benchmarks start the hosts at the hosts' own defaults ---
+
+
+def test_teleop_bench_starts_the_hosts_at_their_own_default_rates() -> None:
+    parser = teleop_cli.build_parser()
+    for mode in ("local", "two-hosts", "soak"):
+        args = parser.parse_args([mode])
+        sim = SimConfig()
+        assert (args.physics_rate_hz, args.state_rate_hz) == (sim.core.physics_rate_hz, sim.state_rate_hz)
+        assert args.command_rate_hz == OperatorConfig().rate_hz

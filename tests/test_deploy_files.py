@@ -298,8 +298,12 @@ def test_policy_for_a_fleet_binds_every_certificate_to_its_vehicle(tmp_path: Pat
     for mine, other in (("fleet/a", "fleet/b"), ("fleet/b", "fleet/a")):
         assert allowed(f"operator@{mine}", "put", "ingress", f"{mine}/cmd/setpoint")
         assert not allowed(f"operator@{other}", "put", "ingress", f"{mine}/cmd/setpoint")
-        for message, key in [("put", "vehicle/pose"), ("declare_queryable", "vehicle/model"),
-                             ("liveliness_token", "hosts/sim-host/x"), ("reply", "clock/sim-host/x")]:
+        for message, key in [
+            ("put", "vehicle/pose"),
+            ("declare_queryable", "vehicle/model"),
+            ("liveliness_token", "hosts/sim-host/x"),
+            ("reply", "clock/sim-host/x"),
+        ]:
             assert allowed(f"vehicle@{mine}", message, "ingress", f"{mine}/{key}"), (mine, key)
             assert not allowed(f"vehicle@{other}", message, "ingress", f"{mine}/{key}"), (other, key)
         for role in ("vehicle", "operator", "avatar", "monitor"):  # presence and clock under the namespace

@@ -282,8 +282,6 @@ class Node:
     absent_reads_as: object = REQUIRED
 
 
-
-
 def message_nodes(message_type: type, payload: WireMap) -> list[Node]:
     """Every node of a valid payload map: the header, its fields, and the body's, all the way down."""
     return [
