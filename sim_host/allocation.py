@@ -28,12 +28,13 @@ class Allocator:
 
     def rotor_thrusts(self, thrust_n: float, torque_flu_nm: Vec) -> Vec:
         """Six rotor thrusts in [0, max]; attitude torque before collective thrust before yaw."""
-        thrusts: Vec = _allocate(self.inverse, self.max_thrust_n, thrust_n, torque_flu_nm)
+        thrusts: Vec = allocate(self.inverse, self.max_thrust_n, thrust_n, torque_flu_nm)
         return thrusts
 
 
 @kernel
-def _allocate(inverse: Vec, limit: float, thrust_n: float, torque_flu_nm: Vec) -> Vec:
+def allocate(inverse: Vec, limit: float, thrust_n: float, torque_flu_nm: Vec) -> Vec:
+    """Allocator.rotor_thrusts on plain numbers (sim_host/drive.py chains it with the motors)."""
     attitude = inverse[:, 1] * torque_flu_nm[0] + inverse[:, 2] * torque_flu_nm[1]
     spread = attitude.max() - attitude.min()
     if spread > limit:  # even roll/pitch alone do not fit: keep their direction, shrink them

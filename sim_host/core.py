@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_host import arm, land_detector, rotors, safety
-from sim_host.allocation import Allocator
+from sim_host import arm, land_detector, safety
 from sim_host.control import GRAVITY_MPS2, Applied, BaseState, Gains, Target
 from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller
+from sim_host.drive import Drive
 from sim_host.physics import JointReadings, ObjectState, PhysicsWorld, default_urdf
 from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
 from sim_host.refusal import Refusal
@@ -51,13 +51,12 @@ class SimCore:
             np.array(config.start_position_enu_m),
         )
         self.dt_s = self.physics.dt_s
-        self.allocator = Allocator.for_airframe(config.airframe)
+        self.drive = Drive.for_airframe(config.airframe, self.physics.com_offset_m, self.dt_s)
         self.rotor_speeds_rad_s = np.zeros(len(config.airframe.rotors))
         self.desired_speeds_rad_s = np.zeros(len(config.airframe.rotors))
         self.rotor_thrusts_n = np.zeros(len(config.airframe.rotors))
         self.controller = self._new_controller()
         self.applied = Applied(np.zeros(3), np.zeros(3))
-        self.allocation_matrix = config.airframe.allocation_matrix()
         self.arm_command_rad = np.zeros(3)
         self.arm_target_rad = np.array(config.safety.stowed_arm_rad)
         self.gripper_closed = False
@@ -87,7 +86,10 @@ class SimCore:
         happen on a tick in flight."""
         hold = Target(self.state.position_enu_m, np.zeros(3), 0.0)
         command = self._new_controller().update(self.state, hold, self.applied, self.dt_s)
-        self.allocator.rotor_thrusts(command.thrust_n, command.torque_flu_nm)
+        state = self.state
+        speeds = self.rotor_speeds_rad_s
+        wrench = (command.thrust_n, command.torque_flu_nm)
+        self.drive.tick(wrench, speeds, speeds, state.position_enu_m, state.rotation_matrix())
 
     def _new_controller(self) -> Controller:
         return CONTROLLERS[self.config.controller](
@@ -188,20 +190,25 @@ class SimCore:
     def _step_physics(self, motors_on: bool, arm_goal_rad: Vec) -> None:
         config = self.config
         state = self.state
-        wanted = None
+        wrench = None
         if motors_on:
             command = self.controller.update(state, self.tracked_target(), self.applied, self.dt_s)
-            wanted = self.allocator.rotor_thrusts(command.thrust_n, command.torque_flu_nm)
+            wrench = (command.thrust_n, command.torque_flu_nm)
             self.thrust_command_n = command.thrust_n
         else:
             self.controller.reset()
             self.thrust_command_n = 0.0
-        self.desired_speeds_rad_s, self.rotor_speeds_rad_s, self.rotor_thrusts_n = rotors.tick(
-            wanted, self.desired_speeds_rad_s, self.rotor_speeds_rad_s, config.airframe.rotor, self.dt_s
+        driven = self.drive.tick(
+            wrench,
+            self.desired_speeds_rad_s,
+            self.rotor_speeds_rad_s,
+            state.position_enu_m,
+            state.rotation_matrix(),
         )
-        thrust_n, torque_flu_nm = rotors.resultant(self.rotor_thrusts_n, self.allocation_matrix)
-        self.physics.apply_rotor_wrench(state, thrust_n, torque_flu_nm)
-        self.applied = Applied(state.rotation_matrix()[:, 2] * thrust_n, torque_flu_nm)
+        self.desired_speeds_rad_s, self.rotor_speeds_rad_s = driven.desired_speeds_rad_s, driven.speeds_rad_s
+        self.rotor_thrusts_n = driven.thrusts_n
+        self.physics.apply_wrench(driven.com_enu_m, driven.force_enu_n, driven.torque_com_enu_nm)
+        self.applied = Applied(driven.force_enu_n, driven.torque_flu_nm)
         angles_rad, rates_rad_s = self.physics.arm_state()
         self.arm_target_rad, torques_nm = arm.tick(
             angles_rad, rates_rad_s, self.arm_target_rad, arm_goal_rad, config.arm_gains, self.dt_s

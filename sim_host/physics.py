@@ -81,7 +81,7 @@ class PhysicsWorld:
         self.mass_kg = self._total_mass_kg()
         base = pybullet.getDynamicsInfo(self.robot, -1, physicsClientId=client)
         self.base_inertia_kgm2 = np.array(base[2])
-        self._com_offset_m = np.array(base[3])  # base link origin → centre of mass, body frame
+        self.com_offset_m = np.array(base[3])  # base link origin → centre of mass, body frame
         self.arm_limits_rad = self._limits(self._arm)
         # Torque control of the arm needs PyBullet's default velocity motors switched off.
         pybullet.setJointMotorControlArray(
@@ -178,7 +178,7 @@ class PhysicsWorld:
         com, orientation = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         velocity, angular_world = pybullet.getBaseVelocity(self.robot, physicsClientId=self._client)
         readings = np.array(com + orientation + velocity + angular_world)
-        return BaseState(*_base_from_com(readings, self._com_offset_m))
+        return BaseState(*_base_from_com(readings, self.com_offset_m))
 
     def arm_state(self) -> tuple[Vec, Vec]:
         """The arm joints' angles (rad) and rates (rad/s)."""
@@ -195,15 +195,13 @@ class PhysicsWorld:
             (float(fingers[0][0]), float(fingers[1][0])),
         )
 
-    def apply_rotor_wrench(self, state: BaseState, thrust_n: float, torque_flu_nm: Vec) -> None:
-        """The rotors' resultant at the base origin (collective thrust along body z, body torque),
-        applied as one force at the centre of mass and one torque; cleared each step."""
-        com, force, torque = _wrench_at_com(
-            state.position_enu_m, state.rotation_matrix(), self._com_offset_m, thrust_n, torque_flu_nm
-        )
-        client = self._client
-        pybullet.applyExternalForce(self.robot, -1, force, com, pybullet.WORLD_FRAME, physicsClientId=client)
-        pybullet.applyExternalTorque(self.robot, -1, torque, pybullet.WORLD_FRAME, physicsClientId=client)
+    def apply_wrench(self, com_enu_m: Vec, force_enu_n: Vec, torque_enu_nm: Vec) -> None:
+        """The rotors' resultant (sim_host/drive.py) as one force at the centre of mass and one
+        torque about it, world frame; cleared each step."""
+        robot, client, world = self.robot, self._client, pybullet.WORLD_FRAME
+        force, com = force_enu_n.tolist(), com_enu_m.tolist()
+        pybullet.applyExternalForce(robot, -1, force, com, world, physicsClientId=client)
+        pybullet.applyExternalTorque(robot, -1, torque_enu_nm.tolist(), world, physicsClientId=client)
 
     def apply_arm_torques(self, torques_nm: Vec) -> None:
         pybullet.setJointMotorControlArray(
@@ -293,16 +291,3 @@ def _base_from_com(readings: Vec, com_offset_m: Vec) -> tuple[Vec, Vec, Vec, Vec
     lever = matvec3(rotation, com_offset_m)
     velocity_origin = velocity - cross(omega_world, lever)
     return com - lever, velocity_origin, q_xyzw.copy(), tmatvec3(rotation, omega_world), rotation
-
-
-@kernel
-def _wrench_at_com(
-    origin_enu_m: Vec, rotation: Vec, com_offset_m: Vec, thrust_n: float, torque_flu_nm: Vec
-) -> tuple[Triple, Triple, Triple]:
-    """Thrust along body z and a body torque at the base origin → the centre of mass, and the force
-    and the torque about it, in the world frame."""
-    torque_com = torque_flu_nm - cross(com_offset_m, np.array([0.0, 0.0, thrust_n]))
-    com = origin_enu_m + matvec3(rotation, com_offset_m)
-    force = rotation[:, 2] * thrust_n
-    torque = matvec3(rotation, torque_com)
-    return (com[0], com[1], com[2]), (force[0], force[1], force[2]), (torque[0], torque[1], torque[2])

@@ -16,7 +16,7 @@ from sim_host.vehicle import Airframe, RotorParams
 
 
 @functools.cache
-def _decay(time_constant_s: float, dt_s: float) -> float:
+def decay(time_constant_s: float, dt_s: float) -> float:
     return math.exp(-dt_s / time_constant_s)
 
 
@@ -25,7 +25,7 @@ def tick(
 ) -> tuple[Vec, Vec, Vec]:
     """One tick of the motors toward the `wanted_n` thrusts, or spinning down with `None` (motors
     off): the desired speeds (for next tick's lead), the speeds reached and their thrusts."""
-    return _tick(
+    return lagged_tick(
         np.zeros_like(speeds) if wanted_n is None else wanted_n,
         wanted_n is not None,
         previous_desired,
@@ -34,14 +34,14 @@ def tick(
         rotor.max_speed_rad_s,
         rotor.time_constant_up_s,
         rotor.time_constant_down_s,
-        _decay(rotor.time_constant_up_s, dt_s),
-        _decay(rotor.time_constant_down_s, dt_s),
+        decay(rotor.time_constant_up_s, dt_s),
+        decay(rotor.time_constant_down_s, dt_s),
         dt_s,
     )
 
 
 @kernel
-def _tick(
+def lagged_tick(
     wanted_n: Vec,
     on: bool,
     previous_desired: Vec,
@@ -54,6 +54,7 @@ def _tick(
     decay_down: float,
     dt_s: float,
 ) -> tuple[Vec, Vec, Vec]:
+    """tick() on plain numbers (sim_host/drive.py chains it with the allocation)."""
     desired = _commanded(wanted_n, coefficient, max_speed_rad_s)
     commanded = desired
     if on:
