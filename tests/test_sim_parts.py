@@ -20,6 +20,7 @@ from sim_host.control import (
     control,
     limit_tilt,
 )
+from sim_host.drive import Drive
 from sim_host.physics import default_urdf
 from sim_host.rotation import cross, matrix_from_quaternion, yaw_of
 from sim_host.vehicle import Airframe
@@ -30,6 +31,31 @@ ALLOCATOR = Allocator.for_airframe(AIRFRAME)
 MAX_N = AIRFRAME.rotor.max_thrust_n
 LEVEL = np.array([0.0, 0.0, 0.0, 1.0])
 INERTIA = np.array([0.011, 0.015, 0.021])
+
+
+@pytest.mark.parametrize("on", [True, False], ids=["flying", "motors off"])
+def test_the_drive_chains_allocation_motors_and_resultant_as_the_parts_do(on: bool) -> None:
+    """Drive.tick, one compiled call, against the tested parts called one by one: the same numbers,
+    and the wrench moved from the base origin to the centre of mass (force unchanged, torque less
+    the lever's)."""
+    dt_s, com_offset_m = 0.001, np.array([0.01, -0.02, -0.05])
+    drive = Drive.for_airframe(AIRFRAME, com_offset_m, dt_s)
+    rotation = matrix_from_quaternion(
+        np.array([0.1, -0.05, 0.2, 0.97]) / np.linalg.norm([0.1, -0.05, 0.2, 0.97])
+    )
+    origin_m, desired, speeds = np.array([1.0, 2.0, 3.0]), np.full(6, 600.0), np.full(6, 650.0)
+    command = (24.0, np.array([0.3, -0.2, 0.1])) if on else None
+    driven = drive.tick(command, desired, speeds, origin_m, rotation)
+    wanted = ALLOCATOR.rotor_thrusts(*command) if command is not None else None
+    parts = rotors.tick(wanted, desired, speeds, AIRFRAME.rotor, dt_s)
+    thrust_n, torque_flu_nm = rotors.resultant(parts[2], AIRFRAME.allocation_matrix())
+    for got, expected in zip((driven.desired_speeds_rad_s, driven.speeds_rad_s, driven.thrusts_n), parts):
+        np.testing.assert_array_equal(got, expected)
+    np.testing.assert_array_equal(driven.torque_flu_nm, torque_flu_nm)
+    np.testing.assert_allclose(driven.force_enu_n, rotation[:, 2] * thrust_n, rtol=1e-12)
+    np.testing.assert_allclose(driven.com_enu_m, origin_m + rotation @ com_offset_m, rtol=1e-12)
+    lever_nm = cross(com_offset_m, np.array([0.0, 0.0, thrust_n]))
+    np.testing.assert_allclose(driven.torque_com_enu_nm, rotation @ (torque_flu_nm - lever_nm), atol=1e-12)
 
 
 def test_allocation_is_exact_when_nothing_saturates() -> None:
