@@ -49,8 +49,9 @@ def test_the_drive_chains_allocation_motors_and_resultant_as_the_parts_do(on: bo
     wanted = ALLOCATOR.rotor_thrusts(*command) if command is not None else None
     parts = rotors.tick(wanted, desired, speeds, AIRFRAME.rotor, dt_s)
     thrust_n, torque_flu_nm = rotors.resultant(parts[2], AIRFRAME.allocation_matrix())
-    for got, expected in zip((driven.desired_speeds_rad_s, driven.speeds_rad_s, driven.thrusts_n), parts):
-        np.testing.assert_array_equal(got, expected)
+    got = (driven.desired_speeds_rad_s, driven.speeds_rad_s, driven.thrusts_n)
+    for value, expected in zip(got, parts, strict=True):
+        np.testing.assert_array_equal(value, expected)
     np.testing.assert_array_equal(driven.torque_flu_nm, torque_flu_nm)
     np.testing.assert_allclose(driven.force_enu_n, rotation[:, 2] * thrust_n, rtol=1e-12)
     np.testing.assert_allclose(driven.com_enu_m, origin_m + rotation @ com_offset_m, rtol=1e-12)
