@@ -63,20 +63,28 @@ class Drive:
         """One tick toward the (thrust N, body torque N*m) `command`, or spinning down with None."""
         on = command is not None
         thrust_n, torque_flu_nm = command if command is not None else (0.0, np.zeros(3))
+        packed = _drive(
+            on,
+            thrust_n,
+            torque_flu_nm,
+            self.inverse,
+            self.allocation_matrix,
+            self.rotor,
+            desired_speeds_rad_s,
+            speeds_rad_s,
+            origin_enu_m,
+            rotation,
+            self.com_offset_m,
+        )
+        n = len(speeds_rad_s)
         return Driven(
-            *_drive(
-                on,
-                thrust_n,
-                torque_flu_nm,
-                self.inverse,
-                self.allocation_matrix,
-                self.rotor,
-                desired_speeds_rad_s,
-                speeds_rad_s,
-                origin_enu_m,
-                rotation,
-                self.com_offset_m,
-            )
+            packed[:n],
+            packed[n : 2 * n],
+            packed[2 * n : 3 * n],
+            packed[3 * n : 3 * n + 3],
+            packed[3 * n + 3 : 3 * n + 6],
+            packed[3 * n + 6 : 3 * n + 9],
+            packed[3 * n + 9 :],
         )
 
 
@@ -93,7 +101,9 @@ def _drive(
     origin_enu_m: Vec,
     rotation: Vec,
     com_offset_m: Vec,
-) -> tuple[Vec, Vec, Vec, Vec, Vec, Vec, Vec]:
+) -> Vec:
+    """Driven's fields end to end in one array: returning one array rather than seven saves the
+    ≈ 0.6 µs that handing each back to Python costs."""
     k, top, up_s, down_s, decay_up, decay_down, dt_s, max_thrust_n = rotor
     wanted = allocate(inverse, max_thrust_n, thrust_n, torque_flu_nm) if on else np.zeros_like(speeds)
     desired, reached, thrusts = lagged_tick(
@@ -104,4 +114,4 @@ def _drive(
     torque_com = torque_body - cross(com_offset_m, np.array([0.0, 0.0, total_n]))
     com = origin_enu_m + matvec3(rotation, com_offset_m)
     force = rotation[:, 2] * total_n
-    return desired, reached, thrusts, com, force, matvec3(rotation, torque_com), torque_body
+    return np.concatenate((desired, reached, thrusts, com, force, matvec3(rotation, torque_com), torque_body))

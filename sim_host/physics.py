@@ -178,7 +178,8 @@ class PhysicsWorld:
         com, orientation = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         velocity, angular_world = pybullet.getBaseVelocity(self.robot, physicsClientId=self._client)
         readings = np.array(com + orientation + velocity + angular_world)
-        return BaseState(*_base_from_com(readings, self.com_offset_m))
+        packed = _base_from_com(readings, self.com_offset_m)
+        return BaseState(packed[:3], packed[3:6], packed[6:10], packed[10:13], packed[13:].reshape(3, 3))
 
     def arm_state(self) -> tuple[Vec, Vec]:
         """The arm joints' angles (rad) and rates (rad/s)."""
@@ -283,11 +284,13 @@ class PhysicsWorld:
 
 
 @kernel
-def _base_from_com(readings: Vec, com_offset_m: Vec) -> tuple[Vec, Vec, Vec, Vec, Vec]:
+def _base_from_com(readings: Vec, com_offset_m: Vec) -> Vec:
     """PyBullet's base readings (its centre of mass position, orientation, velocity and world
-    rates, concatenated) → the base link origin's position and velocity, orientation, body rates."""
+    rates, concatenated) → the base link origin's position and velocity, orientation, body rates
+    and rotation matrix, concatenated (one array handed back to Python costs a fifth of five)."""
     com, q_xyzw, velocity, omega_world = readings[:3], readings[3:7], readings[7:10], readings[10:]
     rotation = matrix_from_quaternion(q_xyzw)
     lever = matvec3(rotation, com_offset_m)
     velocity_origin = velocity - cross(omega_world, lever)
-    return com - lever, velocity_origin, q_xyzw.copy(), tmatvec3(rotation, omega_world), rotation
+    rates = tmatvec3(rotation, omega_world)
+    return np.concatenate((com - lever, velocity_origin, q_xyzw, rates, rotation.ravel()))
