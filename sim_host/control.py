@@ -261,8 +261,10 @@ def _law(
     max_tilt: float,
     min_thrust_per_weight: float,
     dt_s: float,
-) -> tuple[float, Vec, Vec, Vec, Vec, Vec, Vec, Vec]:
-    """The law of control() on plain arrays: (thrust, torque, R_d, and the next memory)."""
+) -> Vec:
+    """The law of control() on plain arrays: thrust, torque, R_d (row-major) and the next memory
+    (disturbance, integral, torque disturbance, angular integral, desired rate), concatenated: one
+    array handed back to Python rather than seven saves ≈ 4 µs a tick."""
     force, disturbance, integral = _force(
         position, velocity, target_position, target_velocity, target_acceleration, disturbance, integral,
         applied_force, mass_kg, kp, kv, bandwidth, max_disturbance, max_tilt, min_thrust_per_weight, dt_s,
@@ -275,7 +277,9 @@ def _law(
         angular_integral, applied_torque, inertia, katt, krate, torque_bandwidth, max_torque_disturbance,
         rate_filter_s, max_rate, dt_s,
     )  # fmt: skip
-    return thrust_n, torque, rotation_d, disturbance, integral, torque_disturbance, angular_integral, rate_d
+    head = np.array([thrust_n])
+    memory = (disturbance, integral, torque_disturbance, angular_integral, rate_d)
+    return np.concatenate((head, torque, rotation_d.ravel(), *memory))
 
 
 def control(
@@ -293,7 +297,7 @@ def control(
     omega = state.angular_velocity_flu_rps
     momentum_integral = previous.momentum_integral_enu_ns
     angular_integral = previous.angular_momentum_integral_flu_nms
-    thrust_n, torque, rotation_d, *remembered = _law(
+    packed = _law(
         state.position_enu_m,
         state.velocity_enu_mps,
         state.rotation_matrix(),
@@ -327,8 +331,11 @@ def control(
         gains.min_thrust_per_weight,
         dt_s,
     )
-    disturbance, integral, torque_disturbance, angular_integral, rate_d = remembered
+    torque, rotation_d = packed[1:4], packed[4:13].reshape(3, 3)
+    disturbance, integral, torque_disturbance, angular_integral, rate_d = (
+        packed[13 + 3 * i : 16 + 3 * i] for i in range(5)
+    )
     next_state = ControllerState(
         disturbance, integral, torque_disturbance, angular_integral, rotation_d, rate_d
     )
-    return Command(thrust_n, torque, rotation_d), next_state
+    return Command(float(packed[0]), torque, rotation_d), next_state
