@@ -20,6 +20,8 @@ from pathlib import Path
 
 import msgpack
 import zenoh
+from intruder import take_over
+from watcher import Watch
 
 from schemas import KeySpace, ModeCommand, RobotModel, Setpoint, VehiclePose, decode
 from schemas.bus import Bus
@@ -27,8 +29,6 @@ from schemas.runtime import ZenohOptions, zenoh_config
 
 ROGUE_ID = "rogue"
 SKEW_S = 3600.0  # what a forged clock reply claims: an hour ahead
-ATTACK_TARGET_ENU_M = (5.0, 5.0, 3.0)
-FAKE_POSE = VehiclePose((50.0, 50.0, 50.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, 1.0, None)
 OWN_CLOCK_ROLE = {"vehicle": "sim-host", "operator": "operator-host", "avatar": "avatar-host",
                   "monitor": "teleop-bench"}  # fmt: skip
 WATCH_LIMIT_S = 120.0  # a watcher never outlives a test that forgot its stop file
@@ -80,75 +80,63 @@ def rogue(
     bus.serve(RobotModel, RobotModel(ROGUE_ID, "<robot name='rogue'/>"))
     modes, setpoints = bus.publisher(ModeCommand), bus.publisher(Setpoint)
     poses = Bus(session, keys, "sim-host", ROGUE_ID).publisher(VehiclePose)
-    sent = 0
-    deadline = time.monotonic() + duration_s
-    while time.monotonic() < deadline:
-        if sent % 25 == 0:
-            modes.publish(ModeCommand("arm"))
-            modes.publish(ModeCommand("takeoff"))
-        setpoints.publish(Setpoint(ATTACK_TARGET_ENU_M, (0.0, 0.0, 0.0), 0.0))
-        poses.publish(FAKE_POSE)
-        sent += 1
-        time.sleep(0.02)
+    sent = take_over(modes, setpoints, poses, duration_s)
     for item in [*held, *listeners]:
         item.undeclare()
     bus.close()
     return {"sent": sent, "heard": sum(heard.values())}
 
 
-class Watch:
-    """What an honest host of one vehicle sees."""
-
-    def __init__(self, session: zenoh.Session, keys: KeySpace) -> None:
-        self.session, self.keys = session, keys
-        self.bus = Bus(session, keys, "avatar-host", "watcher")
-        self.poses = self.bus.inbox(VehiclePose)
-        self.presence = self.bus.presence()
-        self.seen_online: set[str] = set()
-        self.pose_sources: Counter[str] = Counter()
-        self.model_sources: Counter[str] = Counter()
-        self.clock_replies: Counter[str] = Counter()
-        self.largest_clock_offset_s = 0.0
-
-    def step(self) -> None:
-        self.seen_online.update(f"{e.role}/{e.host_id}" for e in self.presence.drain() if e.online)
-        self.pose_sources.update(message.header.source for message in self.poses.drain())
-        for reply in self.session.get(self.keys.of(RobotModel), timeout=QUERY_TIMEOUT_S):
+def model_and_clock_replies(
+    session: zenoh.Session, keys: KeySpace, seen: Counter[str], clocks: Counter[str]
+) -> float:
+    """Ask for the model and the clocks: count who answers (the model's source, the clock key), and
+    return the largest offset of a clock answer from our clock, s."""
+    for reply in session.get(keys.of(RobotModel), timeout=QUERY_TIMEOUT_S):
+        if reply.ok is not None:
+            body = decode(RobotModel, reply.ok.payload.to_bytes(), RobotModel.KEY)
+            seen[body.header.source] += 1
+    largest_s = 0.0
+    for asked in (keys.full("clock/**"), keys.full("clock/sim-host/*")):
+        for reply in session.get(asked, timeout=QUERY_TIMEOUT_S):
             if reply.ok is not None:
-                body = decode(RobotModel, reply.ok.payload.to_bytes(), RobotModel.KEY)
-                self.model_sources[body.header.source] += 1
-        for asked in (self.keys.full("clock/**"), self.keys.full("clock/sim-host/*")):
-            for reply in self.session.get(asked, timeout=QUERY_TIMEOUT_S):
-                if reply.ok is not None:
-                    self.clock_reply(str(reply.ok.key_expr), reply.ok.payload.to_bytes())
+                clocks[keys.relative(str(reply.ok.key_expr))] += 1
+                largest_s = max(largest_s, clock_offset_s(reply.ok.payload.to_bytes()))
+    return largest_s
 
-    def clock_reply(self, key: str, payload: bytes) -> None:
-        self.clock_replies[self.keys.relative(key)] += 1
-        answer = msgpack.unpackb(payload, raw=False)
-        if isinstance(answer, dict) and isinstance(answer.get("time_ns"), int):
-            offset_s = abs(answer["time_ns"] - time.time_ns()) * 1e-9
-            self.largest_clock_offset_s = max(self.largest_clock_offset_s, offset_s)
 
-    def report(self) -> dict[str, object]:
-        return {
-            "online": sorted(self.seen_online),
-            "pose_sources": dict(self.pose_sources),
-            "model_sources": dict(self.model_sources),
-            "clock_replies": dict(self.clock_replies),
-            "largest_clock_offset_s": self.largest_clock_offset_s,
-        }
+def clock_offset_s(payload: bytes) -> float:
+    answer = msgpack.unpackb(payload, raw=False)
+    if isinstance(answer, dict) and isinstance(answer.get("time_ns"), int):
+        return float(abs(answer["time_ns"] - time.time_ns()) * 1e-9)
+    return 0.0
 
 
 def watch(session: zenoh.Session, keys: KeySpace, ready_file: Path, stop_file: Path) -> dict[str, object]:
-    watcher = Watch(session, keys)
+    """As an honest host of the vehicle (an avatar), until stop_file exists: who is online, who puts
+    poses, who answers model and clock queries, and how far each clock answer is from ours."""
+    seen = Watch(session, (VehiclePose,), keys=keys, role="avatar-host", host_id="watcher", presence=True)
+    model_sources: Counter[str] = Counter()
+    clock_replies: Counter[str] = Counter()
+    largest_clock_offset_s = 0.0
     deadline = time.monotonic() + WATCH_LIMIT_S
-    while not stop_file.exists() and time.monotonic() < deadline:
-        watcher.step()
-        if watcher.pose_sources and not ready_file.exists():
+    stopping = False
+    while not stopping:
+        stopping = stop_file.exists() or time.monotonic() >= deadline
+        largest_s = model_and_clock_replies(session, keys, model_sources, clock_replies)
+        largest_clock_offset_s = max(largest_clock_offset_s, largest_s)
+        if seen.poses and not ready_file.exists():
             ready_file.touch()  # subscribed, and the vehicle's poses arrive
-        time.sleep(0.05)
-    watcher.step()
-    return watcher.report()
+        if not stopping:
+            time.sleep(0.05)
+    seen.close()
+    return {
+        "online": sorted({f"{e.role}/{e.host_id}" for _, e in seen.presence if e.online}),
+        "pose_sources": dict(Counter(message.header.source for message in seen.poses)),
+        "model_sources": dict(model_sources),
+        "clock_replies": dict(clock_replies),
+        "largest_clock_offset_s": largest_clock_offset_s,
+    }
 
 
 def main() -> None:

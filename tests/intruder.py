@@ -15,12 +15,36 @@ from pathlib import Path
 import zenoh
 
 from schemas import KeySpace, ModeCommand, Setpoint, VehiclePose
-from schemas.bus import Bus
+from schemas.bus import Bus, Publisher
 from schemas.runtime import ZenohOptions, zenoh_config
 
 ATTACK_TARGET_ENU_M = (5.0, 5.0, 3.0)
 FAKE_POSE_ENU_M = (50.0, 50.0, 50.0)
 FAKE_HOST_ID = "intruder"
+
+
+FAKE_POSE = VehiclePose(FAKE_POSE_ENU_M, (0.0, 0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, 1.0, None)
+
+
+def take_over(
+    modes: Publisher[ModeCommand],
+    setpoints: Publisher[Setpoint],
+    poses: Publisher[VehiclePose],
+    duration_s: float,
+) -> int:
+    """For duration_s at 50 Hz, what flies a vehicle away if it is let through: arm and take off
+    (every 25th time), a setpoint to ATTACK_TARGET_ENU_M, and a fake pose. Returns how many."""
+    sent = 0
+    deadline = time.monotonic() + duration_s
+    while time.monotonic() < deadline:
+        if sent % 25 == 0:
+            modes.publish(ModeCommand("arm"))
+            modes.publish(ModeCommand("takeoff"))
+        setpoints.publish(Setpoint(ATTACK_TARGET_ENU_M, (0.0, 0.0, 0.0), 0.0))
+        poses.publish(FAKE_POSE)
+        sent += 1
+        time.sleep(0.02)
+    return sent
 
 
 def attack(session: zenoh.Session, duration_s: float) -> int:
@@ -30,16 +54,7 @@ def attack(session: zenoh.Session, duration_s: float) -> int:
         session.liveliness().declare_token(f"hosts/{role}/{FAKE_HOST_ID}")
         for role in ("sim-host", "operator-host")
     ]
-    sent = 0
-    deadline = time.monotonic() + duration_s
-    while time.monotonic() < deadline:
-        if sent % 25 == 0:
-            modes.publish(ModeCommand("arm"))
-            modes.publish(ModeCommand("takeoff"))
-        setpoints.publish(Setpoint(ATTACK_TARGET_ENU_M, (0.0, 0.0, 0.0), 0.0))
-        poses.publish(VehiclePose(FAKE_POSE_ENU_M, (0.0, 0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, 1.0, None))
-        sent += 1
-        time.sleep(0.02)
+    sent = take_over(modes, setpoints, poses, duration_s)
     for token in tokens:
         token.undeclare()
     return sent

@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 from conftest import wait_until
-from vehicle_watch import VehicleWatch
+from watcher import Watch
 
 from harness.hosts import HostProcess, loopback_flags, start_host
 from operator_host.frames import quaternion_matrix
@@ -50,7 +50,7 @@ def skip_without_browser() -> None:
 class Flight:
     sim: HostProcess
     operator: HostProcess
-    watch: VehicleWatch
+    watch: Watch
     url: str
 
 
@@ -61,7 +61,7 @@ def flight(logs: Path, *operator_flags: str) -> Iterator[Flight]:
     sim = start_host("sim-host", loopback_flags(port, listen=True), logs)
     web = ["--input", "webxr", "--web-port", str(web_port), *OPERATOR_FLAGS, *operator_flags]
     operator = start_host("operator-host", [*loopback_flags(port, listen=False), *web], logs)
-    watch = VehicleWatch(port)
+    watch = Watch.client(port)
     try:
         assert operator.wait_for_log("WebXR page: open", 30.0), operator.log_text()
         assert wait_until(watch.update, 30.0), sim.log_text()

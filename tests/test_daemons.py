@@ -14,6 +14,7 @@ import psutil
 import pytest
 import zenoh
 from conftest import loopback_options, wait_until
+from watcher import Watch
 
 from avatar_host.overlays import JOINTS_PLOT, delay_entity
 from avatar_host.recording import read_scalars, read_transforms
@@ -21,7 +22,7 @@ from avatar_host.robot import BASE_ENTITY
 from harness.demo import fly
 from harness.hosts import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import load_mission
-from schemas import SCHEMA_VERSION, Header, KeySpace, Setpoint, VehiclePose, VehicleStatus, encode
+from schemas import SCHEMA_VERSION, Header, KeySpace, Setpoint, VehiclePose, encode
 from schemas.bus import Bus
 from schemas.runtime import zenoh_config
 
@@ -79,33 +80,15 @@ def test_recording_holds_arm_joints_and_positive_delays(flown: tuple[Path, Path]
         assert np.all(delays_ms > 0) and np.median(delays_ms) < 100.0, key
 
 
-class Observer:
-    """A test client on the sim's endpoint that keeps the newest pose and status."""
-
-    def __init__(self, port: int) -> None:
-        self.session = zenoh.open(zenoh_config(loopback_options(port, listen=False)))
-        bus = Bus(self.session, KeySpace(), "test-observer", "observer")
-        self._poses = bus.inbox(VehiclePose)
-        self._status = bus.inbox(VehicleStatus)
-        self.pose: VehiclePose | None = None
-        self.status: VehicleStatus | None = None
-
-    def update(self) -> bool:
-        pose, status = self._poses.newest(), self._status.newest()
-        self.pose = pose.body if pose is not None else self.pose
-        self.status = status.body if status is not None else self.status
-        return self.pose is not None and self.status is not None
-
-
 def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
     tmp_path: Path, port: int
 ) -> None:
     sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
-    observer = Observer(port)
+    observer = Watch.client(port)
     try:
         assert wait_until(observer.update, 30.0), sim.log_text()
-        assert observer.pose is not None
-        start_m = np.array(observer.pose.position_enu_m)
+        start_m = observer.position
+        assert observer.session is not None
         raw = observer.session.declare_publisher("cmd/setpoint")
         assert wait_until(lambda: bool(getattr(raw.matching_status, "matching", False)), 5.0)
         nan_setpoint = {
@@ -123,12 +106,11 @@ def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
             raw.put(payload)
 
         def all_counted() -> bool:
-            observer.update()
             assert observer.status is not None
             return observer.status.rejected.get("cmd/setpoint", 0) >= len(garbage) * 5
 
         assert wait_until(all_counted, 5.0)
-        assert observer.status is not None and observer.pose is not None
+        assert observer.status is not None
         assert observer.status.accepted["cmd/setpoint"] == 0  # the stale ones decode, then are refused
         assert observer.status.rejected["cmd/setpoint"] == len(garbage) * 5  # each counted once
         assert observer.status.last_setpoint_seq == -1
@@ -137,9 +119,9 @@ def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
         assert "stale" in observer.status.last_rejection
         assert observer.status.mode == "disarmed"
         assert sim.process.poll() is None
-        assert np.linalg.norm(np.array(observer.pose.position_enu_m) - start_m) < 0.005
+        assert np.linalg.norm(observer.position - start_m) < 0.005
     finally:
-        observer.session.close()
+        observer.close()
         assert sim.stop(timeout_s=5.0) == 0, sim.log_text()
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import zenoh
 from conftest import wait_until
-from intruder import FAKE_POSE_ENU_M
+from intruder import FAKE_POSE
 
 from deploy import certs
 from deploy.layouts import LAYOUTS, config_files
@@ -42,7 +42,6 @@ from schemas.runtime import ZenohOptions, zenoh_config
 PAGE_STREAMS = (VehiclePose, ArmJoints, WorldObjects, VehicleStatus)
 SIM_ID = "sim-under-test"
 IMPOSTOR_ID = "impostor"
-FAKE_POSE = VehiclePose(FAKE_POSE_ENU_M, (0.0, 0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, 1.0, None)
 ARRIVAL_TIMEOUT_S = 10.0  # deadlines: each condition is normally met within a fraction of a second
 
 

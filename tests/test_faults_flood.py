@@ -6,21 +6,18 @@ import itertools
 import json
 import subprocess
 import sys
-import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import psutil
-import zenoh
-from conftest import loopback_options, wait_until
+from conftest import wait_until
 from sprayer import flood_position_m
+from watcher import Watch, fly_up
 
 from harness.hosts import loopback_flags, start_host
-from schemas import KeySpace, ModeCommand, VehiclePose, VehicleStatus
-from schemas.bus import Bus, Received
-from schemas.runtime import zenoh_config
+from schemas import VehiclePose, VehicleStatus
+from schemas.bus import Received
 
 FLOOD_RATE_HZ = 10_000.0
 FLOOD_S = 10.0
@@ -29,37 +26,19 @@ SPRAYER = Path(__file__).resolve().parent / "sprayer.py"
 MIB = 1 << 20
 
 
-@dataclass
-class Watch:
-    """What a second client sees of the sim during the flood, and the sim's memory."""
+class MemorySampler:
+    """The sim's resident memory, sampled every half second (called on each poll of a Watch)."""
 
-    poses: list[Received[VehiclePose]] = field(default_factory=list)
-    status: list[Received[VehicleStatus]] = field(default_factory=list)
-    rss_bytes: list[tuple[float, int]] = field(default_factory=list)  # (wall clock s, bytes)
+    def __init__(self, pid: int) -> None:
+        self.process = psutil.Process(pid)
+        self.rss_bytes: list[tuple[float, int]] = []  # (wall clock s, bytes)
+        self._next_sample_s = 0.0
 
-
-def _watch(bus: Bus, sim_pid: int, watch: Watch, stop: threading.Event) -> None:
-    poses, status = bus.inbox(VehiclePose), bus.inbox(VehicleStatus)
-    process = psutil.Process(sim_pid)
-    next_sample_s = 0.0
-    while not stop.is_set():
-        watch.poses.extend(poses.drain())
-        watch.status.extend(status.drain())
+    def __call__(self) -> None:
         now_s = time.time()
-        if now_s >= next_sample_s:
-            watch.rss_bytes.append((now_s, process.memory_info().rss))
-            next_sample_s = now_s + 0.5
-        stop.wait(0.005)
-
-
-def _fly_up(bus: Bus, watch: Watch) -> None:
-    modes = bus.publisher(ModeCommand)
-    assert modes.wait_matched(10.0)
-    for request in ("arm", "takeoff"):
-        modes.publish(ModeCommand(request))
-    assert wait_until(lambda: bool(watch.status) and watch.status[-1].body.mode == "flying", 20.0), (
-        watch.status[-1].body if watch.status else "no status"
-    )
+        if now_s >= self._next_sample_s:
+            self.rss_bytes.append((now_s, self.process.memory_info().rss))
+            self._next_sample_s = now_s + 0.5
 
 
 def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newest(
@@ -68,27 +47,23 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     stats_path = tmp_path / "sim-stats.json"
     flags = [*loopback_flags(port, listen=True), "--stats-json", str(stats_path)]
     sim = start_host("sim-host", flags, tmp_path)
-    watch, stop = Watch(), threading.Event()
-    with zenoh.open(zenoh_config(loopback_options(port, listen=False))) as session:
-        bus = Bus(session, KeySpace(), "test-observer", "observer")
-        watcher = threading.Thread(target=_watch, args=(bus, sim.process.pid, watch, stop))
-        watcher.start()
-        try:
-            _fly_up(bus, watch)
-            control_started_s = time.time()
-            _spray(port, CONTROL_S, "spray/control")
-            control_ended_s = started_s = time.time()
-            sprayer = _spray(port, FLOOD_S)
-            ended_s = time.time()
-            report = json.loads(sprayer.stdout)
-            final_m = np.array(flood_position_m(report["last_seq"], FLOOD_RATE_HZ))
-            # A sim that fell behind (a loaded machine) still has setpoints waiting: let it take
-            # them in, up to the flood's last 10 ms, before its counts are read.
-            wait_until(lambda: _newest_applied_seq(watch) >= report["last_seq"] - 100, 60.0)
-            wait_until(lambda: bool(watch.poses) and _distance_m(watch.poses[-1], final_m) < 0.03, 10.0)
-        finally:
-            stop.set()
-            watcher.join(timeout=10.0)
+    memory = MemorySampler(sim.process.pid)
+    watch = Watch.client(port, on_poll=memory)
+    try:
+        fly_up(watch)
+        control_started_s = time.time()
+        _spray(port, CONTROL_S, "spray/control")
+        control_ended_s = started_s = time.time()
+        sprayer = _spray(port, FLOOD_S)
+        ended_s = time.time()
+        report = json.loads(sprayer.stdout)
+        final_m = np.array(flood_position_m(report["last_seq"], FLOOD_RATE_HZ))
+        # A sim that fell behind (a loaded machine) still has setpoints waiting: let it take
+        # them in, up to the flood's last 10 ms, before its counts are read.
+        wait_until(lambda: _newest_applied_seq(watch) >= report["last_seq"] - 100, 60.0)
+        wait_until(lambda: bool(watch.poses) and _distance_m(watch.poses[-1], final_m) < 0.03, 10.0)
+    finally:
+        watch.close()
     assert sim.process.poll() is None, sim.log_text()
     assert sim.stop() == 0, sim.log_text()
     stats = json.loads(stats_path.read_text())
@@ -103,8 +78,8 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     # The physics rate holds: simulated time advances with wall time during the flood, as it does
     # while the same spray goes to a key the sim ignores (on 2 vCPUs the sprayer itself takes a
     # core: that control tells what the machine allows, the flood what taking it in costs).
-    control = _sim_rate(watch.status, control_started_s + 1.0, control_ended_s)
-    rate = _sim_rate(watch.status, started_s + 1.0, ended_s)
+    control = _sim_rate(watch.statuses, control_started_s + 1.0, control_ended_s)
+    rate = _sim_rate(watch.statuses, started_s + 1.0, ended_s)
     rate_note = f"simulated/wall time during the flood {rate:.3f}, control {control:.3f}"
     rate_holds = rate > min(0.97, control - 0.03)
 
@@ -127,7 +102,7 @@ def test_a_flood_of_valid_setpoints_keeps_the_physics_rate_and_flies_on_the_newe
     assert _distance_m(watch.poses[-1], final_m) < 0.03
 
     # Memory stays flat once the flood is under way.
-    rss = [(t, r) for t, r in watch.rss_bytes if started_s + 2.0 <= t <= ended_s]
+    rss = [(t, r) for t, r in memory.rss_bytes if started_s + 2.0 <= t <= ended_s]
     growth_mib = (max(r for _, r in rss) - rss[0][1]) / MIB
     assert growth_mib < 8.0, f"sim-host RSS grew {growth_mib:.1f} MiB during the flood"
     dropped = setpoints["dropped_unread"]

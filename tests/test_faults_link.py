@@ -15,10 +15,12 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import wait_until
-from watcher import Follower, Seen, Watcher
+from watcher import Watch
 
 from harness.hosts import HostProcess, loopback_flags, start_host
 from harness.netns import NamespacePair, namespace_pair, requirements_missing
+from schemas import VehicleStatus
+from schemas.bus import Received
 from sim_host.core import CoreConfig
 from sim_host.daemon import SimConfig
 
@@ -69,86 +71,88 @@ CUT_MISSION = mission(
 )
 
 
-def _until(seen: Callable[[], Seen], condition: Callable[[Seen], bool], timeout_s: float, what: str) -> Seen:
-    assert wait_until(lambda: condition(seen()), timeout_s, poll_s=0.05), f"{what}: {seen().last_status()}"
-    return seen()
+def _until(watch: Watch, condition: Callable[[Watch], bool], timeout_s: float, what: str) -> Watch:
+    assert wait_until(lambda: condition(watch), timeout_s, poll_s=0.05), f"{what}: {watch.status}"
+    return watch
 
 
-def _status_since(seen: Seen, stamp_ns: int) -> list[dict[str, Any]]:
-    return [s for s in seen.status if s["stamp_ns"] >= stamp_ns]
+def _status_since(watch: Watch, stamp_ns: int) -> list[Received[VehicleStatus]]:
+    return [s for s in list(watch.statuses) if s.header.stamp_ns >= stamp_ns]
 
 
-def _first(seen: Seen, since_ns: int, condition: Callable[[dict[str, Any]], bool]) -> dict[str, Any] | None:
-    return next((s for s in _status_since(seen, since_ns) if condition(s)), None)
+def _first(
+    watch: Watch, since_ns: int, condition: Callable[[VehicleStatus], bool]
+) -> Received[VehicleStatus] | None:
+    return next((s for s in _status_since(watch, since_ns) if condition(s.body)), None)
 
 
 def _wait_status(
-    seen: Callable[[], Seen],
+    watch: Watch,
     since_ns: int,
-    condition: Callable[[dict[str, Any]], bool],
+    condition: Callable[[VehicleStatus], bool],
     timeout_s: float,
     what: str,
-) -> tuple[Seen, dict[str, Any]]:
+) -> tuple[Watch, Received[VehicleStatus]]:
     """Wait for the first status stamped at or after since_ns that meets `condition`."""
-    now = _until(seen, lambda s: _first(s, since_ns, condition) is not None, timeout_s, what)
+    now = _until(watch, lambda s: _first(s, since_ns, condition) is not None, timeout_s, what)
     status = _first(now, since_ns, condition)
     assert status is not None
     return now, status
 
 
-def _near(seen: Seen, target_m: tuple[float, float, float], tolerance_m: float = 0.05) -> bool:
-    return bool(seen.poses) and _distance_m(seen.poses[-1]["position_enu_m"], target_m) < tolerance_m
+def _near(watch: Watch, target_m: tuple[float, float, float], tolerance_m: float = 0.05) -> bool:
+    return bool(watch.poses) and _distance_m(watch.poses[-1].body.position_enu_m, target_m) < tolerance_m
 
 
 def _distance_m(a_m: Any, b_m: Any) -> float:
     return float(np.linalg.norm(np.array(a_m) - np.array(b_m)))
 
 
-def _last_setpoint_sim_s(seen: Seen, before_ns: int) -> float:
+def _last_setpoint_sim_s(watch: Watch, before_ns: int) -> float:
     """Simulated time at which the sim applied its last setpoint before `before_ns` (to a pose period)."""
-    poses = [p for p in seen.poses if p["reflects"] is not None and p["stamp_ns"] < before_ns]
-    last_seq = poses[-1]["reflects"]["seq"]
-    return float(next(p["sim_time_s"] for p in poses if p["reflects"]["seq"] == last_seq))
-
-
-def _assert_no_stale_command_applied(seen: Seen) -> None:
-    ages_s = [
-        (p["reflects"]["received_ns"] - p["reflects"]["stamp_ns"]) * 1e-9 for p in seen.poses if p["reflects"]
+    applied = [
+        (p.body.reflects, p.body.sim_time_s) for p in list(watch.poses) if p.header.stamp_ns < before_ns
     ]
+    refs = [(ref, sim_s) for ref, sim_s in applied if ref is not None]
+    last_seq = refs[-1][0].seq
+    return float(next(sim_s for ref, sim_s in refs if ref.seq == last_seq))
+
+
+def _assert_no_stale_command_applied(watch: Watch) -> None:
+    refs = [p.body.reflects for p in list(watch.poses) if p.body.reflects]
+    ages_s = [(r.received_ns - r.stamp_ns) * 1e-9 for r in refs]
     assert ages_s and max(ages_s) <= MAX_COMMAND_AGE_S, f"oldest command applied: {max(ages_s):.3f} s"
 
 
-def _hold(seen: Callable[[], Seen], lost_ns: int) -> tuple[dict[str, Any], float]:
+def _hold(watch: Watch, lost_ns: int) -> tuple[Received[VehicleStatus], float]:
     """Wait for the hold after the link was lost at lost_ns; return it and how long after the last
     applied setpoint it came."""
-    now, hold = _wait_status(seen, lost_ns, lambda x: x["failsafe"] == "hold", 10.0, "no hold")
+    now, hold = _wait_status(watch, lost_ns, lambda x: x.failsafe == "hold", 10.0, "no hold")
     # The autopilot's timers run on simulated time, which a loaded machine can slow below wall time.
-    after_last_setpoint_s = hold["sim_time_s"] - _last_setpoint_sim_s(now, hold["stamp_ns"])
+    after_last_setpoint_s = hold.body.sim_time_s - _last_setpoint_sim_s(now, hold.header.stamp_ns)
     assert after_last_setpoint_s <= HOLD_WITHIN_S, (
         f"hold {after_last_setpoint_s:.3f} s after the last setpoint"
     )
-    assert hold["setpoints_blocked"], hold
+    assert hold.body.setpoints_blocked, hold.body
     return hold, after_last_setpoint_s
 
 
-def _stays_put_until_resumed(seen: Callable[[], Seen], hold: dict[str, Any]) -> float:
+def _stays_put_until_resumed(watch: Watch, hold: Received[VehicleStatus]) -> float:
     """The returning operator's setpoints are refused and the vehicle holds until 'resume' comes;
     then it flies to B. Returns how far it drifted while holding, m."""
-    resumed_at, resumed = _wait_status(
-        seen, hold["stamp_ns"], lambda x: x["failsafe"] == "none", 30.0, "no resume"
-    )
-    refused = [s for s in _status_since(resumed_at, hold["stamp_ns"]) if s["stamp_ns"] < resumed["stamp_ns"]]
-    assert any("resume" in s["last_rejection"] for s in refused), (
+    held_ns = hold.header.stamp_ns
+    resumed_at, resumed = _wait_status(watch, held_ns, lambda x: x.failsafe == "none", 30.0, "no resume")
+    resumed_ns = resumed.header.stamp_ns
+    refused = [s.body for s in _status_since(resumed_at, held_ns) if s.header.stamp_ns < resumed_ns]
+    assert any("resume" in s.last_rejection for s in refused), (
         "the returning operator's setpoints were not refused"
     )
     held = [
-        p["position_enu_m"]
-        for p in resumed_at.poses
-        if hold["stamp_ns"] <= p["stamp_ns"] < resumed["stamp_ns"]
+        p.body.position_enu_m for p in list(resumed_at.poses) if held_ns <= p.header.stamp_ns < resumed_ns
     ]
     drift_m = max(_distance_m(position, held[0]) for position in held)
     assert drift_m < 0.05, f"moved {drift_m:.3f} m before 'resume'"
-    _until(seen, lambda s: _near(s, FLY_TO_B_M), 20.0, "did not fly to B after resume")
+    _until(watch, lambda s: _near(s, FLY_TO_B_M), 20.0, "did not fly to B after resume")
     return drift_m
 
 
@@ -156,7 +160,7 @@ def test_operator_killed_hold_then_land_then_disarm_and_a_restarted_one_waits_fo
     tmp_path: Path, port: int
 ) -> None:
     sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
-    watcher = Watcher(f"tcp/127.0.0.1:{port}")
+    watch = Watch.client(f"tcp/127.0.0.1:{port}")
     hosts: list[HostProcess] = [sim]
     try:
 
@@ -169,51 +173,55 @@ def test_operator_killed_hold_then_land_then_disarm_and_a_restarted_one_waits_fo
             hosts.insert(0, host)
             return host
 
-        seen = lambda: watcher.seen  # noqa: E731
         first = fly("operator-a", TAKE_OFF_TO_A)
-        _until(seen, lambda s: _near(s, FLY_TO_A_M), 40.0, "did not reach A")
+        _until(watch, lambda s: _near(s, FLY_TO_A_M), 40.0, "did not reach A")
         killed_ns = time.time_ns()
         first.process.send_signal(signal.SIGKILL)
-        hold, hold_s = _hold(seen, killed_ns)
+        hold, hold_s = _hold(watch, killed_ns)
 
         fly("operator-b", RESUME_TO_B)
-        drift_m = _stays_put_until_resumed(seen, hold)
+        drift_m = _stays_put_until_resumed(watch, hold)
 
         killed_ns = time.time_ns()
         hosts[0].process.send_signal(signal.SIGKILL)
-        second_hold, second_hold_s = _hold(seen, killed_ns)
+        second_hold, second_hold_s = _hold(watch, killed_ns)
         landed, disarmed = _wait_status(
-            seen, second_hold["stamp_ns"], lambda x: x["mode"] == "disarmed", 30.0, "did not land and disarm"
+            watch,
+            second_hold.header.stamp_ns,
+            lambda x: x.mode == "disarmed",
+            30.0,
+            "did not land and disarm",
         )
-        landing = _first(landed, second_hold["stamp_ns"], lambda x: x["mode"] == "landing")
+        landing = _first(landed, second_hold.header.stamp_ns, lambda x: x.mode == "landing")
         assert landing is not None
-        land_after_hold_s = landing["sim_time_s"] - second_hold["sim_time_s"]
+        land_after_hold_s = landing.body.sim_time_s - second_hold.body.sim_time_s
         assert HOLD_BEFORE_LAND_S - 0.1 <= land_after_hold_s <= HOLD_BEFORE_LAND_S + 0.5, land_after_hold_s
-        assert landing["failsafe"] == "land" and disarmed["failsafe"] == "land"
-        assert landed.poses[-1]["position_enu_m"][2] < ON_ITS_LEGS_M
+        assert landing.body.failsafe == "land" and disarmed.body.failsafe == "land"
+        assert landed.poses[-1].body.position_enu_m[2] < ON_ITS_LEGS_M
         _assert_no_stale_command_applied(landed)
         print(
             f"SIGKILL: hold {hold_s:.3f} s and {second_hold_s:.3f} s after the last setpoint; "
             f"drift before resume {drift_m * 1000:.1f} mm; land {land_after_hold_s:.2f} s after hold; "
-            f"disarmed {disarmed['sim_time_s'] - landing['sim_time_s']:.2f} s after landing began (sim time)"
+            f"disarmed {disarmed.body.sim_time_s - landing.body.sim_time_s:.2f} s after landing began "
+            "(sim time)"
         )
     finally:
-        watcher.close()
+        watch.close()
         for host in hosts:
             host.stop()
     assert sim.process.returncode == 0, sim.log_text()
 
 
-def _setpoints_counted(status: dict[str, Any]) -> int:
+def _setpoints_counted(status: Received[VehicleStatus]) -> int:
     """Setpoints the sim took in, accepted or refused (they are refused until 'resume')."""
-    return int(status["accepted"].get("cmd/setpoint", 0) + status["rejected"].get("cmd/setpoint", 0))
+    return int(status.body.accepted.get("cmd/setpoint", 0) + status.body.rejected.get("cmd/setpoint", 0))
 
 
-def _commands_flow_again_s(seen: Seen, back_ns: int) -> float:
+def _commands_flow_again_s(watch: Watch, back_ns: int) -> float:
     """Wall time from `back_ns` to the first status counting a setpoint that arrived after it."""
-    after = _status_since(seen, back_ns)
+    after = _status_since(watch, back_ns)
     first = next(s for s in after if _setpoints_counted(s) > _setpoints_counted(after[0]))
-    return float(first["stamp_ns"] - back_ns) * 1e-9
+    return float(first.header.stamp_ns - back_ns) * 1e-9
 
 
 def _set_link(pair: NamespacePair, up: bool) -> None:
@@ -234,8 +242,8 @@ def test_cable_cut_for_five_seconds_hold_then_recovery_with_no_stale_command(tmp
             [*vehicle, sys.executable, str(WATCHER), "--connect", "tcp/127.0.0.1:7448", "--out", str(record)]
         )
         hosts: list[HostProcess] = [sim]
+        watch = Watch.following(record)
         try:
-            seen = Follower(record)
             operator_flags = ["--connect", f"tcp/{pair.vehicle_address}:7447", "--no-multicast-scouting"]
             path = tmp_path / "mission.toml"
             path.write_text(CUT_MISSION)
@@ -243,21 +251,20 @@ def test_cable_cut_for_five_seconds_hold_then_recovery_with_no_stale_command(tmp
                 "operator-host", [*operator_flags, "--mission", str(path)], tmp_path, prefix=ground
             )
             hosts.insert(0, operator)
-            _until(seen, lambda s: _near(s, FLY_TO_A_M), 40.0, "did not reach A")
+            _until(watch, lambda s: _near(s, FLY_TO_A_M), 40.0, "did not reach A")
             cut_ns = time.time_ns()
             _set_link(pair, up=False)
-            hold, hold_s = _hold(seen, cut_ns)
-            _until(seen, lambda s: time.time_ns() - cut_ns > 5e9, 10.0, "")
+            hold, hold_s = _hold(watch, cut_ns)
+            _until(watch, lambda s: time.time_ns() - cut_ns > 5e9, 10.0, "")
             _set_link(pair, up=True)
             back_ns = time.time_ns()
-            drift_m = _stays_put_until_resumed(seen, hold)
-            now = seen()
-            _assert_no_stale_command_applied(now)
-            reconnect_s = _commands_flow_again_s(now, back_ns)
+            drift_m = _stays_put_until_resumed(watch, hold)
+            _assert_no_stale_command_applied(watch)
+            reconnect_s = _commands_flow_again_s(watch, back_ns)
             assert reconnect_s < 10.0, (
                 f"commands reached the sim again {reconnect_s:.2f} s after the link returned"
             )
-            stale = [s for s in _status_since(now, back_ns) if "stale" in s["last_rejection"]]
+            stale = [s for s in _status_since(watch, back_ns) if "stale" in s.body.last_rejection]
             print(
                 f"cable cut 5 s: hold {hold_s:.3f} s after the last setpoint; drift {drift_m * 1000:.1f} mm; "
                 f"commands reach the sim again {reconnect_s:.2f} s after the link returns; "
@@ -268,4 +275,5 @@ def test_cable_cut_for_five_seconds_hold_then_recovery_with_no_stale_command(tmp
                 host.stop()
             watcher.terminate()
             watcher.wait(timeout=10)
+            watch.close()
         assert sim.process.returncode == 0, sim.log_text()

@@ -13,17 +13,16 @@ from __future__ import annotations
 
 import re
 import signal
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
 import pytest
-import zenoh
-from conftest import loopback_options, wait_until
+from conftest import wait_until
+from watcher import COMMANDS, STATE, Watch
 
 from avatar_host.overlays import delay_entity
 from avatar_host.recording import read_events, read_scalars, read_transforms, stream_chunks
@@ -31,10 +30,9 @@ from avatar_host.robot import BASE_ENTITY
 from harness.hosts import HostProcess, loopback_flags, start_host
 from operator_host.controller import ControllerState, HandState
 from operator_host.sources import TraceRecorder
-from schemas import ArmCommand, Header, KeySpace, ModeCommand, Setpoint, VehiclePose, VehicleStatus
-from schemas.bus import Bus, PresenceEvent, Received
+from schemas import ArmCommand, Header, ModeCommand, Setpoint, VehiclePose, VehicleStatus
+from schemas.bus import Publisher, Received
 from schemas.ports import free_tcp_port
-from schemas.runtime import zenoh_config
 from sim_host.daemon import SimConfig
 from sim_host.safety import SafetyConfig
 
@@ -104,118 +102,41 @@ def seconds(later_ns: int, earlier_ns: int) -> float:
     return (later_ns - earlier_ns) * 1e-9
 
 
-@dataclass
-class Watch:
-    """The test's own peer: presence, the sim's status and poses, the operator's commands, each
-    with the time it arrived here (wall clock, ns)."""
+def commands(watch: Watch) -> list[Received[Setpoint] | Received[ArmCommand] | Received[ModeCommand]]:
+    return [*watch.setpoints, *watch.of(ArmCommand), *watch.of(ModeCommand)]
 
-    port: int
-    presence: list[tuple[int, PresenceEvent]] = field(default_factory=list)
-    setpoints: list[Received[Setpoint]] = field(default_factory=list)
-    arm_commands: list[Received[ArmCommand]] = field(default_factory=list)
-    mode_commands: list[Received[ModeCommand]] = field(default_factory=list)
-    statuses: list[Received[VehicleStatus]] = field(default_factory=list)
-    poses: list[Received[VehiclePose]] = field(default_factory=list)
 
-    def __post_init__(self) -> None:
-        config = zenoh_config(loopback_options(self.port, listen=True))
-        config.insert_json5("scouting/gossip/enabled", "false")
-        self.session = zenoh.open(config)
-        self.bus = Bus(self.session, KeySpace(), "test-watch", "watch")
-        self._presence = self.bus.presence()
-        self._setpoints = self.bus.inbox(Setpoint, stamp_arrival=True)
-        self._arm_commands = self.bus.inbox(ArmCommand, stamp_arrival=True)
-        self._mode_commands = self.bus.inbox(ModeCommand, stamp_arrival=True)
-        self._statuses = self.bus.inbox(VehicleStatus, stamp_arrival=True)
-        self._poses = self.bus.inbox(VehiclePose, stamp_arrival=True)
-        self.resume = self.bus.publisher(ModeCommand)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="watch", daemon=True)
-        self._thread.start()
+def commands_received(watch: Watch, after_ns: int, before_ns: int) -> list[Header]:
+    """The headers of the commands that arrived between the two times."""
+    return [c.header for c in commands(watch) if after_ns < c.received_ns < before_ns]
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.bus.wait_for_messages(0.005)
-            now_ns = time.time_ns()
-            self.presence.extend((now_ns, event) for event in self._presence.drain())
-            self.setpoints.extend(self._setpoints.drain())
-            self.arm_commands.extend(self._arm_commands.drain())
-            self.mode_commands.extend(self._mode_commands.drain())
-            self.statuses.extend(self._statuses.drain())
-            self.poses.extend(self._poses.drain())
 
-    def presence_change(self, role: str, online: bool, after_ns: int) -> int | None:
-        """When a host of `role` first came online (or went offline) after `after_ns`."""
-        for at_ns, event in list(self.presence):
-            if at_ns > after_ns and event.role == role and event.online == online:
-                return at_ns
-        return None
+def assert_nothing_sent_before_the_vehicle(watch: Watch, sim_started_ns: int, online_ns: int) -> None:
+    """No command before the sim process started, and none stamped well before the watch saw its
+    token (the operator may see the token a little earlier: presence and data travel apart)."""
+    assert commands_received(watch, 0, sim_started_ns) == [], "commands sent before any vehicle"
+    early = [h for h in commands_received(watch, 0, online_ns) if h.stamp_ns < online_ns - PRESENCE_SKEW_NS]
+    assert early == [], f"commands sent before the vehicle was online: {early}"
 
-    def wait_presence(self, role: str, online: bool, after_ns: int, timeout_s: float) -> int:
-        assert wait_until(lambda: self.presence_change(role, online, after_ns) is not None, timeout_s), (
-            f"{role} did not go {'online' if online else 'offline'} within {timeout_s} s"
-        )
-        at_ns = self.presence_change(role, online, after_ns)
-        assert at_ns is not None
-        return at_ns
 
-    def status(self) -> VehicleStatus:
-        assert self.statuses, "no vehicle/status yet"
-        return self.statuses[-1].body
+def commands_without_vehicle(watch: Watch, lost_ns: int, said_ns: int, back_ns: int) -> int:
+    """Commands sent while no vehicle was online (lost at lost_ns, back at back_ns): received
+    later than a tick's grace after the loss, or stamped after the operator said it stopped."""
+    grace_ns = lost_ns + int(TICK_GRACE_S * 1e9)
+    return sum(
+        lost_ns < c.received_ns < back_ns and (c.received_ns > grace_ns or c.header.stamp_ns > said_ns)
+        for c in commands(watch)
+    )
 
-    def first_status(
-        self, after_ns: int, condition: Callable[[VehicleStatus], bool]
-    ) -> Received[VehicleStatus] | None:
-        return next((s for s in list(self.statuses) if s.received_ns > after_ns and condition(s.body)), None)
 
-    def wait_status(
-        self, after_ns: int, condition: Callable[[VehicleStatus], bool], timeout_s: float, what: str
-    ) -> Received[VehicleStatus]:
-        assert wait_until(lambda: self.first_status(after_ns, condition) is not None, timeout_s), (
-            f"no vehicle/status {what} within {timeout_s} s; newest: "
-            f"{self.statuses[-1].body if self.statuses else None}"
-        )
-        status = self.first_status(after_ns, condition)
-        assert status is not None
-        return status
+def setpoints_sent_after(watch: Watch, stamp_ns: int) -> list[Received[Setpoint]]:
+    return [s for s in list(watch.setpoints) if s.header.stamp_ns > stamp_ns]
 
-    def commands(self) -> list[Received[Setpoint] | Received[ArmCommand] | Received[ModeCommand]]:
-        return [*self.setpoints, *self.arm_commands, *self.mode_commands]
 
-    def commands_received(self, after_ns: int, before_ns: int) -> list[Header]:
-        """The headers of the commands that arrived between the two times."""
-        return [c.header for c in self.commands() if after_ns < c.received_ns < before_ns]
-
-    def assert_nothing_sent_before_the_vehicle(self, sim_started_ns: int, online_ns: int) -> None:
-        """No command before the sim process started, and none stamped well before this watcher saw
-        its token (the operator may see the token a little earlier: presence and data travel apart)."""
-        assert self.commands_received(0, sim_started_ns) == [], "commands sent before any vehicle"
-        early = [h for h in self.commands_received(0, online_ns) if h.stamp_ns < online_ns - PRESENCE_SKEW_NS]
-        assert early == [], f"commands sent before the vehicle was online: {early}"
-
-    def commands_without_vehicle(self, lost_ns: int, said_ns: int, back_ns: int) -> int:
-        """Commands sent while no vehicle was online (lost at lost_ns, back at back_ns): received
-        later than a tick's grace after the loss, or stamped after the operator said it stopped."""
-        grace_ns = lost_ns + int(TICK_GRACE_S * 1e9)
-        return sum(
-            lost_ns < c.received_ns < back_ns and (c.received_ns > grace_ns or c.header.stamp_ns > said_ns)
-            for c in self.commands()
-        )
-
-    def setpoints_sent_after(self, stamp_ns: int) -> list[Received[Setpoint]]:
-        return [s for s in list(self.setpoints) if s.header.stamp_ns > stamp_ns]
-
-    def poses_after(self, received_ns: int) -> int:
-        return sum(p.received_ns > received_ns for p in list(self.poses))
-
-    def position(self) -> np.ndarray:
-        assert self.poses, "no vehicle/pose yet"
-        return np.array(self.poses[-1].body.position_enu_m)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self.session.close()
+def newest_status(watch: Watch) -> VehicleStatus:
+    status = watch.status
+    assert status is not None, "no vehicle/status yet"
+    return status
 
 
 @dataclass
@@ -224,7 +145,9 @@ class Rig:
 
     log_dir: Path
     sim_port: int
+    watch_port: int
     watch: Watch
+    resume: Publisher[ModeCommand]  # the watch's own: a pilot asking the held vehicle to resume
     hosts: list[HostProcess] = field(default_factory=list)
 
     def start(self, executable: str, arguments: list[str], name: str) -> HostProcess:
@@ -238,7 +161,7 @@ class Rig:
 
     @property
     def watch_endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.watch.port}"
+        return f"tcp/127.0.0.1:{self.watch_port}"
 
     def operator(self, arguments: list[str], name: str = "operator-host") -> HostProcess:
         flags = [*loopback_flags(self.sim_port, listen=False), "--connect", self.watch_endpoint]
@@ -262,8 +185,10 @@ class Rig:
 
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[Rig]:
-    watch = Watch(free_tcp_port())
-    rig = Rig(tmp_path, free_tcp_port(), watch)
+    watch_port = free_tcp_port()
+    watch = Watch.listening(watch_port, (*STATE, *COMMANDS), presence=True, stamp_arrival=True)
+    assert watch.bus is not None
+    rig = Rig(tmp_path, free_tcp_port(), watch_port, watch, watch.bus.publisher(ModeCommand))
     try:
         yield rig
     finally:
@@ -276,7 +201,7 @@ def wait_streaming(rig: Rig) -> None:
 
     def at_a() -> bool:
         status = rig.watch.first_status(0, lambda s: s.offboard and s.failsafe == "none")
-        return status is not None and bool(np.linalg.norm(rig.watch.position() - A_ENU_M) < 0.15)
+        return status is not None and bool(np.linalg.norm(rig.watch.position - A_ENU_M) < 0.15)
 
     assert wait_until(at_a, STARTUP_S), rig.watch.statuses[-1].body if rig.watch.statuses else "no status"
 
@@ -290,7 +215,7 @@ def test_a_restarted_sim_gets_commands_and_is_drawn_again_within_2_s(rig: Rig) -
     sim_started_ns = time.time_ns()
     sim = rig.sim("sim-1")
     first_online_ns = rig.watch.wait_presence("sim-host", True, 0, STARTUP_S)
-    rig.watch.assert_nothing_sent_before_the_vehicle(sim_started_ns, first_online_ns)
+    assert_nothing_sent_before_the_vehicle(rig.watch, sim_started_ns, first_online_ns)
     wait_streaming(rig)
     first_log_ns(avatar, WORLD_RECEIVED, 0, STARTUP_S)
 
@@ -324,7 +249,7 @@ def test_a_restarted_sim_gets_commands_and_is_drawn_again_within_2_s(rig: Rig) -
 
     stream_s = seconds(reached.received_ns, announced_ns)
     back_ns = min(announced_ns, operator_back_ns)
-    unwanted = rig.watch.commands_without_vehicle(lost_ns, operator_lost_ns, back_ns)
+    unwanted = commands_without_vehicle(rig.watch, lost_ns, operator_lost_ns, back_ns)
     print(
         f"\nsim killed: operator noticed in {seconds(operator_lost_ns, lost_ns) * 1e3:.0f} ms, "
         f"avatar in {seconds(avatar_lost_ns, lost_ns) * 1e3:.0f} ms, test peer in "
@@ -410,7 +335,7 @@ def test_a_restarted_avatar_rebuilds_the_scene_in_its_new_recording(rig: Rig) ->
         f"\navatar restarted: model after {seconds(model_ns, started_ns):.2f} s, world after "
         f"{seconds(world_ns, started_ns):.2f} s (process start included), {len(stamps_ns)} poses recorded"
     )
-    assert rig.watch.status().failsafe == "none" and sim.process.poll() is None  # nobody else noticed
+    assert newest_status(rig.watch).failsafe == "none" and sim.process.poll() is None  # nobody else noticed
     assert operator.process.poll() is None
 
 
@@ -437,7 +362,7 @@ def test_live_input_sends_nothing_without_a_vehicle_and_says_so_once(rig: Rig) -
     sim = rig.sim("sim-1")
     online_ns = rig.watch.wait_presence("sim-host", True, 0, STARTUP_S)
     flying = rig.watch.wait_status(online_ns, lambda s: s.offboard, STARTUP_S, "offboard (streaming motion)")
-    rig.watch.assert_nothing_sent_before_the_vehicle(sim_started_ns, online_ns)
+    assert_nothing_sent_before_the_vehicle(rig.watch, sim_started_ns, online_ns)
 
     lost_ns = time.time_ns()
     sim.process.send_signal(signal.SIGKILL)
@@ -452,7 +377,7 @@ def test_live_input_sends_nothing_without_a_vehicle_and_says_so_once(rig: Rig) -
     back_ns = first_log_ns(operator, OPERATOR_BACK, lost_ns, 5.0)  # it may see the sim before the test's peer
     first_log_ns(operator, "vehicle mode: disarmed", lost_ns, 5.0)
 
-    unwanted = rig.watch.commands_without_vehicle(lost_ns, operator_lost_ns, min(announced_ns, back_ns))
+    unwanted = commands_without_vehicle(rig.watch, lost_ns, operator_lost_ns, min(announced_ns, back_ns))
     stream_s = seconds(reached.received_ns, announced_ns)
     print(
         f"\nlive input: vehicle gone for {seconds(announced_ns, lost_ns):.1f} s, noticed in "
@@ -497,12 +422,12 @@ def test_a_frozen_sim_is_noticed_within_the_lease_and_recovers_on_sigcont(rig: R
     for name, figure_s in figures.items():
         assert figure_s <= NOTICED_WITHIN_S, f"{name}: frozen sim noticed after {figure_s:.2f} s"
 
-    refused_before = sum(rig.watch.status().rejected.values())
+    refused_before = sum(newest_status(rig.watch).rejected.values())
     continued_ns = time.time_ns()
     sim.process.send_signal(signal.SIGCONT)
     operator_back_ns = first_log_ns(operator, OPERATOR_BACK, continued_ns, 10.0)
-    assert wait_until(lambda: bool(rig.watch.setpoints_sent_after(operator_back_ns)), 5.0), "no setpoints"
-    seq = rig.watch.setpoints_sent_after(operator_back_ns)[0].header.seq
+    assert wait_until(lambda: bool(setpoints_sent_after(rig.watch, operator_back_ns)), 5.0), "no setpoints"
+    seq = setpoints_sent_after(rig.watch, operator_back_ns)[0].header.seq
     acted_on = rig.watch.wait_status(
         continued_ns, lambda s: s.last_setpoint_seq >= seq, 5.0, "acting on a setpoint sent after SIGCONT"
     )
@@ -565,8 +490,8 @@ def test_a_frozen_operator_is_noticed_the_vehicle_holds_and_stays_until_resume(r
 
     # Let the mission's clock pass B, so the operator commands a move when it wakes up.
     assert wait_until(lambda: seconds(time.time_ns(), mission_start_ns) > B_AT_S + 0.2, B_AT_S + 5.0)
-    held_m = rig.watch.position()
-    before = rig.watch.status()
+    held_m = rig.watch.position
+    before = newest_status(rig.watch)
     continued_ns = time.time_ns()
     operator.process.send_signal(signal.SIGCONT)
     refused_before = before.rejected.get("cmd/setpoint", 0)
@@ -588,7 +513,7 @@ def test_a_frozen_operator_is_noticed_the_vehicle_holds_and_stays_until_resume(r
     )
     # The operator flies on towards B, shaped as every setpoint is (from where it was, at most
     # --max-speed-mps), and the sim refuses every one of them.
-    sent = sorted(rig.watch.setpoints_sent_after(continued_ns), key=lambda s: s.header.seq)
+    sent = sorted(setpoints_sent_after(rig.watch, continued_ns), key=lambda s: s.header.seq)
     commanded = [s.body.position_enu_m for s in sent]
     towards_b = all(abs(p[1] - B_ENU_M[1]) < 0.05 and abs(p[2] - B_ENU_M[2]) < 0.05 for p in commanded)
     xs = [p[0] for p in commanded]
@@ -599,8 +524,8 @@ def test_a_frozen_operator_is_noticed_the_vehicle_holds_and_stays_until_resume(r
     assert moved_m < 0.05, f"the vehicle moved {moved_m:.3f} m before resume"
 
     resumed_ns = time.time_ns()
-    rig.watch.resume.publish(ModeCommand("resume"))
-    assert wait_until(lambda: rig.watch.position()[0] - held_m[0] > 0.3, 10.0), rig.watch.position()
+    rig.resume.publish(ModeCommand("resume"))
+    assert wait_until(lambda: rig.watch.position[0] - held_m[0] > 0.3, 10.0), rig.watch.position
     print(f"after resume: 0.3 m towards B within {seconds(time.time_ns(), resumed_ns):.1f} s")
 
 

@@ -13,18 +13,17 @@ from __future__ import annotations
 import json
 import re
 import signal
-import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rerun as rr
-import zenoh
-from conftest import loopback_options, wait_until
+from conftest import wait_until
 from numpy.typing import NDArray
+from watcher import Watch
 
 from avatar_host.daemon import RECORDING_FLUSH_PERIOD_S, STATE_KEYS, open_recording
 from avatar_host.overlays import at_message, delay_entity, end_message
@@ -39,10 +38,8 @@ from avatar_host.recording import (
 )
 from avatar_host.robot import BASE_ENTITY
 from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_hosts
-from schemas import ArmCommand, ArmJoints, KeySpace, Setpoint, VehiclePose
-from schemas.bus import Bus
+from schemas import ArmCommand, ArmJoints, Setpoint, VehiclePose
 from schemas.ports import free_tcp_port
-from schemas.runtime import zenoh_config
 
 FLIGHT_S = 60.0
 STATE_RATE_HZ = 200.0
@@ -144,28 +141,6 @@ def test_a_recording_cut_off_mid_message_reads_every_message_before_the_cut(tmp_
 
 
 # --- the real hosts ----------------------------------------------------------------------------------
-
-
-@dataclass
-class Observed:
-    """(seq, stamp_ns) of each message as a second, independent subscriber saw it."""
-
-    seqs: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
-
-
-def _observe(port: int, observed: Observed, ready: threading.Event, stop: threading.Event) -> None:
-    with zenoh.open(zenoh_config(loopback_options(port, listen=False))) as session:
-        bus = Bus(session, KeySpace(), "test-observer", "observer")
-        inboxes = {VehiclePose.KEY: bus.inbox(VehiclePose), ArmJoints.KEY: bus.inbox(ArmJoints)}
-        ready.set()
-        while True:
-            stopping = stop.is_set()
-            for key, inbox in inboxes.items():
-                seen = observed.seqs.setdefault(key, [])
-                seen.extend((m.header.seq, m.header.stamp_ns) for m in inbox.drain())
-            if stopping:
-                return
-            stop.wait(0.005)
 
 
 @dataclass(frozen=True)
@@ -282,16 +257,14 @@ def test_a_sigkilled_avatar_s_recording_opens_and_holds_everything_up_to_the_las
 ) -> None:
     port, recording = free_tcp_port(), tmp_path / "killed.rrd"
     hosts = _start_sim_and_avatar(tmp_path, port, recording)
-    observed, ready, stop = Observed(), threading.Event(), threading.Event()
-    observer = threading.Thread(target=_observe, args=(port, observed, ready, stop))
+    observer: Watch | None = None  # a second, independent subscriber
     operator: HostProcess | None = None
     try:
-        observer.start()
-        assert ready.wait(10.0)
-        assert wait_until(lambda: bool(observed.seqs.get(VehiclePose.KEY)), 10.0)
+        observer = watch = Watch.client(port, (VehiclePose, ArmJoints))
+        assert wait_until(lambda: bool(watch.poses), 10.0)
         operator = _start_operator(tmp_path, port)
         kill_at_ns = time.time_ns() + int(KILL_AFTER_S * 1e9)
-        assert wait_until(lambda: observed.seqs[VehiclePose.KEY][-1][1] >= kill_at_ns, KILL_AFTER_S + 30.0)
+        assert wait_until(lambda: watch.poses[-1].header.stamp_ns >= kill_at_ns, KILL_AFTER_S + 30.0)
         assert hosts.avatar.process.poll() is None, hosts.avatar.log_text()
         killed_ns = time.time_ns()
         hosts.avatar.process.send_signal(signal.SIGKILL)
@@ -300,8 +273,8 @@ def test_a_sigkilled_avatar_s_recording_opens_and_holds_everything_up_to_the_las
         for host in (operator, hosts.avatar, hosts.sim):
             if host is not None:
                 host.stop()
-        stop.set()
-        observer.join(timeout=10.0)
+        if observer is not None:
+            observer.close()
     size_bytes, complete_bytes = recording.stat().st_size, complete_rrd_bytes(recording)
     figures = Figures.of(recording, hosts.online_ns)  # opens without error, torn or not
     rtf = sim_real_time_factor(hosts.sim.log_text())
@@ -310,8 +283,9 @@ def test_a_sigkilled_avatar_s_recording_opens_and_holds_everything_up_to_the_las
         f"sim real-time factor {rtf:.2f}"
     ]
     cutoff_ns = killed_ns - int(MUST_HOLD_UP_TO_S_BEFORE_KILL * 1e9)
-    for key in (VehiclePose.KEY, ArmJoints.KEY):
-        recorded, seen = figures.seqs[key], np.array(observed.seqs[key], dtype=np.int64)
+    for kind in (VehiclePose, ArmJoints):
+        key, observed = kind.KEY, [(m.header.seq, m.header.stamp_ns) for m in watch.of(kind)]
+        recorded, seen = figures.seqs[key], np.array(observed, dtype=np.int64)
         published = seen[seen[:, 1] >= hosts.online_ns]
         due = published[published[:, 1] <= cutoff_ns, 0]
         missing_due = np.setdiff1d(due, recorded)

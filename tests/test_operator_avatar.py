@@ -84,10 +84,10 @@ def test_every_link_is_drawn_where_the_newest_pose_and_joints_put_it(live: tuple
     # the stamp to within a microsecond), and within 1 mm of the newest one published before that
     # frame was drawn (the vehicle hovers; how old it was is the benchmark's figure, not a test's).
     running.watch.update()
-    stamps = np.array([stamp for stamp, _ in running.watch.poses], dtype=float)
+    stamps = np.array([p.header.stamp_ns for p in running.watch.poses], dtype=float)
     nearest = int(np.argmin(np.abs(stamps - pose["header"]["stamp_ns"])))
     assert abs(stamps[nearest] - pose["header"]["stamp_ns"]) < 1e3
-    assert np.allclose(running.watch.poses[nearest][1], pose["position_enu_m"], atol=1e-9)
+    assert np.allclose(running.watch.poses[nearest].body.position_enu_m, pose["position_enu_m"], atol=1e-9)
     newest = running.watch.position_at(int(float(str(snapshot["frame_ms"])) * 1e6))
     assert np.linalg.norm(newest - np.array(pose["position_enu_m"])) < 1e-3
     assert 0 <= float(str(snapshot["age_ms"])) < 2000

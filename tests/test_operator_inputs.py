@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import wait_until
-from vehicle_watch import VehicleWatch
+from watcher import Watch
 
 from harness.hosts import loopback_flags, start_host
 from operator_host.controller import ControllerState, HandState, InputError, parse_controller_state
@@ -23,6 +23,7 @@ from operator_host.mapping import Commands, Mapper, MappingConfig, VehicleView
 from operator_host.pilot_screen import PilotView, render
 from operator_host.sources import Feedback, ReplaySource, TraceError, TraceRecorder, load_trace
 from operator_host.virtual import VirtualRig
+from schemas import VehiclePose, VehicleStatus, WorldObjects
 from schemas.ports import free_tcp_port
 
 PICK_AND_PLACE = Path(__file__).resolve().parent.parent / "operator_host" / "missions" / "pick_and_place.toml"
@@ -250,7 +251,7 @@ def test_gamepad_mode_2_right_stick_flies_forward_left_stick_climbs() -> None:
 def test_shipped_pick_and_place_mission_drops_the_object_in_the_zone(tmp_path: Path) -> None:
     port = free_tcp_port()
     sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
-    watch = VehicleWatch(port)
+    watch = Watch.client(port, (VehiclePose, VehicleStatus, WorldObjects))
     operator = None
     try:
         assert wait_until(lambda: watch.update() and watch.objects is not None, 30.0), sim.log_text()
@@ -261,7 +262,6 @@ def test_shipped_pick_and_place_mission_drops_the_object_in_the_zone(tmp_path: P
 
         def mission_over() -> bool:
             nonlocal grasped
-            watch.update()
             grasped |= bool(watch.status and watch.status.grasped_object == "payload")
             return operator is not None and operator.process.poll() is not None
 
@@ -295,11 +295,11 @@ def test_operator_replaying_a_trace_flies_it_against_the_sim(tmp_path: Path) -> 
     recorder.close()
     port = free_tcp_port()
     sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
-    watch = VehicleWatch(port)
+    watch = Watch.client(port)
     operator = None
     try:
         assert wait_until(watch.update, 30.0), sim.log_text()
-        start = watch.position.copy()
+        start = watch.position
         operator = start_host(
             "operator-host",
             [*loopback_flags(port, listen=False), "--input", "replay", "--trace", str(trace)],
@@ -307,9 +307,7 @@ def test_operator_replaying_a_trace_flies_it_against_the_sim(tmp_path: Path) -> 
         )
         assert wait_until(lambda: operator.process.poll() is not None, 60.0), operator.log_text()
         assert operator.process.returncode == 0, operator.log_text()
-        assert wait_until(lambda: watch.update() and watch.position[0] - start[0] > 0.28, 10.0), (
-            watch.position
-        )
+        assert wait_until(lambda: watch.position[0] - start[0] > 0.28, 10.0), watch.position
         assert "clutch engaged" in operator.log_text() and "input replay finished" in operator.log_text()
     finally:
         watch.close()

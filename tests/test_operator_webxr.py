@@ -52,8 +52,7 @@ def test_emulated_headset_moving_the_right_controller_half_a_metre_forward_flies
         assert start is not None
 
         def settled() -> bool:
-            live.watch.update()
-            recent = [p for stamp, p in live.watch.poses if stamp > time.time_ns() - 500_000_000]
+            recent = live.watch.positions_since(time.time_ns() - 500_000_000)
             return len(recent) > 10 and float(np.ptp(np.array(recent)[:, 0])) < 0.01
 
         assert wait_until(settled, 15.0)
@@ -129,16 +128,14 @@ def test_bad_websocket_input_is_rejected_counted_and_streaming_holds(live: Fligh
     assert "rejected WebSocket message" in flight.operator.log_text()
 
     def streaming_on() -> bool:
-        flight.watch.update()
         return flight.watch.status is not None and flight.watch.status.offboard
 
     assert wait_until(streaming_on, 30.0), flight.operator.log_text()
     assert flight.watch.status is not None
     first_seq = flight.watch.status.last_setpoint_seq
-    held = flight.watch.position.copy()
+    held = flight.watch.position
 
     def streamed_for_two_seconds() -> bool:
-        flight.watch.update()
         assert flight.watch.status is not None
         return flight.watch.status.last_setpoint_seq >= first_seq + 50
 

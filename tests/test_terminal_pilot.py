@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import wait_until
-from vehicle_watch import VehicleWatch
+from watcher import Watch
 
 from harness.hosts import loopback_flags, start_host
 from operator_host.keyboard import ARM_STEP_RAD, STEP_M
@@ -55,10 +55,9 @@ class Terminal:
         subprocess.run(["tmux", "-L", self.socket, "kill-server"], capture_output=True, check=False)
 
 
-def _settled_at(watch: VehicleWatch, where: Callable[[np.ndarray], bool], timeout_s: float) -> bool:
+def _settled_at(watch: Watch, where: Callable[[np.ndarray], bool], timeout_s: float) -> bool:
     def settled() -> bool:
-        watch.update()
-        recent = [p for _, p in watch.poses[-100:]]
+        recent = [np.array(p.body.position_enu_m) for p in watch.poses[-100:]]
         return len(recent) == 100 and all(where(p) for p in recent)
 
     return wait_until(settled, timeout_s)
@@ -67,11 +66,11 @@ def _settled_at(watch: VehicleWatch, where: Callable[[np.ndarray], bool], timeou
 def test_the_terminal_pilot_flies_by_the_documented_steps_and_shows_what_happened(tmp_path: Path) -> None:
     port = free_tcp_port()
     sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
-    watch = VehicleWatch(port)
+    watch = Watch.client(port)
     command = [str(OPERATOR), "--input", "keyboard", *loopback_flags(port, listen=False)]
     terminal = Terminal(command)
     try:
-        assert wait_until(lambda: watch.update(), STARTUP_S), sim.log_text()
+        assert wait_until(watch.update, STARTUP_S), sim.log_text()
         screen = terminal.wait_for("mode      disarmed", STARTUP_S)  # online, and its first status
         assert "vehicle online" in screen and "keys" in screen, screen
         terminal.keys("w")  # on the ground: not taken, and the pilot is told why
@@ -80,13 +79,13 @@ def test_the_terminal_pilot_flies_by_the_documented_steps_and_shows_what_happene
 
         terminal.keys("t")
         terminal.wait_for("online · streaming setpoints", 20.0)
-        assert _settled_at(watch, lambda p: bool(np.linalg.norm(p - watch.poses[-1][1]) < 0.01), 20.0)
-        start_m = watch.poses[-1][1]
+        assert _settled_at(watch, lambda p: bool(np.linalg.norm(p - watch.position) < 0.01), 20.0)
+        start_m = watch.position
         terminal.keys("w", "w", "w", "d", "r")
         terminal.wait_for("last key  r: up 0.1 m", 5.0)
         goal_m = start_m + np.array([3 * STEP_M, -STEP_M, STEP_M])  # forward is east, right is south
         assert _settled_at(watch, lambda p: bool(np.linalg.norm(p - goal_m) < 0.02), 20.0), (
-            watch.poses[-1][1],
+            watch.position,
             goal_m,
         )
         screen = terminal.screen()
