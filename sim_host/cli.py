@@ -138,7 +138,7 @@ def _add_safety_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) 
         (
             "--command-budget-s",
             defaults.command_budget_s,
-            "CPU time a tick may spend checking setpoints and arm commands: under a flood it looks at "
+            "CPU time a tick that started behind may spend checking setpoints and arm commands: it looks at "
             "the newest it pays for and drops the older ones unread (counted), s",
         ),
         (

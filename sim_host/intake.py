@@ -1,12 +1,14 @@
-"""How many waiting commands a tick looks at: as many as its CPU budget pays for, the newest.
+"""How many waiting commands a tick that started behind looks at: as many as its CPU budget pays
+for, the newest.
 
-A flood (a runaway or hostile operator: thousands of setpoints a second) makes checking every waiting
-command cost more than the tick itself; a tick that falls behind finds more waiting the next time,
-and the sim spirals down to a fraction of real time (0.05-0.23 of it measured on a slow day, with
-the whole backlog decoded each tick). So each tick looks at no more commands than its budget
-(`SimConfig.command_budget_s`) pays for at the cost per command measured so far, and drops the
-oldest beyond them unread, counted (`InboxStats.overflowed`): of the accepted ones only the newest
-is flown, and a sim that keeps its rate flies a fresher one than a sim that read them all.
+A flood (a runaway or hostile operator: thousands of setpoints a second) can make checking every
+waiting command cost more than the tick itself; a tick that falls behind finds more waiting the next
+time, and the sim spirals down to a fraction of real time (0.05-0.23 of it measured on a slow day,
+with the whole backlog decoded each tick). So a tick that starts over a period late looks at no more
+commands than its budget (`SimConfig.command_budget_s`) pays for at the cost per command measured so
+far, and drops the oldest beyond them unread, counted (`InboxStats.overflowed`): of the accepted ones
+only the newest is flown, and a sim that keeps its rate flies a fresher one than a sim that read
+them all. A tick on time checks every command waiting (what came in one period, however many).
 
 An operator sends tens of commands a second, a tick sees one or none, and nothing is dropped.
 """

@@ -366,15 +366,17 @@ def test_under_a_flood_of_commands_each_tick_publishes_a_state_once_at_most_and_
 def test_a_backlog_beyond_the_ticks_budget_flies_the_newest_and_counts_the_older_dropped_unread(
     sim_and_pilot: tuple[SimHost, Pilot],
 ) -> None:
-    """A tick that finds more setpoints waiting than its CPU budget pays for (here: one costs more
-    than the whole budget, so it may look at two) checks the newest, flies the newest of all, and
-    drops the rest unread, counted where the sim reports its keys."""
+    """A tick that started behind and finds more setpoints waiting than its CPU budget pays for
+    (here: one costs more than the whole budget, so it may look at two) checks the newest, flies the
+    newest of all, and drops the rest unread, counted where the sim reports its keys; a tick on time
+    checks them all."""
     host, pilot = sim_and_pilot
     fly_offboard(host, pilot)
     before = counted(host, "cmd/setpoint")
     headers = [pilot.setpoint(z_m=1.0 + 0.001 * n) for n in range(200)]
     arrived(host, setpoints=200)
     host.command_cost_s = 2 * host.config.command_budget_s
+    host.behind = True
     host.take_commands()
     assert host.setpoints.stats.overflowed == 198
     assert host.last_setpoint_seq == headers[-1].seq
@@ -389,7 +391,7 @@ def test_a_backlog_beyond_the_ticks_budget_flies_the_newest_and_counts_the_older
         arrived(host, setpoints=10)
         tick(host)
     assert host.command_cost_s < host.config.command_budget_s / 2
-    # A backlog the budget pays for is looked at whole.
+    # A backlog the budget pays for is looked at whole; on a tick on time, any backlog is.
     host.command_cost_s = host.config.command_budget_s / 20
     dropped = host.setpoints.stats.overflowed
     for n in range(10):
@@ -397,4 +399,10 @@ def test_a_backlog_beyond_the_ticks_budget_flies_the_newest_and_counts_the_older
     arrived(host, setpoints=10)
     host.take_commands()
     assert counted(host, "cmd/setpoint") == before + 610
+    host.behind, host.command_cost_s = False, 2 * host.config.command_budget_s
+    for n in range(100):
+        pilot.setpoint(z_m=1.3 + 0.001 * n)
+    arrived(host, setpoints=100)
+    host.take_commands()
+    assert counted(host, "cmd/setpoint") == before + 710
     assert host.setpoints.stats.overflowed == dropped
