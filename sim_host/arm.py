@@ -49,7 +49,7 @@ def tick(
 ) -> tuple[Vec, Vec]:
     """One tick of the arm: the target moved toward the goal (rate limited) and the PD torque that
     tracks it (and its rate)."""
-    return _tick(
+    packed = _tick(
         angles_rad,
         rates_rad_s,
         target_rad,
@@ -60,6 +60,8 @@ def tick(
         gains.max_torque_nm,
         dt_s,
     )
+    joints = len(angles_rad)
+    return packed[:joints], packed[joints:]
 
 
 @kernel
@@ -73,10 +75,11 @@ def _tick(
     damping_nms_per_rad: Vec,
     max_torque_nm: Vec,
     dt_s: float,
-) -> tuple[Vec, Vec]:
+) -> Vec:
+    """The moved target and the torque, concatenated (one array back to Python, not two)."""
     moved = rate_limited_target(target_rad, goal_rad, max_rate_rad_s, dt_s)
     rate = (moved - target_rad) / dt_s
     torque = _pd(
         angles_rad, rates_rad_s, moved, rate, stiffness_nm_per_rad, damping_nms_per_rad, max_torque_nm
     )
-    return moved, torque
+    return np.concatenate((moved, torque))

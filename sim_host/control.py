@@ -332,10 +332,7 @@ def control(
         dt_s,
     )
     torque, rotation_d = packed[1:4], packed[4:13].reshape(3, 3)
-    disturbance, integral, torque_disturbance, angular_integral, rate_d = (
-        packed[13 + 3 * i : 16 + 3 * i] for i in range(5)
-    )
     next_state = ControllerState(
-        disturbance, integral, torque_disturbance, angular_integral, rotation_d, rate_d
+        packed[13:16], packed[16:19], packed[19:22], packed[22:25], rotation_d, packed[25:28]
     )
     return Command(float(packed[0]), torque, rotation_d), next_state

@@ -51,8 +51,8 @@ class SimConfig:
     fast: bool = False
     duration_s: float | None = None
     max_command_age_s: float = 0.5  # older commands are refused as stale (the CommandGate's max_age_s)
-    # CPU time a tick that started over a period late may spend checking setpoints and arm commands;
-    # the oldest waiting beyond what it pays for are dropped unread, and counted (sim_host/intake.py).
+    # CPU time a tick that started behind (intake.BEHIND_TICKS) may spend checking setpoints and arm
+    # commands; the oldest waiting beyond what it pays for are dropped unread, counted (sim_host/intake.py).
     command_budget_s: float = 0.3e-3
     realtime_priority: int = 0  # SCHED_FIFO priority of the tick thread; 0: the default policy
     scenario: str | None = None  # a flight of scenarios.SCENARIOS flown instead of taking commands
@@ -114,7 +114,7 @@ class SimHost:
         # the time other processes held the core.
         self.intake_s = np.zeros(JITTER_WINDOW)
         self.command_cost_s = intake.INITIAL_COST_S  # CPU time to check one command, learned
-        self.behind = False  # this tick started over a period late: its intake keeps to the budget
+        self.behind = False  # this tick started intake.BEHIND_TICKS late: its intake keeps to the budget
         self.ticks = 0
         self.scenario_failure = ""  # why the scenario stopped short, if it did
         rate_hz = config.core.physics_rate_hz
@@ -424,7 +424,7 @@ class SimHost:
         now = time.monotonic()
         late_s = now - scheduled
         self.lateness_s[self.ticks % JITTER_WINDOW] = late_s
-        self.behind = late_s > tick_s
+        self.behind = late_s > intake.BEHIND_TICKS * tick_s
         if late_s > tick_s:
             self.loop_overruns += 1
             if late_s > 0.1:

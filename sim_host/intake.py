@@ -4,11 +4,11 @@ for, the newest.
 A flood (a runaway or hostile operator: thousands of setpoints a second) can make checking every
 waiting command cost more than the tick itself; a tick that falls behind finds more waiting the next
 time, and the sim spirals down to a fraction of real time (0.05-0.23 of it measured on a slow day,
-with the whole backlog decoded each tick). So a tick that starts over a period late looks at no more
-commands than its budget (`SimConfig.command_budget_s`) pays for at the cost per command measured so
-far, and drops the oldest beyond them unread, counted (`InboxStats.overflowed`): of the accepted ones
-only the newest is flown, and a sim that keeps its rate flies a fresher one than a sim that read
-them all. A tick on time checks every command waiting (what came in one period, however many).
+with the whole backlog decoded each tick). So a tick that starts BEHIND_TICKS periods late looks at
+no more commands than its budget (`SimConfig.command_budget_s`) pays for at the cost per command
+measured so far, and drops the oldest beyond them unread, counted (`InboxStats.overflowed`): of the
+accepted ones only the newest is flown, and a sim that keeps its rate flies a fresher one than a sim
+that read them all. A tick less late checks every command waiting.
 
 An operator sends tens of commands a second, a tick sees one or none, and nothing is dropped.
 """
@@ -20,6 +20,10 @@ INITIAL_COST_S = 50e-6
 LEARNING_RATE = 0.1  # of each tick's measured cost per command, into the running estimate
 MIN_COST_S = 1e-6
 MIN_ALLOWED = 2  # one of each key, whatever the budget
+# A tick that starts this many periods late is behind, and keeps its intake to the budget: a sim
+# falling behind under a flood soon is, while the odd late tick of a busy machine (a few ms) still
+# checks all that waits, so every bad payload of a burst is rejected with its reason.
+BEHIND_TICKS = 5
 
 
 def allowed(budget_s: float, cost_s: float) -> int:

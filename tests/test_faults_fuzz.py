@@ -176,7 +176,12 @@ def test_every_sprayed_payload_is_counted_by_each_host_it_reached(runs: tuple[Ru
     assert sprayed.sprayed["total"] >= PAYLOADS
     for key in SIM_KEYS:
         figures = sprayed.sim["keys"][key]
-        assert figures["invalid"] == sent[key], f"sim {key}: sent {sent[key]}, counted {figures}"
+        # Each is rejected, or, by a tick that started far behind (a stalled machine) with more waiting
+        # than its budget pays for, dropped unread and counted, with the valid commands beside it.
+        dropped = figures["dropped_unread"]
+        assert figures["invalid"] <= sent[key] <= figures["invalid"] + dropped, (
+            f"sim {key}: sent {sent[key]}, counted {figures}"
+        )
     for key in AVATAR_KEYS:
         figures = sprayed.avatar["keys"][key]
         assert figures["rejected"] == sent[key], f"avatar {key}: sent {sent[key]}, counted {figures}"
