@@ -246,25 +246,16 @@ def _law(
     first: bool,
     applied_force: Vec,
     applied_torque: Vec,
-    mass_kg: float,
-    inertia: Vec,
-    kp: Vec,
-    kv: Vec,
-    katt: Vec,
-    krate: Vec,
-    bandwidth: float,
-    max_disturbance: float,
-    torque_bandwidth: float,
-    max_torque_disturbance: float,
-    rate_filter_s: float,
-    max_rate: float,
-    max_tilt: float,
-    min_thrust_per_weight: float,
+    constants: Vec,
     dt_s: float,
 ) -> Vec:
     """The law of control() on plain arrays: thrust, torque, R_d (row-major) and the next memory
     (disturbance, integral, torque disturbance, angular integral, desired rate), concatenated: one
-    array handed back to Python rather than seven saves ≈ 4 µs a tick."""
+    array handed back to Python rather than seven saves ≈ 4 µs a tick. `constants`: law_constants()."""
+    mass_kg, inertia, kp, kv = constants[0], constants[1:4], constants[4:7], constants[7:10]
+    katt, krate = constants[10:13], constants[13:16]
+    bandwidth, max_disturbance, torque_bandwidth, max_torque_disturbance = constants[16:20]
+    rate_filter_s, max_rate, max_tilt, min_thrust_per_weight = constants[20:24]
     force, disturbance, integral = _force(
         position, velocity, target_position, target_velocity, target_acceleration, disturbance, integral,
         applied_force, mass_kg, kp, kv, bandwidth, max_disturbance, max_tilt, min_thrust_per_weight, dt_s,
@@ -282,6 +273,29 @@ def _law(
     return np.concatenate((head, torque, rotation_d.ravel(), *memory))
 
 
+def law_constants(mass_kg: float, inertia_kgm2: Vec, gains: Gains) -> Vec:
+    """What the law reads but never changes, in one array (a controller builds it once: passing the
+    gains one by one cost the call ≈ 20 arguments to dispatch each tick)."""
+    vectors = (
+        inertia_kgm2,
+        gains.position_per_s2,
+        gains.velocity_per_s,
+        gains.attitude_per_s2,
+        gains.rate_per_s,
+    )
+    scalars = [
+        gains.disturbance_bandwidth_rad_s,
+        gains.max_disturbance_n,
+        gains.torque_disturbance_bandwidth_rad_s,
+        gains.max_torque_disturbance_nm,
+        gains.desired_rate_filter_s,
+        gains.max_desired_rate_rad_s,
+        gains.max_tilt_rad,
+        gains.min_thrust_per_weight,
+    ]
+    return np.concatenate(([mass_kg], *vectors, scalars)).astype(np.float64)
+
+
 def control(
     state: BaseState,
     target: Target,
@@ -294,9 +308,23 @@ def control(
 ) -> tuple[Command, ControllerState]:
     """One tick of the controller; `applied` is what the rotors produced on the previous tick.
     The inertia is the diagonal of the body's inertia matrix."""
+    constants = law_constants(mass_kg, inertia_kgm2, gains)
+    return control_with(state, target, previous, applied, constants, dt_s)
+
+
+def control_with(
+    state: BaseState,
+    target: Target,
+    previous: ControllerState,
+    applied: Applied,
+    constants: Vec,
+    dt_s: float,
+) -> tuple[Command, ControllerState]:
+    """control() with its mass, inertia and gains as law_constants() gives them."""
     omega = state.angular_velocity_flu_rps
     momentum_integral = previous.momentum_integral_enu_ns
     angular_integral = previous.angular_momentum_integral_flu_nms
+    mass_kg, inertia_kgm2 = constants[0], constants[1:4]
     packed = _law(
         state.position_enu_m,
         state.velocity_enu_mps,
@@ -315,20 +343,7 @@ def control(
         previous.desired_rotation is None,
         applied.force_enu_n,
         applied.torque_flu_nm,
-        mass_kg,
-        inertia_kgm2,
-        gains.position_per_s2,
-        gains.velocity_per_s,
-        gains.attitude_per_s2,
-        gains.rate_per_s,
-        gains.disturbance_bandwidth_rad_s,
-        gains.max_disturbance_n,
-        gains.torque_disturbance_bandwidth_rad_s,
-        gains.max_torque_disturbance_nm,
-        gains.desired_rate_filter_s,
-        gains.max_desired_rate_rad_s,
-        gains.max_tilt_rad,
-        gains.min_thrust_per_weight,
+        constants,
         dt_s,
     )
     torque, rotation_d = packed[1:4], packed[4:13].reshape(3, 3)

@@ -29,8 +29,9 @@ from sim_host.control import (
     ControllerState,
     Gains,
     Target,
-    control,
+    control_with,
     desired_rotation,
+    law_constants,
     limit_tilt,
 )
 from sim_host.rotation import Vec, cross
@@ -50,13 +51,11 @@ class Geometric:
     """The seed's geometric controller on SE(3), its memory carried between ticks."""
 
     def __init__(self, mass_kg: float, inertia_kgm2: Vec, gains: Gains) -> None:
-        self.mass_kg, self.inertia_kgm2, self.gains = mass_kg, inertia_kgm2, gains
+        self.constants = law_constants(mass_kg, inertia_kgm2, gains)
         self.memory = ControllerState()
 
     def update(self, state: BaseState, target: Target, applied: Applied, dt_s: float) -> Command:
-        command, self.memory = control(
-            state, target, self.memory, applied, self.mass_kg, self.inertia_kgm2, self.gains, dt_s
-        )
+        command, self.memory = control_with(state, target, self.memory, applied, self.constants, dt_s)
         return command
 
     def reset(self) -> None:
