@@ -24,7 +24,6 @@ from sim_host.daemon import SimConfig
 from sim_host.realtime import add_bench_priority_argument
 from teleop_bench import headset_bench, hostile, soak
 from teleop_bench.analysis import Clocks, Figures, figures
-from teleop_bench.floor import FLOOR_RATE_HZ
 from teleop_bench.run import BenchError, RawRun, StartedSetup, run_attached, run_started
 from teleop_bench.stats import format_table, progress_bar
 
@@ -106,7 +105,8 @@ def _add_measure_arguments(mode: argparse.ArgumentParser, soak: bool) -> None:
             "--plot", type=Path, metavar="FILE.png", help="draw delay histograms and vehicle vs avatar"
         )
     mode.add_argument("--load", action="store_true", help="run a CPU hog beside each host (a busy machine)")
-    add_number_arguments(mode, ("--floor-rate-hz", FLOOR_RATE_HZ, "floor ping rate, Hz"))
+    # The floor pings at the sim's state rate, so it carries the load the state keys do.
+    add_number_arguments(mode, ("--floor-rate-hz", SimConfig().state_rate_hz, "floor ping rate, Hz"))
     mode.add_argument(
         "--out",
         type=Path,

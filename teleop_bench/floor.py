@@ -31,8 +31,6 @@ from schemas.runtime import (
 )
 from teleop_bench.spill import Spill
 
-FLOOR_RATE_HZ = 200.0  # pings a second by default: the sim's state rate, so the floor has its load
-
 PING_KEY = "bench/floor/ping"
 PONG_KEY = "bench/floor/pong"
 REPLY_TIMEOUT_S = 1.0
@@ -133,7 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("role", choices=("ping", "pong"))
     parser.add_argument("--out", type=Path, help="ping: JSON file for the results")
     parser.add_argument("--query", metavar="KEY", help="ping: query this clock queryable instead of a pong")
-    parser.add_argument("--rate-hz", type=float, default=FLOOR_RATE_HZ)
+    parser.add_argument(
+        "--rate-hz", type=float, help="ping: pings a second (required; teleop-bench gives its own)"
+    )
     parser.add_argument("--duration-s", type=float, default=5.0)
     parser.add_argument("--payload-bytes", type=int, default=300)
     parser.add_argument("--wait-timeout-s", type=float, default=60.0)
@@ -144,7 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.role == "ping" and args.rate_hz is None:
+        parser.error("ping needs --rate-hz")
     options = options_from(args)
     setup_logging(options.log_level)
     keys = keyspace(options)

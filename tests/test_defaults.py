@@ -262,3 +262,4 @@ def test_teleop_bench_starts_the_hosts_at_their_own_default_rates() -> None:
         sim = SimConfig()
         assert (args.physics_rate_hz, args.state_rate_hz) == (sim.core.physics_rate_hz, sim.state_rate_hz)
         assert args.command_rate_hz == OperatorConfig().rate_hz
+        assert args.floor_rate_hz == sim.state_rate_hz  # the floor carries the state keys' load
