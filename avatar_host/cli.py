@@ -128,8 +128,8 @@ def _add_scene_arguments(parser: argparse.ArgumentParser, defaults: AvatarConfig
         (
             "--log-window-ms",
             defaults.log_window_s * 1e3,
-            "send the 3-D scene's transforms to Rerun once their oldest row has waited this long, ms; "
-            "0: at the end of the pass that took the message in",
+            "send the 3-D scene's transforms to Rerun once a sim tick's state is in (its arm/joints), or "
+            "once their oldest row has waited this long, ms; 0: at the end of the pass that took it in",
         ),
         (
             "--plot-window-ms",

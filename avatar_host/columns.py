@@ -2,13 +2,17 @@
 
 `rec.log` costs ≈ 60 µs a row (building the archetype in Python). Here a row is a few floats appended
 to a list, and a flush sends each entity's rows as one chunk (`rerun_bindings.send_arrow_chunk`, what
-`rr.send_columns` does less its per-call Python), with the `stamp` and `seq/<key>` time columns of
-every row. What is flushed goes to the sinks at once, past Rerun's batcher.
+`rr.send_columns` does less its per-call Python). What is flushed goes to the sinks at once, past
+Rerun's batcher.
 
-The cost is per chunk, hardly per row: building its arrow arrays, Rerun converting and encoding it
-(measured on the avatar-bench machine: ≈ 0.15 ms of CPU per one-row chunk, ≈ 0.17 ms for twenty
-rows). So the avatar sends few chunks: the joints as rows of one entity (their named frames place
-them, not the entity), and its plots less often than its scene (see `daemon.AvatarConfig`).
+The cost is per chunk, hardly per row: building its arrow arrays, handing them to Rerun, which
+converts and encodes them (measured on the avatar-bench machine: ≈ 0.22 ms of the avatar's main
+thread for a one-row chunk, ≈ 0.27 ms for twelve rows). So the avatar sends few chunks:
+- the scene's transforms (the vehicle's, every moving joint's, the objects') are rows of one entity,
+  placed by their named parent and child frames, and one sim tick's rows go as one chunk; they are
+  on the `stamp` timeline;
+- the plots and delays, one entity per series with its key's `seq/<key>` timeline (so every message
+  is in the recording with its seq), go less often than the scene (see `daemon.AvatarConfig`).
 """
 
 from __future__ import annotations
@@ -78,13 +82,13 @@ def _fixed(kind: tuple[rr.ComponentDescriptor, pa.DataType], flat: pa.Array) -> 
 
 @dataclass(slots=True)
 class EntityRows:
-    """Rows waiting for one entity, all of one message key (so all carry its seq timeline)."""
+    """Rows waiting for one entity: of one message key, carrying its seq timeline, or (key None) of
+    several keys, on the stamp timeline only."""
 
     entity: str
-    key: str
+    key: str | None
     width: int  # floats per row
-    transform: bool  # Transform3D rows (translation, quaternion), else Scalars rows
-    framed: bool  # transforms with parent and child frames
+    transform: bool  # Transform3D rows (translation, quaternion, parent and child frame), else Scalars
     stamps_ns: list[int] = field(default_factory=list)
     seqs: list[int] = field(default_factory=list)
     values: list[float] = field(default_factory=list)
@@ -94,16 +98,14 @@ class EntityRows:
     def columns(self) -> dict[rr.ComponentDescriptor, pa.Array]:
         if not self.transform:
             values = pa.array(self.values, pa.float64())
-            return {SCALARS: pa.ListArray.from_arrays(_offsets(len(self.seqs), self.width), values)}
+            return {SCALARS: pa.ListArray.from_arrays(_offsets(len(self.stamps_ns), self.width), values)}
         poses = np.array(self.values, dtype=np.float32).reshape(-1, TRANSFORM_WIDTH)
-        columns = {
+        return {
             TRANSLATION[0]: _fixed(TRANSLATION, pa.array(poses[:, :TRANSLATION_WIDTH].ravel())),
             QUATERNION[0]: _fixed(QUATERNION, pa.array(poses[:, TRANSLATION_WIDTH:].ravel())),
+            PARENT_FRAME: _frames(tuple(self.parents)),
+            CHILD_FRAME: _frames(tuple(self.children)),
         }
-        if self.framed:
-            columns[PARENT_FRAME] = _frames(tuple(self.parents))
-            columns[CHILD_FRAME] = _frames(tuple(self.children))
-        return columns
 
 
 @dataclass(slots=True)
@@ -115,19 +117,12 @@ class Columns:
     oldest_ns: int | None = None
     rows: int = 0
 
-    def _rows(
-        self, entity: str, key: str, width: int, transform: bool, framed: bool, now_ns: int
-    ) -> EntityRows:
+    def _rows(self, entity: str, key: str | None, width: int, transform: bool, now_ns: int) -> EntityRows:
         rows = self.pending.get(entity)
-        if rows is None or (rows.key, rows.width, rows.transform, rows.framed) != (
-            key,
-            width,
-            transform,
-            framed,
-        ):
+        if rows is None or (rows.key, rows.width, rows.transform) != (key, width, transform):
             if rows is not None:
                 self._send(rows)  # a different shape on the same entity: what waits goes first
-            rows = self.pending[entity] = EntityRows(entity, key, width, transform, framed)
+            rows = self.pending[entity] = EntityRows(entity, key, width, transform)
         if self.oldest_ns is None:
             self.oldest_ns = now_ns
         self.rows += 1
@@ -136,30 +131,21 @@ class Columns:
     def scalars(
         self, entity: str, key: str, stamp_ns: int, seq: int, values: Sequence[float], now_ns: int
     ) -> None:
-        rows = self._rows(entity, key, len(values), False, False, now_ns)
+        rows = self._rows(entity, key, len(values), False, now_ns)
         rows.stamps_ns.append(stamp_ns)
         rows.seqs.append(seq)
         rows.values.extend(values)
 
     def transform(
-        self,
-        entity: str,
-        key: str,
-        stamp_ns: int,
-        seq: int,
-        pose: Sequence[float],
-        now_ns: int,
-        frames: tuple[str, str] | None = None,
+        self, entity: str, stamp_ns: int, pose: Sequence[float], frames: tuple[str, str], now_ns: int
     ) -> None:
-        """`pose`: translation (m) then quaternion [x, y, z, w]; `frames`: (parent, child), or the
-        entity's own frames. Several named child frames may share one entity (one row each)."""
-        rows = self._rows(entity, key, TRANSFORM_WIDTH, True, frames is not None, now_ns)
+        """`pose`: translation (m) then quaternion [x, y, z, w] of `frames`' child in its parent.
+        Rows of any key and any named frames share one entity (one row each, the stamp timeline)."""
+        rows = self._rows(entity, None, TRANSFORM_WIDTH, True, now_ns)
         rows.stamps_ns.append(stamp_ns)
-        rows.seqs.append(seq)
         rows.values.extend(pose)
-        if frames is not None:
-            rows.parents.append(frames[0])
-            rows.children.append(frames[1])
+        rows.parents.append(frames[0])
+        rows.children.append(frames[1])
 
     def due(self, now_ns: int, window_ns: int) -> bool:
         return self.oldest_ns is not None and now_ns - self.oldest_ns >= window_ns
@@ -180,8 +166,7 @@ class Columns:
         return sent
 
     def _send(self, rows: EntityRows) -> None:
-        timelines = {
-            STAMP_TIMELINE: pa.array(rows.stamps_ns, pa.timestamp("ns")),
-            seq_timeline(rows.key): pa.array(rows.seqs, pa.int64()),
-        }
+        timelines = {STAMP_TIMELINE: pa.array(rows.stamps_ns, pa.timestamp("ns"))}
+        if rows.key is not None:
+            timelines[seq_timeline(rows.key)] = pa.array(rows.seqs, pa.int64())
         bindings.send_arrow_chunk(rows.entity, timelines, rows.columns(), self.rec.to_native())

@@ -17,7 +17,7 @@ from avatar_host import overlays
 from avatar_host.blueprint import DEFAULT_ROBOT, blueprint
 from avatar_host.columns import Columns
 from avatar_host.latency import DelayStats, format_summary
-from avatar_host.robot import RobotView, batch_base
+from avatar_host.robot import ROOT_FRAME, RobotView, batch_base
 from avatar_host.world import batch_objects, log_world
 from schemas import (
     ArmCommand,
@@ -52,12 +52,14 @@ STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY, WorldObjects.KE
 # Each flush starts a new chunk per entity: a shorter period means a bigger file, not a slower loop.
 RECORDING_FLUSH_PERIOD_S = 0.2
 # The state streams are gathered as columns and sent past Rerun's batcher, straight to the sinks
-# (see columns.py: the cost is per chunk sent). The scene (the robot's, the vehicle's and the objects'
-# transforms) goes once its oldest row has waited LOG_WINDOW_S: 0, at the end of the loop pass that
-# took the message in (a pass takes in all that came meanwhile, so at 200 Hz one pose and one joints
-# message). The plots and delay series, which no one reads to the millisecond, go every
+# (see columns.py: the cost is per chunk sent). The scene (the vehicle's, the joints' and the
+# objects' transforms, rows of one entity) goes once a sim tick's state is in: the vehicle publishes
+# a tick's world/objects, vehicle/pose, arm/joints in that order, so at the end of the loop pass that
+# took in an arm/joints message; or once its oldest row has waited LOG_WINDOW_S (a pose published
+# alone, on the tick that applied a new setpoint; another vehicle's order). One chunk a tick, not
+# one a message. The plots and delay series, which no one reads to the millisecond, go every
 # PLOT_WINDOW_S: ~40 rows a chunk instead of one.
-LOG_WINDOW_S = 0.0
+LOG_WINDOW_S = 0.001
 PLOT_WINDOW_S = RECORDING_FLUSH_PERIOD_S  # as late as what goes through Rerun's batcher
 log = logging.getLogger("avatar_host")
 
@@ -108,7 +110,7 @@ class AvatarHost:
         self.arm_commands = bus.inbox(ArmCommand, capacity=4096)
         self.presence = bus.presence()
         self.robot: RobotView | None = None
-        self.root_frame = "base_link"
+        self.root_frame = ROOT_FRAME
         self.delays = {key: DelayStats() for key in STATE_KEYS}
         self.processing = DelayStats()
         self.counted = dict.fromkeys(STATE_KEYS, 0)
@@ -127,6 +129,7 @@ class AvatarHost:
         self.scene = Columns(rec)  # the transforms the 3-D views draw
         self.plots = Columns(rec)  # the time series: plots and delays
         self.waiting_received_ns: list[int] = []  # arrival of each message whose scene rows wait
+        self.tick_complete = False  # an arm/joints message, a tick's last state, waits in the scene
 
     def state_inboxes(
         self,
@@ -190,18 +193,19 @@ class AvatarHost:
         return handled
 
     def flush_columns(self, force: bool = False, scene_now: bool = False) -> int:
-        """Send the scene's rows when the oldest has waited its window (or now, if `scene_now`), the
-        plots' when theirs has (or both now, if `force`). Each message's processing (taken in → its
-        scene sent; a status, which draws none: → the end of the pass that took it in) is counted
-        here. Returns the rows sent."""
+        """Send the scene's rows when a tick's state is in or the oldest has waited its window (or
+        now, if `scene_now`), the plots' when theirs has (or both now, if `force`). Each message's
+        processing (taken in → its scene sent; a status, which draws none: → the end of the pass
+        that took it in) is counted here. Returns the rows sent."""
         now_ns = time.monotonic_ns()
         sent = 0
         if force or self.plots.due(now_ns, self._ns(self.config.plot_window_s)):
             sent += self.plots.flush()
         scene_due = self.scene.due(now_ns, self._ns(self.config.log_window_s))
-        if not (force or scene_now or scene_due or self.scene.rows == 0):
+        if not (force or scene_now or scene_due or self.tick_complete or self.scene.rows == 0):
             return sent
         sent += self.scene.flush()
+        self.tick_complete = False
         sent_ns = time.time_ns()
         for received_ns in self.waiting_received_ns:
             self.processing.add(sent_ns - received_ns)
@@ -259,6 +263,7 @@ class AvatarHost:
                 self.robot.batch_joints(self.scene, message.header, message.body, now_ns)
             overlays.batch_joint_plots(self.plots, message.header, message.body, now_ns)
             self._done(ArmJoints.KEY, message, now_ns)
+            self.tick_complete = True
         return len(messages)
 
     def _log_status(self) -> int:

@@ -131,6 +131,8 @@ def _columns(
         if not all(name in batch.schema.names for name in columns):
             continue
         rows_kept = _rows_of_frame(batch, child_frame)
+        if not rows_kept.any():
+            continue  # rows of other frames only
         stamps.append(batch.column(STAMP_TIMELINE).cast(pa.int64()).to_numpy()[rows_kept])
         for index, name in enumerate(columns):
             rows = [row for row, kept in zip(batch.column(name).to_pylist(), rows_kept, strict=True) if kept]

@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 import rerun.experimental as rx
 
-from avatar_host.recording import read_transforms
-from avatar_host.robot import BASE_ENTITY
+from avatar_host.robot import read_base
 
 SHOTS = {
     "World": "world.png",
@@ -39,7 +38,7 @@ def screenshots(
     recording: Path, out_dir: Path, at_fraction: float, timeout_s: float = 60.0
 ) -> dict[str, list[str]]:
     """Save the screenshots; return each view's error reports (empty lists when all is well)."""
-    stamps_ns, _, _ = read_transforms(recording, f"/{BASE_ENTITY}")
+    stamps_ns, _, _ = read_base(recording)
     if len(stamps_ns) == 0:
         raise ValueError(f"{recording} holds no vehicle pose to look at")
     moment_ns = int(stamps_ns[min(len(stamps_ns) - 1, int(at_fraction * len(stamps_ns)))])

@@ -10,10 +10,20 @@ from schemas import Header, WorldBody, WorldDescription, WorldObjects
 SCENERY = "world/scenery"
 ZONES = "world/zones"
 OBJECTS = "world/objects"
+# Every moving transform of the scene, a row each, placed by its named parent and child frames: the
+# vehicle's (world → base link), each moving joint's (parent → child link), each object's (world →
+# object). One entity, so one sim tick's scene goes as one chunk.
+FRAMES_ENTITY = "world/frames"
+WORLD_FRAME = "tf#/world"  # the implicit frame of the "world" entity, where the scenery lives
 
 
 def object_entity(name: str) -> str:
     return f"{OBJECTS}/{name}"
+
+
+def object_frame(name: str) -> str:
+    """The named frame an object's shape is drawn in (moved by its rows on FRAMES_ENTITY)."""
+    return f"object/{name}"
 
 
 def _shape(body: WorldBody, center: tuple[float, ...]) -> rr.Boxes3D | rr.Cylinders3D:
@@ -46,8 +56,17 @@ def log_world(rec: rr.RecordingStream, world: WorldDescription) -> None:
     )
     for body in world.bodies:
         if body.mass_kg > 0:
-            rec.log(object_entity(body.name), _shape(body, (0.0, 0.0, 0.0)), static=True)
-            rec.log(object_entity(body.name), rr.Transform3D(translation=body.position_enu_m))
+            frame = object_frame(body.name)
+            rec.log(
+                object_entity(body.name),
+                _shape(body, (0.0, 0.0, 0.0)),
+                rr.CoordinateFrame(frame),
+                static=True,
+            )
+            start = rr.Transform3D(
+                translation=body.position_enu_m, parent_frame=WORLD_FRAME, child_frame=frame
+            )
+            rec.log(FRAMES_ENTITY, start)
         else:
             rec.log(f"{SCENERY}/{body.name}", _shape(body, body.position_enu_m), static=True)
     for zone in world.zones:
@@ -68,11 +87,7 @@ def log_world(rec: rr.RecordingStream, world: WorldDescription) -> None:
 def batch_objects(columns: Columns, header: Header, objects: WorldObjects, now_ns: int) -> None:
     """Each movable object's pose, as a row of the batched columns."""
     for pose in objects.objects:
+        pose_m = (*pose.position_enu_m, *pose.orientation_xyzw)
         columns.transform(
-            object_entity(pose.name),
-            WorldObjects.KEY,
-            header.stamp_ns,
-            header.seq,
-            (*pose.position_enu_m, *pose.orientation_xyzw),
-            now_ns,
+            FRAMES_ENTITY, header.stamp_ns, pose_m, (WORLD_FRAME, object_frame(pose.name)), now_ns
         )

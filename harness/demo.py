@@ -18,7 +18,8 @@ import numpy as np
 
 from avatar_host.overlays import delay_entity
 from avatar_host.recording import read_scalars, read_transforms
-from avatar_host.robot import BASE_ENTITY
+from avatar_host.robot import read_base
+from avatar_host.world import FRAMES_ENTITY, object_frame
 from harness.hosts import loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import Mission, load_mission
 from schemas import ArmJoints, VehiclePose, VehicleStatus
@@ -55,7 +56,7 @@ def fly(mission_path: Path, out_dir: Path, recording: Path) -> int:
 
 
 def summarise(mission: Mission, recording: Path) -> bool:
-    stamps_ns, positions_m, _ = read_transforms(recording, f"/{BASE_ENTITY}")
+    stamps_ns, positions_m, _ = read_base(recording)
     print(
         f"recording {recording}: {len(stamps_ns)} vehicle poses "
         f"over {(stamps_ns[-1] - stamps_ns[0]) * 1e-9 if len(stamps_ns) else 0:.1f} s"
@@ -76,7 +77,7 @@ def summarise(mission: Mission, recording: Path) -> bool:
             f"  waypoint {target.tolist()} m: closest approach {closest_m * 100:.1f} cm "
             f"{'reached' if ok else 'MISSED'}"
         )
-    _, objects_m, _ = read_transforms(recording, "/world/objects/payload")
+    _, objects_m, _ = read_transforms(recording, f"/{FRAMES_ENTITY}", object_frame("payload"))
     if len(objects_m):
         carried_m = float(objects_m[:, 2].max() - objects_m[0, 2])
         print(

@@ -402,12 +402,12 @@ class SimHost:
         self.intake_s[self.ticks % JITTER_WINDOW] = time.thread_time() - intake_start
         core.step()
         self.ticks += 1
-        self.publish_state(
+        if self.ticks % self.every_objects == 0:
+            self.publish_objects()
+        self.publish_state(  # the joints last: a tick's scene is in once they are (the avatar's cue)
             pose=state_due(self.ticks, self.every_state, self.setpoint_ref is not setpoint_ref),
             joints=state_due(self.ticks, self.every_state, self.arm_ref is not arm_ref),
         )
-        if self.ticks % self.every_objects == 0:
-            self.publish_objects()
         changed = core.flight.mode != mode or core.flight.failsafe != failsafe
         if changed or self.ticks % self.every_status == 0:
             self.publish_status()  # at its rate, and at once when the mode or failsafe changes

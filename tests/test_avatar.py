@@ -18,8 +18,9 @@ from PIL import Image
 
 from avatar_host.overlays import JOINTS_PLOT, delay_entity
 from avatar_host.recording import read_scalars, read_transforms, stream_chunks
-from avatar_host.robot import BASE_ENTITY, JOINTS_ENTITY
+from avatar_host.robot import read_base
 from avatar_host.screenshot import screenshots
+from avatar_host.world import FRAMES_ENTITY, object_frame
 from harness.hosts import loopback_flags, start_host, wait_for_hosts
 from schemas import ArmJoints, KeySpace, VehiclePose, WorldObjects
 from schemas.bus import Bus
@@ -132,7 +133,7 @@ def _overlap(recorded_ns: np.ndarray, observed_ns: np.ndarray) -> tuple[np.ndarr
 
 
 def test_every_pose_the_sim_published_is_in_the_recording_with_the_same_values(flight: Flight) -> None:
-    stamps_ns, positions_m, quaternions = read_transforms(flight.recording, f"/{BASE_ENTITY}")
+    stamps_ns, positions_m, quaternions = read_base(flight.recording)
     keys = flight.stats["keys"]
     assert isinstance(keys, dict)
     assert keys["vehicle/pose"]["gaps"] == 0 and keys["arm/joints"]["gaps"] == 0
@@ -148,7 +149,7 @@ def test_every_pose_the_sim_published_is_in_the_recording_with_the_same_values(f
 
 def test_joint_transforms_follow_arm_joints(flight: Flight) -> None:
     # arm_pitch moves arm_upper_link (sim_host/model/aerial_manipulator.urdf)
-    stamps_ns, _, pitch_q = read_transforms(flight.recording, f"/{JOINTS_ENTITY}", "arm_upper_link")
+    stamps_ns, _, pitch_q = read_transforms(flight.recording, f"/{FRAMES_ENTITY}", "arm_upper_link")
     plot_ns, joints_rad = read_scalars(flight.recording, f"/{JOINTS_PLOT}")
     assert np.array_equal(stamps_ns, plot_ns) and len(stamps_ns) > 3000
     # arm_pitch turns about x: its rotation is [sin(q/2), 0, 0, cos(q/2)].
@@ -161,8 +162,8 @@ def test_joint_transforms_follow_arm_joints(flight: Flight) -> None:
 
 
 def test_the_carried_object_is_drawn_at_the_gripper_and_ends_in_the_zone(flight: Flight) -> None:
-    object_ns, object_m, _ = read_transforms(flight.recording, "/world/objects/payload")
-    base_ns, base_m, _ = read_transforms(flight.recording, f"/{BASE_ENTITY}")
+    object_ns, object_m, _ = read_transforms(flight.recording, f"/{FRAMES_ENTITY}", object_frame("payload"))
+    base_ns, base_m, _ = read_base(flight.recording)
     carried = [o for _, message in flight.observed.objects for o in message.objects if o.grasped]
     assert carried, "the sim never reported the payload grasped"
     lifted = object_m[:, 2] > 0.9  # off the table (0.77) and carried

@@ -19,7 +19,8 @@ from samples import SAMPLES
 from avatar_host.daemon import AvatarConfig, AvatarHost, open_recording
 from avatar_host.overlays import ATTITUDE_PLOT, JOINTS_PLOT, POSITION_PLOT, attitude_deg, delay_entity
 from avatar_host.recording import read_scalars, read_seqs, read_stamped_seqs, read_transforms
-from avatar_host.robot import BASE_ENTITY, JOINTS_ENTITY, RobotView, joint_pose
+from avatar_host.robot import MovingJoint, RobotView, read_base
+from avatar_host.world import FRAMES_ENTITY
 from schemas import ArmJoints, Header, KeySpace, VehiclePose
 from schemas.bus import Bus
 from schemas.runtime import StopSignal
@@ -99,7 +100,7 @@ def test_every_message_is_in_the_batched_recording_with_its_seq_stamp_and_values
     assert np.array_equal(stamped[VehiclePose.KEY][:, 0], [h.stamp_ns for h in pose_headers])
     assert np.array_equal(stamped[ArmJoints.KEY][:, 0], [h.stamp_ns for h in joint_headers])
 
-    stamps_ns, translations_m, quaternions = read_transforms(running.recording, f"/{BASE_ENTITY}")
+    stamps_ns, translations_m, quaternions = read_base(running.recording)
     assert np.array_equal(stamps_ns, [h.stamp_ns for h in pose_headers])
     expected = [_pose(i) for i in range(MESSAGES)]
     assert np.allclose(translations_m, [p.position_enu_m for p in expected], atol=1e-5)
@@ -113,7 +114,7 @@ def test_every_message_is_in_the_batched_recording_with_its_seq_stamp_and_values
         assert len(delay_ns) == MESSAGES and np.all(delays_ms > 0), key
     _, joints_rad = read_scalars(running.recording, f"/{JOINTS_PLOT}")
     assert np.allclose(joints_rad, [_joints(i).positions_rad for i in range(MESSAGES)])
-    pitch_ns, _, pitch_q = read_transforms(running.recording, f"/{JOINTS_ENTITY}", "arm_upper_link")
+    pitch_ns, _, pitch_q = read_transforms(running.recording, f"/{FRAMES_ENTITY}", "arm_upper_link")
     assert np.array_equal(pitch_ns, [h.stamp_ns for h in joint_headers])  # one row per message
     angles_rad = 2 * np.arctan2(pitch_q[:, 0], pitch_q[:, 3])  # arm_pitch turns about x
     assert np.allclose(angles_rad, [_joints(i).positions_rad[1] for i in range(MESSAGES)], atol=1e-5)
@@ -138,7 +139,7 @@ def test_a_lone_message_is_sent_within_the_window_without_more_traffic(
         assert wait_until(lambda: avatar.host.plots.rows == 0, 5.0)
     finally:
         avatar.close()
-    stamps_ns, _, _ = read_transforms(avatar.recording, f"/{BASE_ENTITY}")
+    stamps_ns, _, _ = read_base(avatar.recording)
     assert len(stamps_ns) == 1
     assert len(read_scalars(avatar.recording, f"/{delay_entity(VehiclePose.KEY)}")[0]) == 1
 
@@ -152,6 +153,6 @@ def test_joint_pose_matches_rerun_urdf_transforms() -> None:
             reference = joint.compute_transform(float(value))
             translation = np.ravel(reference.translation.as_arrow_array().to_pylist())  # type: ignore[union-attr]
             quaternion = np.ravel(reference.quaternion.as_arrow_array().to_pylist())  # type: ignore[union-attr]
-            mine = np.array(joint_pose(joint, float(value)))
+            mine = np.array(MovingJoint.of(joint).pose(float(value)))
             assert np.allclose(mine[:3], translation, atol=1e-6), joint.name
             assert np.isclose(abs(np.dot(mine[3:], quaternion)), 1.0, atol=1e-9), joint.name

@@ -29,8 +29,8 @@ from samples import SAMPLES
 
 from avatar_host.daemon import AvatarConfig, AvatarHost
 from avatar_host.overlays import PROCESSING_PLOT, rate_entity
-from avatar_host.recording import read_events, read_scalars, read_stamped_seqs, read_transforms, sequence_gaps
-from avatar_host.robot import BASE_ENTITY
+from avatar_host.recording import read_events, read_scalars, read_stamped_seqs, sequence_gaps
+from avatar_host.robot import read_base
 from avatar_host.web_viewer import (
     DEFAULT_WEB_DRAW_RATE_HZ,
     RERUN_SERVER,
@@ -198,11 +198,11 @@ def test_the_logged_url_holds_this_machines_address_and_says_it_is_open(web_run:
 
 
 def _pose_count(viewer_rrd: Path) -> int:
-    return len(read_transforms(viewer_rrd, f"/{BASE_ENTITY}")[0])
+    return len(read_base(viewer_rrd)[0])
 
 
 def _newest_pose_ns(viewer_rrd: Path) -> int:
-    stamps = read_transforms(viewer_rrd, f"/{BASE_ENTITY}")[0]
+    stamps = read_base(viewer_rrd)[0]
     return int(stamps.max()) if len(stamps) else 0
 
 
@@ -223,7 +223,7 @@ def _drawn(page: Headset, screenshot: Path) -> bool:
 
 
 def test_the_page_at_the_logged_url_draws_the_flight_and_follows_it(web_run: WebRun) -> None:
-    first, second = (read_transforms(path, f"/{BASE_ENTITY}")[0] for path in web_run.viewer_rrds)
+    first, second = (read_base(path)[0] for path in web_run.viewer_rrds)
     assert len(first) > MIN_POSES, "the page holds the vehicle's poses"
     interval_s = float(np.median(np.diff(np.sort(second)))) * 1e-9
     assert interval_s > 0.6 / DEFAULT_WEB_DRAW_RATE_HZ, "drawn at the web draw rate, not at 200 Hz"

@@ -17,8 +17,8 @@ from conftest import loopback_options, wait_until
 from watcher import Watch
 
 from avatar_host.overlays import JOINTS_PLOT, delay_entity
-from avatar_host.recording import read_scalars, read_transforms
-from avatar_host.robot import BASE_ENTITY
+from avatar_host.recording import read_scalars
+from avatar_host.robot import read_base
 from harness.demo import fly
 from harness.hosts import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import load_mission
@@ -61,7 +61,7 @@ def test_mission_flown_end_to_end_moves_the_vehicle_to_the_setpoint(
 ) -> None:
     mission_path, recording = flown
     target = np.array(load_mission(mission_path).setpoints()[0].position_enu_m)
-    stamps_ns, positions_m, quaternions = read_transforms(recording, f"/{BASE_ENTITY}")
+    stamps_ns, positions_m, quaternions = read_base(recording)
     assert len(stamps_ns) > 500  # 200 Hz for several seconds
     assert np.all(np.diff(stamps_ns) > 0)
     assert positions_m[0, 2] < 0.3  # starts on its legs

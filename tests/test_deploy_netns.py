@@ -14,8 +14,8 @@ from intruder import ATTACK_TARGET_ENU_M, FAKE_HOST_ID, FAKE_POSE_ENU_M
 from test_daemons import SHORT_MISSION
 
 from avatar_host.overlays import JOINTS_PLOT, delay_entity
-from avatar_host.recording import read_scalars, read_transforms
-from avatar_host.robot import BASE_ENTITY
+from avatar_host.recording import read_scalars
+from avatar_host.robot import read_base
 from avatar_host.web_viewer import DEFAULT_WEB_PORT
 from deploy import certs
 from deploy.check import LinkReport
@@ -48,7 +48,7 @@ def deployment(layout: str, pair: NamespacePair, out: Path, certs_dir: Path | No
 
 def assert_reached_target(mission: Path, recording: Path) -> None:
     target = np.array(load_mission(mission).setpoints()[0].position_enu_m)
-    stamps_ns, positions_m, _ = read_transforms(recording, f"/{BASE_ENTITY}")
+    stamps_ns, positions_m, _ = read_base(recording)
     assert len(stamps_ns) > 500
     assert positions_m[0, 2] < 0.3
     assert np.linalg.norm(positions_m[-1] - target) < 0.05
@@ -203,7 +203,7 @@ def test_secure_layout_the_web_viewers_avatar_announces_itself_under_the_avatars
 
 
 def test_secure_layout_the_avatar_sees_everything_and_nothing_from_the_intruder(secure: SecureTrial) -> None:
-    _, positions_m, _ = read_transforms(secure.recording, f"/{BASE_ENTITY}")
+    _, positions_m, _ = read_base(secure.recording)
     _, joints_rad = read_scalars(secure.recording, f"/{JOINTS_PLOT}")
     assert len(positions_m) > 500 and len(joints_rad) > 500
     assert np.allclose(joints_rad[-1], [0.4, 0.3, 0.6], atol=0.02)

@@ -19,8 +19,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from avatar_host.recording import read_transforms
-from avatar_host.robot import BASE_ENTITY
+from avatar_host.robot import read_base
 from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_hosts
 from schemas.ports import free_tcp_port
 from sim_host.daemon import SimConfig
@@ -115,7 +114,7 @@ def _fly(out: Path, spray: bool) -> Run:
         if sprayer is not None and sprayer.poll() is None:
             sprayer.kill()
     assert codes == [0] * len(codes), codes
-    _, path_m, _ = read_transforms(recording, f"/{BASE_ENTITY}")
+    _, path_m, _ = read_base(recording)
     return Run(path_m, json.loads(sim_stats.read_text()), json.loads(avatar_stats.read_text()), report)
 
 

@@ -25,8 +25,8 @@ from conftest import wait_until
 from watcher import COMMANDS, STATE, Watch
 
 from avatar_host.overlays import delay_entity
-from avatar_host.recording import read_events, read_scalars, read_transforms, stream_chunks
-from avatar_host.robot import BASE_ENTITY
+from avatar_host.recording import read_events, read_scalars, stream_chunks
+from avatar_host.robot import read_base
 from harness.hosts import HostProcess, loopback_flags, start_host
 from operator_host.controller import ControllerState, HandState
 from operator_host.sources import TraceRecorder
@@ -287,7 +287,7 @@ def avatar_figures(recording: Path, lost_ns: int, announced_ns: int) -> None:
 def first_pose_arrival_ns(recording: Path, published_after_ns: int) -> int:
     """When the avatar took in the first pose published after `published_after_ns` (its stamp plus
     the delay the avatar recorded for it); at least 100 such poses must be in the recording."""
-    stamps_ns, _, _ = read_transforms(recording, f"/{BASE_ENTITY}")
+    stamps_ns, _, _ = read_base(recording)
     delay_stamps_ns, delays_ms = read_scalars(recording, f"/{delay_entity(VehiclePose.KEY)}")
     assert np.array_equal(stamps_ns, delay_stamps_ns)
     after = np.flatnonzero(stamps_ns > published_after_ns)
@@ -324,7 +324,7 @@ def test_a_restarted_avatar_rebuilds_the_scene_in_its_new_recording(rig: Rig) ->
         assert any(e.startswith(prefix) for e in entities), f"URDF link {link} missing from the new recording"
     for body in WORLD_BODIES:
         assert body in entities, f"{body} missing from the new recording"
-    stamps_ns, positions_m, _ = read_transforms(recording, f"/{BASE_ENTITY}")
+    stamps_ns, positions_m, _ = read_base(recording)
     assert len(stamps_ns) >= 150 and stamps_ns[0] > killed_ns, f"{len(stamps_ns)} poses in the new recording"
     published = {p.header.stamp_ns: p.body.position_enu_m for p in rig.watch.poses}
     matched = [i for i, stamp in enumerate(stamps_ns) if int(stamp) in published]

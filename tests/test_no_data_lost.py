@@ -33,10 +33,10 @@ from avatar_host.recording import (
     open_rrd,
     read_seqs,
     read_stamped_seqs,
-    read_transforms,
     sequence_gaps,
 )
-from avatar_host.robot import BASE_ENTITY
+from avatar_host.robot import ROOT_FRAME, read_base
+from avatar_host.world import FRAMES_ENTITY, WORLD_FRAME
 from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_hosts
 from schemas import ArmCommand, ArmJoints, Setpoint, VehiclePose
 from schemas.ports import free_tcp_port
@@ -103,7 +103,10 @@ def _write_avatar_like_recording(path: Path, messages: int, per_flush: int) -> N
     rec = open_recording(path, spawn=False, viewer_urls=[])
     for seq in range(messages):
         at_message(rec, VehiclePose.KEY, 1_000_000_000 + seq * 5_000_000, seq)
-        rec.log(BASE_ENTITY, rr.Transform3D(translation=[seq * 0.01, 0.0, 1.0]))
+        pose = rr.Transform3D(
+            translation=[seq * 0.01, 0.0, 1.0], parent_frame=WORLD_FRAME, child_frame=ROOT_FRAME
+        )
+        rec.log(FRAMES_ENTITY, pose)
         rec.log(delay_entity(VehiclePose.KEY), rr.Scalars([0.5]))
         end_message(rec, VehiclePose.KEY)
         at_message(rec, Setpoint.KEY, 1_000_000_000 + seq * 5_000_000, seq // 4)  # a second key
@@ -247,7 +250,7 @@ def test_a_60_s_flight_at_200_hz_is_recorded_with_zero_sequence_gaps_per_key(tmp
     received = {key: keys[key]["accepted"] for key in STATE_KEYS}
     recorded = {key: len(read_seqs(recording)[key]) for key in STATE_KEYS}
     assert received == recorded, f"taken in {received}, recorded {recorded}"  # the file has all it took in
-    _, positions_m, _ = read_transforms(recording, f"/{BASE_ENTITY}")
+    _, positions_m, _ = read_base(recording)
     airborne_s = np.count_nonzero(positions_m[:, 2] > 1.0) / (STATE_RATE_HZ * real_time_factor)
     assert airborne_s > 0.75 * LAND_AT_S, f"the vehicle flew above 1 m for only {airborne_s:.1f} s"
 
