@@ -22,28 +22,10 @@ from typing import Any
 
 import msgpack
 
+from schemas import messages
 from schemas.codec import MAX_CONTAINER_ITEMS, MAX_NESTING_DEPTH, encode
 from schemas.fields import to_wire
-from schemas.messages import (
-    MAX_OBJECTS,
-    SCHEMA_VERSION,
-    URDF_MAX_CHARS,
-    ArmCommand,
-    ArmJoints,
-    CommandRef,
-    Header,
-    Message,
-    ModeCommand,
-    ObjectPose,
-    RobotModel,
-    Setpoint,
-    VehiclePose,
-    VehicleStatus,
-    WorldBody,
-    WorldDescription,
-    WorldObjects,
-    WorldZone,
-)
+from schemas.messages import MAX_OBJECTS, SCHEMA_VERSION, URDF_MAX_CHARS, Message
 
 KIT_DIR = Path(__file__).resolve().parent / "conformance"
 MANIFEST = "manifest.json"
@@ -52,7 +34,7 @@ PAYLOAD = "<payload>"
 Wire = dict[str, Any]
 FieldPath = tuple[str | int, ...]
 
-HEADER_SAMPLE = Header(
+HEADER_SAMPLE = messages.Header(
     seq=1042,
     stamp_ns=1_765_530_000_123_456_789,
     source="",
@@ -62,7 +44,7 @@ HEADER_SAMPLE = Header(
 SOURCES = {"cmd": "operator-host-ground1"}
 STATE_SOURCE = "sim-host-vehicle1"
 
-REF = CommandRef(
+REF = messages.CommandRef(
     seq=1041,
     stamp_ns=1_765_530_000_103_456_789,
     source="operator-host-ground1",
@@ -76,17 +58,21 @@ URDF = (
     "<joint name='arm_yaw' type='continuous'><parent link='base_link'/><child link='arm_yaw_link'/>"
     "<axis xyz='0 0 1'/></joint></robot>"
 )
-PAYLOAD_BOX = WorldBody(
+PAYLOAD_BOX = messages.WorldBody(
     "payload", "box", (0.04, 0.04, 0.04), (2.0, 0.0, 0.77), 0.0, 0.16, (220.0, 40.0, 40.0), True
 )
 
 SAMPLES: dict[str, Message] = {
-    Setpoint.KEY: Setpoint((1.0, -2.0, 1.5), (0.25, 0.0, -0.5), 0.75),
-    ArmCommand.KEY: ArmCommand((0.5, -0.25, 1.25), True),
-    ModeCommand.KEY: ModeCommand("takeoff"),
-    VehiclePose.KEY: VehiclePose((1.0, -2.0, 1.5), TURNED, (0.5, 0.0, -0.1), (0.01, -0.02, 0.3), 12.5, REF),
-    ArmJoints.KEY: ArmJoints((0.5, -0.25, 1.25), (0.0, 0.1, -0.1), 0.08, (0.035, 0.035), False, 12.5, REF),
-    VehicleStatus.KEY: VehicleStatus(
+    messages.Setpoint.KEY: messages.Setpoint((1.0, -2.0, 1.5), (0.25, 0.0, -0.5), 0.75),
+    messages.ArmCommand.KEY: messages.ArmCommand((0.5, -0.25, 1.25), True),
+    messages.ModeCommand.KEY: messages.ModeCommand("takeoff"),
+    messages.VehiclePose.KEY: messages.VehiclePose(
+        (1.0, -2.0, 1.5), TURNED, (0.5, 0.0, -0.1), (0.01, -0.02, 0.3), 12.5, REF
+    ),
+    messages.ArmJoints.KEY: messages.ArmJoints(
+        (0.5, -0.25, 1.25), (0.0, 0.1, -0.1), 0.08, (0.035, 0.035), False, 12.5, REF
+    ),
+    messages.VehicleStatus.KEY: messages.VehicleStatus(
         mode="flying",
         armed=True,
         offboard=True,
@@ -102,20 +88,22 @@ SAMPLES: dict[str, Message] = {
         physics_rate_hz=1000.0,
         sim_time_s=12.5,
     ),
-    WorldObjects.KEY: WorldObjects((ObjectPose("payload", (2.0, 0.0, 0.77), TURNED, False),), 12.5),
-    RobotModel.KEY: RobotModel("aerial_manipulator", URDF),
-    WorldDescription.KEY: WorldDescription(
+    messages.WorldObjects.KEY: messages.WorldObjects(
+        (messages.ObjectPose("payload", (2.0, 0.0, 0.77), TURNED, False),), 12.5
+    ),
+    messages.RobotModel.KEY: messages.RobotModel("aerial_manipulator", URDF),
+    messages.WorldDescription.KEY: messages.WorldDescription(
         "yard",
         (
-            WorldBody(
+            messages.WorldBody(
                 "table", "box", (0.8, 0.6, 0.75), (2.0, 0.0, 0.375), 0.5, 0.0, (120.0, 80.0, 40.0), False
             ),
             PAYLOAD_BOX,
-            WorldBody(
+            messages.WorldBody(
                 "post", "cylinder", (0.2, 0.2, 2.0), (-3.0, 1.0, 1.0), 0.0, 0.0, (90.0, 90.0, 100.0), False
             ),
         ),
-        (WorldZone("drop_zone", (0.0, 2.0, 0.0), (0.8, 0.8, 0.01), (40.0, 200.0, 80.0)),),
+        (messages.WorldZone("drop_zone", (0.0, 2.0, 0.0), (0.8, 0.8, 0.01), (40.0, 200.0, 80.0)),),
     ),
 }
 
@@ -146,7 +134,7 @@ class Case:
 # --- building payloads -------------------------------------------------------------------------------
 
 
-def header(key: str) -> Header:
+def header(key: str) -> messages.Header:
     return dataclasses.replace(HEADER_SAMPLE, source=SOURCES.get(key.split("/")[0], STATE_SOURCE))
 
 
@@ -249,13 +237,13 @@ def size_cases(message_type: type[Message]) -> list[Case]:
 
 
 def setpoint_cases() -> list[Case]:
-    key = Setpoint.KEY
+    key = messages.Setpoint.KEY
     sample = SAMPLES[key]
-    assert isinstance(sample, Setpoint)
+    assert isinstance(sample, messages.Setpoint)
     whole = dataclasses.replace(sample, position_enu_m=(1.0, -2.0, 3.0), yaw_rad=0.0)
     return [
         valid(key),
-        *size_cases(Setpoint),
+        *size_cases(messages.Setpoint),
         accept(
             key,
             "integers-in-float-fields",
@@ -438,7 +426,7 @@ def _with_unknown_fields(key: str) -> bytes:
 def payload_cases() -> list[Case]:
     """Defects of the payload as a whole, before any field is looked at (on vehicle/pose, which every
     client decodes)."""
-    key = VehiclePose.KEY
+    key = messages.VehiclePose.KEY
     good = encode(SAMPLES[key], header(key))
     return [
         reject(key, "not-msgpack", "0xc1, a byte msgpack never uses", b"\xc1\xc1 not msgpack", PAYLOAD),
@@ -536,9 +524,9 @@ def _container_limit_cases(key: str) -> list[Case]:
 
 
 def pose_cases() -> list[Case]:
-    key = VehiclePose.KEY
+    key = messages.VehiclePose.KEY
     sample = SAMPLES[key]
-    assert isinstance(sample, VehiclePose)
+    assert isinstance(sample, messages.VehiclePose)
     return [
         valid(key),
         accept(
@@ -618,10 +606,10 @@ def _normalised(xyzw: tuple[float, ...]) -> tuple[float, ...]:
 
 
 def arm_cases() -> list[Case]:
-    key = ArmCommand.KEY
+    key = messages.ArmCommand.KEY
     return [
         valid(key),
-        *size_cases(ArmCommand),
+        *size_cases(messages.ArmCommand),
         reject(
             key,
             "gripper-integer",
@@ -643,10 +631,10 @@ def arm_cases() -> list[Case]:
 
 
 def mode_cases() -> list[Case]:
-    key = ModeCommand.KEY
+    key = messages.ModeCommand.KEY
     return [
         valid(key),
-        *size_cases(ModeCommand),
+        *size_cases(messages.ModeCommand),
         reject(key, "unknown-request", "request 'fly'", edited(key, ("request",), "fly"), "request"),
         reject(
             key,
@@ -660,9 +648,9 @@ def mode_cases() -> list[Case]:
 
 
 def joints_cases() -> list[Case]:
-    key = ArmJoints.KEY
+    key = messages.ArmJoints.KEY
     sample = SAMPLES[key]
-    assert isinstance(sample, ArmJoints)
+    assert isinstance(sample, messages.ArmJoints)
     return [
         valid(key),
         accept(
@@ -693,9 +681,9 @@ def joints_cases() -> list[Case]:
 
 
 def status_cases() -> list[Case]:
-    key = VehicleStatus.KEY
+    key = messages.VehicleStatus.KEY
     sample = SAMPLES[key]
-    assert isinstance(sample, VehicleStatus)
+    assert isinstance(sample, messages.VehicleStatus)
     start = dataclasses.replace(sample, last_setpoint_seq=-1, accepted={}, rejected={}, last_rejection="")
     too_many = {f"key{i}": 1 for i in range(33)}
     return [
@@ -750,9 +738,9 @@ def status_cases() -> list[Case]:
 
 
 def objects_cases() -> list[Case]:
-    key = WorldObjects.KEY
+    key = messages.WorldObjects.KEY
     sample = SAMPLES[key]
-    assert isinstance(sample, WorldObjects)
+    assert isinstance(sample, messages.WorldObjects)
     one = to_wire(sample.objects[0])
     return [
         valid(key),
@@ -795,14 +783,14 @@ def objects_cases() -> list[Case]:
 
 
 def model_cases() -> list[Case]:
-    key = RobotModel.KEY
+    key = messages.RobotModel.KEY
     sample = SAMPLES[key]
-    assert isinstance(sample, RobotModel)
+    assert isinstance(sample, messages.RobotModel)
     wide = "é" * 64  # 64 characters, 128 bytes of UTF-8
     return [
         valid(key),
         # On a key whose messages may be large (the URDF): the protocol's largest cap.
-        *size_cases(RobotModel),
+        *size_cases(messages.RobotModel),
         accept(
             key,
             "name-64-characters",
@@ -824,9 +812,9 @@ def model_cases() -> list[Case]:
 
 
 def world_cases() -> list[Case]:
-    key = WorldDescription.KEY
+    key = messages.WorldDescription.KEY
     sample = SAMPLES[key]
-    assert isinstance(sample, WorldDescription)
+    assert isinstance(sample, messages.WorldDescription)
     return [
         valid(key),
         accept(

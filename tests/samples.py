@@ -2,24 +2,9 @@
 
 from __future__ import annotations
 
-from schemas import (
-    ArmCommand,
-    ArmJoints,
-    CommandRef,
-    Message,
-    ModeCommand,
-    ObjectPose,
-    RobotModel,
-    Setpoint,
-    VehiclePose,
-    VehicleStatus,
-    WorldBody,
-    WorldDescription,
-    WorldObjects,
-    WorldZone,
-)
+from schemas import messages
 
-REF = CommandRef(
+REF = messages.CommandRef(
     seq=41,
     stamp_ns=1_765_000_000_000_000_000,
     source="operator-host-a",
@@ -27,11 +12,11 @@ REF = CommandRef(
 )
 LEVEL = (0.0, 0.0, 0.0, 1.0)
 
-SAMPLES: dict[type, Message] = {
-    Setpoint: Setpoint((1.0, -2.0, 1.5), (0.1, 0.0, -0.2), 0.75),
-    ArmCommand: ArmCommand((0.5, -0.3, 1.2), True),
-    ModeCommand: ModeCommand("takeoff"),
-    VehiclePose: VehiclePose(
+SAMPLES: dict[type, messages.Message] = {
+    messages.Setpoint: messages.Setpoint((1.0, -2.0, 1.5), (0.1, 0.0, -0.2), 0.75),
+    messages.ArmCommand: messages.ArmCommand((0.5, -0.3, 1.2), True),
+    messages.ModeCommand: messages.ModeCommand("takeoff"),
+    messages.VehiclePose: messages.VehiclePose(
         (1.0, 2.0, 3.0),
         (0.0, 0.0, 0.38268343236508984, 0.9238795325112867),
         (0.5, 0.0, -0.1),
@@ -39,8 +24,10 @@ SAMPLES: dict[type, Message] = {
         12.5,
         REF,
     ),
-    ArmJoints: ArmJoints((0.5, -0.3, 1.2), (0.0, 0.1, -0.1), 0.08, (0.035, 0.035), False, 12.5, None),
-    VehicleStatus: VehicleStatus(
+    messages.ArmJoints: messages.ArmJoints(
+        (0.5, -0.3, 1.2), (0.0, 0.1, -0.1), 0.08, (0.035, 0.035), False, 12.5, None
+    ),
+    messages.VehicleStatus: messages.VehicleStatus(
         mode="flying",
         armed=True,
         offboard=True,
@@ -56,18 +43,20 @@ SAMPLES: dict[type, Message] = {
         physics_rate_hz=1000.0,
         sim_time_s=12.5,
     ),
-    WorldObjects: WorldObjects((ObjectPose("payload", (2.0, 0.0, 0.77), LEVEL, False),), 12.5),
-    RobotModel: RobotModel("aerial_manipulator", "<robot name='aerial_manipulator'/>"),
-    WorldDescription: WorldDescription(
+    messages.WorldObjects: messages.WorldObjects(
+        (messages.ObjectPose("payload", (2.0, 0.0, 0.77), LEVEL, False),), 12.5
+    ),
+    messages.RobotModel: messages.RobotModel("aerial_manipulator", "<robot name='aerial_manipulator'/>"),
+    messages.WorldDescription: messages.WorldDescription(
         "yard",
         (
-            WorldBody(
+            messages.WorldBody(
                 "table", "box", (0.8, 0.6, 0.75), (2.0, 0.0, 0.375), 0.0, 0.0, (120.0, 80.0, 40.0), False
             ),
-            WorldBody(
+            messages.WorldBody(
                 "payload", "box", (0.04, 0.04, 0.04), (2.0, 0.0, 0.77), 0.0, 0.16, (220.0, 40.0, 40.0), True
             ),
         ),
-        (WorldZone("drop_zone", (0.0, 2.0, 0.0), (0.8, 0.8, 0.01), (40.0, 200.0, 80.0)),),
+        (messages.WorldZone("drop_zone", (0.0, 2.0, 0.0), (0.8, 0.8, 0.01), (40.0, 200.0, 80.0)),),
     ),
 }

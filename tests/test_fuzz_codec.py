@@ -44,20 +44,11 @@ from schemas import (
     MAX_PAYLOAD_BYTES,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
-    ArmCommand,
-    ArmJoints,
     Envelope,
-    Header,
     MessageError,
-    ModeCommand,
-    RobotModel,
-    Setpoint,
-    VehiclePose,
-    VehicleStatus,
-    WorldDescription,
-    WorldObjects,
     decode,
     encode,
+    messages,
 )
 from schemas.fields import FieldError, Float, Int, Nested, UnitQuaternion, check_struct, to_wire
 from schemas.messages import READABLE_VERSIONS
@@ -65,7 +56,9 @@ from schemas.messages import READABLE_VERSIONS
 FUZZED_TYPES = message_types()
 # Generous: a decode of at most 64 KiB takes well under 10 ms; this only catches a hang or a slow path.
 DECODE_BOUND_S = 1.0
-HEADER = Header(seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=SCHEMA_VERSION)
+HEADER = messages.Header(
+    seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=SCHEMA_VERSION
+)
 
 each_type = pytest.mark.parametrize("message_type", FUZZED_TYPES, ids=lambda t: t.KEY)
 # The profile (tests/conftest.py) sets the examples a property gets; one run per message type
@@ -100,7 +93,7 @@ def decode_or_reject(message_type: MessageType, payload: bytes) -> Envelope[Any]
         assert _field_root(error.field) in {"<payload>", "header", *_field_names(message_type)}, error
         return error
     assert time.perf_counter() - started_s < DECODE_BOUND_S
-    assert isinstance(envelope.body, message_type) and isinstance(envelope.header, Header)
+    assert isinstance(envelope.body, message_type) and isinstance(envelope.header, messages.Header)
     assert envelope.header.version == SCHEMA_VERSION
     assert_struct_conforms(envelope.header)
     assert_struct_conforms(envelope.body)
@@ -129,8 +122,16 @@ def accepted(message_type: MessageType, payload: bytes) -> Envelope[Any]:
 
 
 def test_every_message_type_is_fuzzed() -> None:
-    known = {Setpoint, ArmCommand, ModeCommand, VehiclePose, ArmJoints, VehicleStatus, WorldObjects}
-    assert known | {RobotModel, WorldDescription} <= set(FUZZED_TYPES)
+    known = {
+        messages.Setpoint,
+        messages.ArmCommand,
+        messages.ModeCommand,
+        messages.VehiclePose,
+        messages.ArmJoints,
+        messages.VehicleStatus,
+        messages.WorldObjects,
+    }
+    assert known | {messages.RobotModel, messages.WorldDescription} <= set(FUZZED_TYPES)
     assert set(FUZZED_TYPES) == set(MESSAGE_TYPES), "a message type is missing from MESSAGE_TYPES"
 
 
@@ -312,7 +313,7 @@ def test_an_unknown_header_version_is_rejected(
 
 def check_payload(message_type: MessageType, payload: WireMap) -> None:
     """What decode checks once msgpack has unpacked the payload, for values msgpack cannot carry."""
-    check_struct(Header, payload["header"], "header")
+    check_struct(messages.Header, payload["header"], "header")
     check_struct(message_type, payload, "")
 
 
@@ -376,7 +377,7 @@ ADVERSARIAL_VALUES = {"deep arrays": DEEP_ARRAYS, "deep maps": DEEP_MAPS, **CLAI
 
 @pytest.mark.parametrize("raw", ADVERSARIAL_VALUES.values(), ids=ADVERSARIAL_VALUES.keys())
 def test_a_hand_built_payload_is_rejected(raw: bytes) -> None:
-    assert rejected(Setpoint, raw).field == "<payload>"
+    assert rejected(messages.Setpoint, raw).field == "<payload>"
 
 
 @each_type
@@ -413,17 +414,17 @@ def test_a_64_kib_payload_decodes_in_bounded_time(message_type: MessageType, fil
 
 
 def test_the_largest_allowed_messages_decode_in_bounded_time() -> None:
-    model = RobotModel("m" * 64, "u" * 60_000)
-    assert accepted(RobotModel, encode(model, HEADER)).body == model
-    world = SAMPLES[WorldDescription]
-    assert isinstance(world, WorldDescription)
+    model = messages.RobotModel("m" * 64, "u" * 60_000)
+    assert accepted(messages.RobotModel, encode(model, HEADER)).body == model
+    world = SAMPLES[messages.WorldDescription]
+    assert isinstance(world, messages.WorldDescription)
     crowded = dataclasses.replace(world, bodies=world.bodies[:1] * 256)
-    assert accepted(WorldDescription, encode(crowded, HEADER)).body == crowded
-    too_many = sample_map(VehicleStatus) | {"accepted": {str(i): i for i in range(1024)}}
-    assert rejected(VehicleStatus, pack(too_many)).field == "accepted"
+    assert accepted(messages.WorldDescription, encode(crowded, HEADER)).body == crowded
+    too_many = sample_map(messages.VehicleStatus) | {"accepted": {str(i): i for i in range(1024)}}
+    assert rejected(messages.VehicleStatus, pack(too_many)).field == "accepted"
 
 
 def test_an_oversized_payload_is_rejected_by_its_size() -> None:
-    payload = map_with_raw_value(sample_map(Setpoint), "padding", pack(b"\x00" * MAX_PAYLOAD_BYTES))
-    error = rejected(Setpoint, payload)
+    payload = map_with_raw_value(sample_map(messages.Setpoint), "padding", pack(b"\x00" * MAX_PAYLOAD_BYTES))
+    error = rejected(messages.Setpoint, payload)
     assert error.field == "<payload>" and "bytes" in error.reason

@@ -15,23 +15,8 @@ from typing import cast
 import msgpack
 from hypothesis import strategies as st
 
-from schemas import SCHEMA_VERSION, Header, Message, messages
-from schemas.fields import (
-    Bool,
-    Choice,
-    Counts,
-    Float,
-    Int,
-    Items,
-    Maybe,
-    Nested,
-    Spec,
-    Text,
-    UnitQuaternion,
-    Vector,
-    may_be_absent,
-    spec_of,
-)
+from schemas import SCHEMA_VERSION, Header, Message, fields, messages
+from schemas.fields import Spec, may_be_absent, spec_of
 
 Path = tuple[str | int, ...]
 WireMap = dict[str, object]
@@ -68,28 +53,28 @@ def show(path: Path) -> str:
 def valid_wire(spec: Spec) -> st.SearchStrategy[object]:
     """Wire values (as msgpack would decode them) that `spec` must accept."""
     match spec:
-        case Float(low=low, high=high):
+        case fields.Float(low=low, high=high):
             return st.floats(low, high) | st.integers(math.ceil(low), math.floor(high))
-        case Int(low=low, high=high):
+        case fields.Int(low=low, high=high):
             return st.integers(low, high)
-        case Bool():
+        case fields.Bool():
             return st.booleans()
-        case Text(max_length=max_length):
+        case fields.Text(max_length=max_length):
             return st.text(max_size=min(max_length, 40)) | st.just("a" * max_length)
-        case Choice(values=values):
+        case fields.Choice(values=values):
             return st.sampled_from(values)
-        case Vector(length=length, low=low, high=high):
-            return st.lists(valid_wire(Float(low, high)), min_size=length, max_size=length)
-        case UnitQuaternion(tolerance=tolerance):
+        case fields.Vector(length=length, low=low, high=high):
+            return st.lists(valid_wire(fields.Float(low, high)), min_size=length, max_size=length)
+        case fields.UnitQuaternion(tolerance=tolerance):
             return _quaternions(tolerance)
-        case Counts(max_entries=max_entries):
+        case fields.Counts(max_entries=max_entries):
             keys = st.text(max_size=30) | st.just("k" * COUNTS_KEY_MAX_CHARS)
             return st.dictionaries(keys, st.integers(0, COUNTER_MAX), max_size=min(max_entries, 4))
-        case Maybe(inner=inner):
+        case fields.Maybe(inner=inner):
             return st.none() | valid_wire(inner)
-        case Nested(struct=struct):
+        case fields.Nested(struct=struct):
             return valid_struct(struct)
-        case Items(inner=inner, max_items=max_items):
+        case fields.Items(inner=inner, max_items=max_items):
             return st.lists(valid_wire(inner), max_size=min(max_items, 3))
     raise NotImplementedError(f"no strategy for {spec!r}: add one to tests/wire_strategies.py")
 
@@ -105,10 +90,10 @@ def _norm(components: list[float]) -> float:
 
 
 def valid_struct(struct: type) -> st.SearchStrategy[WireMap]:
-    fields = {field.name: valid_wire(spec_of(field)) for field in dataclasses.fields(struct)}
+    members = {field.name: valid_wire(spec_of(field)) for field in dataclasses.fields(struct)}
     if struct is Header:
-        fields["version"] = st.just(SCHEMA_VERSION)
-    return st.fixed_dictionaries(fields)
+        members["version"] = st.just(SCHEMA_VERSION)
+    return st.fixed_dictionaries(members)
 
 
 def valid_message(message_type: MessageType) -> st.SearchStrategy[WireMap]:
@@ -243,19 +228,19 @@ KINDS: dict[str, st.SearchStrategy[object]] = {
 
 def accepted_kinds(spec: Spec) -> set[str]:
     match spec:
-        case Float():
+        case fields.Float():
             return {"integer", "float"}
-        case Int():
+        case fields.Int():
             return {"integer"}
-        case Bool():
+        case fields.Bool():
             return {"boolean"}
-        case Text() | Choice():
+        case fields.Text() | fields.Choice():
             return {"str"}
-        case Vector() | UnitQuaternion() | Items():
+        case fields.Vector() | fields.UnitQuaternion() | fields.Items():
             return {"array"}
-        case Counts() | Nested():
+        case fields.Counts() | fields.Nested():
             return {"map"}
-        case Maybe(inner=inner):
+        case fields.Maybe(inner=inner):
             return {"nil", *accepted_kinds(inner)}
     raise NotImplementedError(f"no kinds for {spec!r}: add them to tests/wire_strategies.py")
 
@@ -285,7 +270,7 @@ class Node:
 def message_nodes(message_type: type, payload: WireMap) -> list[Node]:
     """Every node of a valid payload map: the header, its fields, and the body's, all the way down."""
     return [
-        Node(("header",), Nested(Header), True),
+        Node(("header",), fields.Nested(Header), True),
         *struct_nodes(Header, payload["header"], ("header",)),
         *struct_nodes(message_type, payload, ()),
     ]
@@ -301,19 +286,19 @@ def struct_nodes(struct: type, value: object, prefix: Path) -> Iterator[Node]:
 
 def _inner_nodes(spec: Spec, value: object, path: Path) -> Iterator[Node]:
     match spec:
-        case Maybe(inner=inner) if value is not None:
+        case fields.Maybe(inner=inner) if value is not None:
             yield from _inner_nodes(inner, value, path)
-        case Nested(struct=struct):
+        case fields.Nested(struct=struct):
             yield from struct_nodes(struct, value, path)
-        case Items(inner=inner):
+        case fields.Items(inner=inner):
             assert isinstance(value, list)
             for index, item in enumerate(value):
                 yield Node((*path, index), inner, False)
                 yield from _inner_nodes(inner, item, (*path, index))
-        case Vector(length=length, low=low, high=high):
-            yield from (Node((*path, index), Float(low, high), False) for index in range(length))
-        case UnitQuaternion(tolerance=tolerance):
-            element = Float(-1.0 - tolerance, 1.0 + tolerance)
+        case fields.Vector(length=length, low=low, high=high):
+            yield from (Node((*path, index), fields.Float(low, high), False) for index in range(length))
+        case fields.UnitQuaternion(tolerance=tolerance):
+            element = fields.Float(-1.0 - tolerance, 1.0 + tolerance)
             yield from (Node((*path, index), element, False) for index in range(4))
 
 
@@ -356,33 +341,33 @@ def assert_struct_conforms(instance: object) -> None:
 
 def assert_conforms(spec: Spec, value: object, path: str) -> None:
     match spec:
-        case Float(low=low, high=high):
+        case fields.Float(low=low, high=high):
             assert type(value) is float and math.isfinite(value) and low <= value <= high, (path, value)
-        case Int(low=low, high=high):
+        case fields.Int(low=low, high=high):
             assert type(value) is int and low <= value <= high, (path, value)
-        case Bool():
+        case fields.Bool():
             assert type(value) is bool, (path, value)
-        case Text(max_length=max_length):
+        case fields.Text(max_length=max_length):
             assert type(value) is str and len(value) <= max_length, (path, value)
-        case Choice(values=values):
+        case fields.Choice(values=values):
             assert type(value) is str and value in values, (path, value)
-        case Vector(length=length, low=low, high=high):
+        case fields.Vector(length=length, low=low, high=high):
             assert type(value) is tuple and len(value) == length, (path, value)
             for index, item in enumerate(value):
-                assert_conforms(Float(low, high), item, f"{path}[{index}]")
-        case UnitQuaternion():
+                assert_conforms(fields.Float(low, high), item, f"{path}[{index}]")
+        case fields.UnitQuaternion():
             assert type(value) is tuple and len(value) == 4, (path, value)
             assert all(type(c) is float and math.isfinite(c) for c in value), (path, value)
             assert abs(_norm(list(value)) - 1.0) <= NORMALISED_WITHIN, (path, value)
-        case Counts(max_entries=max_entries):
+        case fields.Counts(max_entries=max_entries):
             _assert_counts(value, max_entries, path)
-        case Maybe(inner=inner):
+        case fields.Maybe(inner=inner):
             if value is not None:
                 assert_conforms(inner, value, path)
-        case Nested(struct=struct):
+        case fields.Nested(struct=struct):
             assert type(value) is struct, (path, value)
             assert_struct_conforms(value)
-        case Items(inner=inner, max_items=max_items):
+        case fields.Items(inner=inner, max_items=max_items):
             assert type(value) is tuple and len(value) <= max_items, (path, value)
             for index, item in enumerate(value):
                 assert_conforms(inner, item, f"{path}[{index}]")
