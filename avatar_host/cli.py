@@ -22,18 +22,8 @@ from avatar_host.web_viewer import (
     page_url,
     web_avatar_command,
 )
-from schemas.bus import Bus
-from schemas.runtime import (
-    StopSignal,
-    ZenohOptions,
-    add_common_arguments,
-    add_number_arguments,
-    keyspace,
-    open_session,
-    options_from,
-    run_host,
-    setup_logging,
-)
+from schemas import runtime
+from schemas.runtime import StopSignal, ZenohOptions
 
 log = logging.getLogger("avatar_host")
 WATCH_PERIOD_S = 0.2
@@ -69,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="on exit, write delay, processing and CPU figures to this JSON file",
     )
-    add_common_arguments(
+    runtime.add_common_arguments(
         parser,
         ROLE,
         connect_help="a Zenoh endpoint (tcp/192.168.1.10:7447) to connect to, or a Rerun viewer URL "
@@ -117,7 +107,7 @@ def _add_web_arguments(web: argparse._ArgumentGroup, defaults: WebViewerConfig) 
 
 
 def _add_scene_arguments(parser: argparse.ArgumentParser, defaults: AvatarConfig) -> None:
-    add_number_arguments(
+    runtime.add_number_arguments(
         parser,
         (
             "--stale-after-s",
@@ -166,8 +156,7 @@ def avatar_config(args: argparse.Namespace) -> AvatarConfig:
 
 def main(args: argparse.Namespace) -> int:
     args.connect, viewer_urls = split_connect(args.connect)
-    options = options_from(args)
-    setup_logging(options.log_level)
+    options = runtime.host_options(args)
     sys.setswitchinterval(0.0005)  # the arrival callbacks wait less for the GIL behind Rerun logging
     if args.save is None and not args.spawn and not viewer_urls and args.serve_web is None:
         log.error(
@@ -225,17 +214,15 @@ def run_avatar(
     options: ZenohOptions, rec: rr.RecordingStream, config: AvatarConfig, stop: StopSignal
 ) -> None:
     try:
-        with open_session(options) as session:
-            bus = Bus(session, keyspace(options), ROLE, options.host_id)
+        with runtime.open_bus(options, ROLE) as bus:
             AvatarHost(bus, rec, config).run(stop)
-            bus.close()
     finally:
         rec.flush(timeout_sec=5.0)
         rec.disconnect()
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    run_host(main, build_parser(), argv)
+    runtime.run_host(main, build_parser(), argv)
 
 
 if __name__ == "__main__":

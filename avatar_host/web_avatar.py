@@ -20,16 +20,7 @@ from avatar_host.web_viewer import (
     rerun_command,
     sdk_url,
 )
-from schemas.bus import Bus
-from schemas.runtime import (
-    StopSignal,
-    add_common_arguments,
-    keyspace,
-    open_session,
-    options_from,
-    run_host,
-    setup_logging,
-)
+from schemas import runtime
 
 log = logging.getLogger("avatar_host")
 
@@ -42,25 +33,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--draw-rate-hz", type=float, required=True, help="draw the newest state this often")
     parser.add_argument("--stale-after-s", type=float, required=True)
     parser.add_argument("--trail-points", type=int, required=True)
-    add_common_arguments(parser, WEB_AVATAR_ROLE)
+    runtime.add_common_arguments(parser, WEB_AVATAR_ROLE)
     return parser
 
 
 def main(args: argparse.Namespace) -> int:
-    options = options_from(args)
-    setup_logging(options.log_level)
+    options = runtime.host_options(args)
     config = WebViewerConfig(args.port, args.web_host, args.web_memory_limit, args.draw_rate_hz)
-    stop = StopSignal()
+    stop = runtime.StopSignal()
     # First, while no other thread runs (it forks). Without its server this avatar has no purpose.
     server = Child(RERUN_SERVER, rerun_command(config), on_exit=stop.set)
     try:
         server.wait_for_ports(local_address(config), (config.port, config.data_port), START_TIMEOUT_S)
         rec = open_recording(None, False, [sdk_url(config)])
-        with open_session(options) as session:
-            bus = Bus(session, keyspace(options), WEB_AVATAR_ROLE, options.host_id)
+        with runtime.open_bus(options, WEB_AVATAR_ROLE) as bus:
             avatar = AvatarConfig(args.stale_after_s, args.trail_points, draw_rate_hz=config.draw_rate_hz)
             AvatarHost(bus, rec, avatar).run(stop)
-            bus.close()
         rec.disconnect()  # no flush: a frozen viewer would hold it up, and nothing here is kept
     except WebViewerError as error:
         log.error("%s", error)
@@ -72,7 +60,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    run_host(main, build_parser(), argv)
+    runtime.run_host(main, build_parser(), argv)
 
 
 if __name__ == "__main__":

@@ -20,19 +20,9 @@ from operator_host.options import add_input_arguments, make_source, mapping_conf
 from operator_host.relay import StateRelay
 from operator_host.sources import TraceError, TraceRecorder
 from operator_host.teleop import Clock, Teleop
-from schemas import Setpoint, VehiclePose, VehicleStatus
+from schemas import Setpoint, VehiclePose, VehicleStatus, runtime
 from schemas.bus import Bus
-from schemas.runtime import (
-    StopSignal,
-    ZenohOptions,
-    add_common_arguments,
-    add_number_arguments,
-    keyspace,
-    open_session,
-    options_from,
-    run_host,
-    setup_logging,
-)
+from schemas.runtime import StopSignal, ZenohOptions
 
 ROLE = "operator-host"
 log = logging.getLogger("operator_host")
@@ -142,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     defaults = OperatorConfig()
     add_input_arguments(parser)
-    add_number_arguments(
+    runtime.add_number_arguments(
         parser,
         ("--rate-hz", defaults.rate_hz, "command stream rate, Hz"),
         (
@@ -151,13 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
             "how long to wait for a vehicle before giving up, s",
         ),
     )
-    add_common_arguments(parser, ROLE)
+    runtime.add_common_arguments(parser, ROLE)
     return parser
 
 
 def main(args: argparse.Namespace) -> int:
-    options = options_from(args)
-    setup_logging(options.log_level)
+    options = runtime.host_options(args)
     if args.rate_hz <= 0:
         log.error("--rate-hz must be positive")
         return 2
@@ -176,14 +165,10 @@ def _fly_mission(args: argparse.Namespace, options: ZenohOptions) -> int:
         log.error("%s", error)
         return 2
     stop = StopSignal()
-    with open_session(options) as session:
-        bus = Bus(session, keyspace(options), ROLE, options.host_id)
+    with runtime.open_bus(options, ROLE) as bus:
         player = MissionPlayer(bus, mission, args.rate_hz, mapping_config(args).limits)
         bus.announce()
-        try:
-            return run_when_vehicle_online(player, stop, args.wait_for_vehicle_s, player.play)
-        finally:
-            bus.close()
+        return run_when_vehicle_online(player, stop, args.wait_for_vehicle_s, player.play)
 
 
 def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
@@ -205,8 +190,7 @@ def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
         if args.record is not None:
             recorder = TraceRecorder(args.record, source.name)
             log.info("recording the controller trace to %s", args.record)
-        with open_session(options) as session:
-            bus = Bus(session, keyspace(options), ROLE, options.host_id)
+        with runtime.open_bus(options, ROLE) as bus:
             teleop = Teleop(bus, source, Mapper(config), args.rate_hz, clock, recorder)
             relay = StateRelay(bus, source.show_state) if source.draws_state else None
             bus.announce()
@@ -217,7 +201,6 @@ def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
             finally:
                 if relay is not None:
                     relay.close()
-                bus.close()
     finally:
         source.close()
         if recorder is not None:
@@ -226,7 +209,7 @@ def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    run_host(main, build_parser(), argv)
+    runtime.run_host(main, build_parser(), argv)
 
 
 if __name__ == "__main__":

@@ -23,12 +23,12 @@ Pure: parsing and timeline lookup, no I/O except reading the file in load_missio
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from schemas import ArmCommand, ModeCommand, Setpoint
 from schemas.fields import FieldError, check_struct
+from schemas.runtime import parse_toml, read_file
 
 _STEP_KEYS = {"at_s", "mode", "setpoint", "arm", "end"}
 _STOP_STREAMING = ("land", "disarm")
@@ -89,10 +89,7 @@ def _parse_message(cls: type, raw: object, where: str) -> object:
 
 
 def parse_mission(text: str, source: str = "<mission>") -> Mission:
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise MissionError(f"{source}: not valid TOML: {error}") from None
+    document = parse_toml(text, source, MissionError)
     raw_steps = document.get("step", [])
     if not isinstance(raw_steps, list) or not raw_steps:
         raise MissionError(f"{source}: no [[step]] entries")
@@ -126,8 +123,4 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
 
 
 def load_mission(path: Path) -> Mission:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise MissionError(f"cannot read mission file {path}: {error.strerror}") from None
-    return parse_mission(text, str(path))
+    return parse_mission(read_file(path, "mission", MissionError), str(path))

@@ -1,4 +1,5 @@
-"""The flags every host shares (Zenoh connection, namespace, logging) and clean shutdown on signals."""
+"""The flags every host shares (Zenoh connection, namespace, logging), its session and bus, clean shutdown
+on signals, and the reading of its human-written TOML files (missions, worlds)."""
 
 from __future__ import annotations
 
@@ -10,12 +11,16 @@ import signal
 import socket
 import sys
 import threading
-from collections.abc import Callable, Sequence
+import tomllib
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
+from schemas.bus import Bus
 from schemas.keys import KeySpace
 
 
@@ -168,6 +173,13 @@ def setup_logging(level: str) -> None:
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
 
 
+def host_options(args: argparse.Namespace) -> ZenohOptions:
+    """A host's first step: the Zenoh options its flags give, with logging set up at their --log-level."""
+    options = options_from(args)
+    setup_logging(options.log_level)
+    return options
+
+
 def freeze_heap() -> None:
     """Collect once, then keep everything alive now out of the collector's reach: a host's start-up
     objects (libraries, compiled kernels, the model, its sessions) live as long as it does, and a
@@ -215,6 +227,34 @@ def open_session(options: ZenohOptions) -> zenoh.Session:
         raise StartupError(
             f"cannot open the Zenoh session ({error}); check --listen, --connect and --zenoh-config"
         ) from None
+
+
+@contextmanager
+def open_bus(options: ZenohOptions, role: str) -> Iterator[Bus]:
+    """The host's Zenoh session and its bus on it (StartupError as open_session's); on leaving, the bus
+    closes, then the session."""
+    with open_session(options) as session:
+        bus = Bus(session, keyspace(options), role, options.host_id)
+        try:
+            yield bus
+        finally:
+            bus.close()
+
+
+def read_file(path: Path, what: str, error: type[Exception]) -> str:
+    """The text of a human-written file, or `error` naming the file (e.g. "cannot read world file …")."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as failure:
+        raise error(f"cannot read {what} file {path}: {failure.strerror}") from None
+
+
+def parse_toml(text: str, source: str, error: type[Exception]) -> dict[str, Any]:
+    """The TOML document in `text`, or `error` naming its source when it is not TOML."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as failure:
+        raise error(f"{source}: not valid TOML: {failure}") from None
 
 
 def run_host(

@@ -10,18 +10,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from schemas.bus import Bus
-from schemas.runtime import (
-    StartupError,
-    StopSignal,
-    add_common_arguments,
-    add_number_arguments,
-    keyspace,
-    open_session,
-    options_from,
-    run_host,
-    setup_logging,
-)
+from schemas import runtime
+from schemas.runtime import StartupError
 from sim_host.core import CoreConfig
 from sim_host.daemon import ROLE, SimConfig, SimHost
 from sim_host.physics import default_urdf
@@ -53,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="on exit, write the run's figures (loop timing, accepted/invalid/refused per command key)",
     )
-    add_common_arguments(parser, ROLE)
+    runtime.add_common_arguments(parser, ROLE)
     return parser
 
 
@@ -128,7 +118,7 @@ def _add_world_arguments(parser: argparse.ArgumentParser, core: CoreConfig) -> N
 
 def _add_safety_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> None:
     safety = defaults.core.safety
-    add_number_arguments(
+    runtime.add_number_arguments(
         parser,
         (
             "--max-command-age-s",
@@ -225,19 +215,17 @@ def config_from(args: argparse.Namespace) -> SimConfig:
 
 
 def main(args: argparse.Namespace) -> int:
-    options = options_from(args)
-    setup_logging(options.log_level)
+    options = runtime.host_options(args)
     sys.setswitchinterval(0.0005)  # Zenoh callbacks wait less behind the physics thread
     config = config_from(args)
-    stop = StopSignal()
-    with open_session(options) as session:
-        bus = Bus(session, keyspace(options), ROLE, options.host_id)
+    stop = runtime.StopSignal()
+    with runtime.open_bus(options, ROLE) as bus:
         host = SimHost(bus, config)
         started_s = time.monotonic()
         try:
             host.run(stop)
         finally:
-            bus.close()
+            bus.close()  # off the network before the teardown (open_bus closing it again is a no-op)
             host.core.close()
             if args.stats_json is not None:
                 summary = host.summary(time.monotonic() - started_s)
@@ -247,7 +235,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    run_host(main, build_parser(), argv)
+    runtime.run_host(main, build_parser(), argv)
 
 
 if __name__ == "__main__":

@@ -6,12 +6,12 @@ World ENU in metres. Pure: parsing and validation only; physics.py builds the bo
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 from schemas.messages import SHAPES
+from schemas.runtime import parse_toml, read_file
 
 _BODY_KEYS = {"name", "shape", "size_m", "position_enu_m", "yaw_rad", "mass_kg", "color_rgb", "graspable"}
 _ZONE_KEYS = {"name", "center_enu_m", "size_m", "color_rgb"}
@@ -129,10 +129,7 @@ def _zone(raw: dict[str, object], where: str) -> Zone:
 
 
 def parse_world(text: str, source: str = "<world>") -> World:
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise WorldError(f"{source}: not valid TOML: {error}") from None
+    document = parse_toml(text, source, WorldError)
     bodies = tuple(_body(raw, f"{source}: body {i + 1}") for i, raw in enumerate(document.get("body", [])))
     zones = tuple(_zone(raw, f"{source}: zone {i + 1}") for i, raw in enumerate(document.get("zone", [])))
     names = [b.name for b in bodies] + [z.name for z in zones]
@@ -147,8 +144,4 @@ def default_world_path() -> Path:
 
 
 def load_world(path: Path) -> World:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise WorldError(f"cannot read world file {path}: {error.strerror}") from None
-    return parse_world(text, str(path))
+    return parse_world(read_file(path, "world", WorldError), str(path))

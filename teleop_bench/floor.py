@@ -21,14 +21,8 @@ from pathlib import Path
 
 import zenoh
 
-from schemas.runtime import (
-    StopSignal,
-    add_common_arguments,
-    keyspace,
-    open_session,
-    options_from,
-    setup_logging,
-)
+from schemas import runtime
+from schemas.runtime import StopSignal
 from teleop_bench.spill import Spill
 
 PING_KEY = "bench/floor/ping"
@@ -139,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--wait-timeout-s", type=float, default=60.0)
     parser.add_argument("--spill-dir", type=Path, help="ping: write the delays here in chunks as they come")
     parser.add_argument("--spill-every-s", type=float, default=10.0, help="ping: seconds between chunks")
-    add_common_arguments(parser, "teleop-bench-floor")
+    runtime.add_common_arguments(parser, "teleop-bench-floor")
     return parser
 
 
@@ -148,11 +142,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.role == "ping" and args.rate_hz is None:
         parser.error("ping needs --rate-hz")
-    options = options_from(args)
-    setup_logging(options.log_level)
-    keys = keyspace(options)
+    options = runtime.host_options(args)
+    keys = runtime.keyspace(options)
     stop = StopSignal()
-    with open_session(options) as session:
+    with runtime.open_session(options) as session:
         if args.role == "pong":
             pong(session, keys.full(PING_KEY), keys.full(PONG_KEY), stop)
             return 0

@@ -21,16 +21,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from schemas import ArmCommand, ArmJoints, CommandRef, Setpoint, VehiclePose, VehicleStatus
+from schemas import ArmCommand, ArmJoints, CommandRef, Setpoint, VehiclePose, VehicleStatus, runtime
 from schemas.bus import Bus, Received
-from schemas.runtime import (
-    StopSignal,
-    add_common_arguments,
-    keyspace,
-    open_session,
-    options_from,
-    setup_logging,
-)
 from teleop_bench.clock import measure_offset
 from teleop_bench.spill import Spill
 
@@ -191,19 +183,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--wait-timeout-s", type=float, default=60.0)
     parser.add_argument("--spill-dir", type=Path, help="write the rows here in chunks as they come")
     parser.add_argument("--spill-every-s", type=float, default=10.0, help="seconds between chunks")
-    add_common_arguments(parser, ROLE)
+    runtime.add_common_arguments(parser, ROLE)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     args.host_id = f"{ROLE}-{os.getpid()}"
-    options = options_from(args)
-    setup_logging(options.log_level)
+    options = runtime.host_options(args)
     sys.setswitchinterval(0.0005)
-    stop = StopSignal()
-    with open_session(options) as session:
-        bus = Bus(session, keyspace(options), ROLE, options.host_id)
+    stop = runtime.StopSignal()
+    with runtime.open_bus(options, ROLE) as bus:
         probe = Probe(bus)
         for role in args.wait_for:
             if not probe.presence.wait_for(role, args.wait_timeout_s):
