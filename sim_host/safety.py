@@ -164,30 +164,43 @@ def on_request(
         return FlightState("disarmed", hold_at(vehicle)), None
     if request == "takeoff":
         return _takeoff(state, vehicle, config)
-    if request == "land":
-        if mode == "landing":
-            return state, Refusal("land: vehicle is already landing")
-        if mode not in ("takeoff", "flying"):
-            return state, Refusal(f"land: vehicle is {mode}, not in the air")
-        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
-        landing = replace(state, mode="landing", target=target, offboard=False, blocked=BLOCKED_BY_LANDING)
-        return landing, None
-    if request == "hold":
-        if mode == "landing":
-            return state, Refusal("hold: vehicle is landing; 'resume' stops the landing and holds")
-        if mode not in ("takeoff", "flying"):
-            return state, Refusal(f"hold: vehicle is {mode}, not in the air")
-        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
-        held = replace(state, mode="flying", target=target, offboard=False, blocked=BLOCKED_BY_PILOT_HOLD)
-        return held, None
+    if request in STOPS:
+        return _stop(state, request, vehicle)
     if request == "resume":
         if mode not in ("flying", "landing") or not state.blocked:
             return state, Refusal(f"resume: nothing to resume ({mode}, setpoints not blocked)")
-        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
         return replace(
-            state, mode="flying", target=target, failsafe="none", blocked="", touchdown_since_s=None
+            state,
+            mode="flying",
+            target=_here(state, vehicle),
+            failsafe="none",
+            blocked="",
+            touchdown_since_s=None,
         ), None
     return state, Refusal(f"unknown request '{request}'", "request")
+
+
+# land and hold: the mode each leaves the vehicle in, why setpoints are then blocked, and why it is
+# refused while the vehicle lands.
+STOPS = {
+    "land": ("landing", BLOCKED_BY_LANDING, "vehicle is already landing"),
+    "hold": ("flying", BLOCKED_BY_PILOT_HOLD, "vehicle is landing; 'resume' stops the landing and holds"),
+}
+
+
+def _stop(state: FlightState, request: str, vehicle: Vehicle) -> tuple[FlightState, Refusal | None]:
+    """land or hold: from the air, where the vehicle is now, with its heading, setpoints blocked."""
+    mode, blocked, while_landing = STOPS[request]
+    if state.mode == "landing":
+        return state, Refusal(f"{request}: {while_landing}")
+    if state.mode not in ("takeoff", "flying"):
+        return state, Refusal(f"{request}: vehicle is {state.mode}, not in the air")
+    return replace(state, mode=mode, target=_here(state, vehicle), offboard=False, blocked=blocked), None
+
+
+def _here(state: FlightState, vehicle: Vehicle) -> Target:
+    """Hold where the vehicle is now, on the heading it was told to keep."""
+    return replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
 
 
 def _takeoff(
@@ -241,7 +254,7 @@ def on_tick(
         and state.offboard
         and now_s - state.last_setpoint_s > config.setpoint_timeout_s
     ):
-        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
+        target = _here(state, vehicle)
         return replace(
             state,
             target=target,
@@ -255,7 +268,7 @@ def on_tick(
         and state.mode == "flying"
         and now_s - state.failsafe_since_s >= config.hold_before_land_s
     ):
-        target = replace(hold_at(vehicle), yaw_rad=state.target.yaw_rad)
+        target = _here(state, vehicle)
         return replace(state, mode="landing", target=target, failsafe="land", failsafe_since_s=now_s)
     if state.mode != "landing":
         return state
