@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -33,12 +34,7 @@ class ClockOffset:
     exchanges: int
 
     def as_json(self) -> dict[str, float | int]:
-        return {
-            "offset_ms": self.offset_ms,
-            "uncertainty_ms": self.uncertainty_ms,
-            "rtt_ms": self.rtt_ms,
-            "exchanges": self.exchanges,
-        }
+        return dataclasses.asdict(self)
 
 
 def estimate_offset(exchanges: Sequence[Exchange]) -> ClockOffset:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,12 +20,7 @@ class ProcessUsage:
     threads: int
 
     def as_json(self) -> dict[str, float | int]:
-        return {
-            "rss_mib": self.rss_mib,
-            "rss_anon_mib": self.rss_anon_mib,
-            "cpu_s": self.cpu_s,
-            "threads": self.threads,
-        }
+        return dataclasses.asdict(self)
 
 
 def status_fields(status_text: str) -> dict[str, str]:
