@@ -26,34 +26,16 @@ from schemas import SCHEMA_VERSION, Header, KeySpace, Setpoint, VehiclePose, enc
 from schemas.bus import Bus
 from schemas.runtime import zenoh_config
 
-SHORT_MISSION = """
-name = "short"
-[[step]]
-at_s = 0.0
-mode = "arm"
-arm = { joint_positions_rad = [0.0, 0.0, 0.0], gripper_closed = false }
-[[step]]
-at_s = 0.3
-mode = "takeoff"
-[[step]]
-at_s = 2.5
-setpoint = { position_enu_m = [0.8, -0.4, 1.2], yaw_rad = 0.3 }
-arm = { joint_positions_rad = [0.4, 0.3, 0.6], gripper_closed = true }
-[[step]]
-at_s = 7.0
-end = true
-"""
+SHORT_MISSION = Path(__file__).resolve().parent / "missions" / "short.toml"
 
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """Fly the short mission once through all three daemons; return (mission file, recording)."""
     out = tmp_path_factory.mktemp("flight")
-    mission = out / "short.toml"
-    mission.write_text(SHORT_MISSION)
     recording = out / "flight.rrd"
-    assert fly(mission, out, recording) == 0, (out / "logs").glob("*.log")
-    return mission, recording
+    assert fly(SHORT_MISSION, out, recording) == 0, (out / "logs").glob("*.log")
+    return SHORT_MISSION, recording
 
 
 def test_mission_flown_end_to_end_moves_the_vehicle_to_the_setpoint(
@@ -126,8 +108,6 @@ def test_garbage_setpoints_are_rejected_counted_and_do_not_move_the_vehicle(
 
 
 def _ready_hosts(port: int, tmp_path: Path) -> list[HostProcess]:
-    mission = tmp_path / "short.toml"
-    mission.write_text(SHORT_MISSION)
     sim = start_host("sim-host", loopback_flags(port, listen=True), tmp_path)
     avatar = start_host(
         "avatar-host",
@@ -135,7 +115,7 @@ def _ready_hosts(port: int, tmp_path: Path) -> list[HostProcess]:
         tmp_path,
     )
     operator = start_host(
-        "operator-host", [*loopback_flags(port, listen=False), "--mission", str(mission)], tmp_path
+        "operator-host", [*loopback_flags(port, listen=False), "--mission", str(SHORT_MISSION)], tmp_path
     )
     assert wait_for_hosts(port, ["sim-host", "avatar-host", "operator-host"], 20.0)
     return [sim, avatar, operator]

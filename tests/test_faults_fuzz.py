@@ -25,40 +25,7 @@ from harness.hosts import HostProcess, loopback_flags, start_host, wait_for_host
 from schemas.ports import free_tcp_port
 from sim_host.daemon import SimConfig
 
-# Each waypoint is reached and settled before the next, so the path does not depend on when, to
-# the millisecond, the operator switched setpoints (a switch in mid-flight cuts the corner a few mm
-# differently from run to run): what is left to differ is what the spray did.
-MISSION_TOML = """
-name = "fuzzed"
-[[step]]
-at_s = 0.0
-mode = "arm"
-arm = { joint_positions_rad = [0.0, 0.0, 0.0], gripper_closed = false }
-[[step]]
-at_s = 0.5
-mode = "takeoff"
-[[step]]
-at_s = 4.0
-setpoint = { position_enu_m = [1.0, 0.0, 1.5], yaw_rad = 0.0 }
-arm = { joint_positions_rad = [0.5, 0.4, 0.8], gripper_closed = false }
-[[step]]
-at_s = 9.0
-setpoint = { position_enu_m = [1.0, 1.0, 1.2], yaw_rad = 0.5 }
-arm = { joint_positions_rad = [0.5, 0.4, 0.8], gripper_closed = true }
-[[step]]
-at_s = 14.0
-setpoint = { position_enu_m = [0.0, 1.0, 1.5], yaw_rad = 0.0 }
-arm = { joint_positions_rad = [0.0, 0.0, 0.0], gripper_closed = false }
-[[step]]
-at_s = 19.0
-setpoint = { position_enu_m = [0.0, 0.0, 1.0], yaw_rad = 0.0 }
-[[step]]
-at_s = 24.0
-mode = "land"
-[[step]]
-at_s = 30.0
-end = true
-"""
+MISSION = Path(__file__).resolve().parent / "missions" / "fuzzed.toml"
 SPRAYER = Path(__file__).resolve().parent / "sprayer.py"
 SIM_KEYS = ("cmd/setpoint", "cmd/arm", "cmd/mode")
 AVATAR_KEYS = ("vehicle/pose", "arm/joints", "vehicle/status", "world/objects", "cmd/setpoint", "cmd/arm")
@@ -91,9 +58,7 @@ def _fly(out: Path, spray: bool) -> Run:
     sprayer = None
     try:
         assert wait_for_hosts(port, ["sim-host", "avatar-host"], 30.0), sim.log_text() + avatar.log_text()
-        mission = out / "fuzzed.toml"
-        mission.write_text(MISSION_TOML)
-        operator = start_host("operator-host", [*loopback_flags(port, False), "--mission", str(mission)], out)
+        operator = start_host("operator-host", [*loopback_flags(port, False), "--mission", str(MISSION)], out)
         hosts.insert(0, operator)
         if spray:
             spray_flags = ["--count", str(PAYLOADS), "--rate-hz", str(SPRAY_RATE_HZ), "--keys", *SPRAYED_KEYS]
