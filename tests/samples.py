@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from schemas import messages
+from schemas.conformance_kit import SAMPLES as KIT_SAMPLES
 
 REF = messages.CommandRef(
     seq=41,
@@ -11,6 +14,9 @@ REF = messages.CommandRef(
     received_ns=1_765_000_000_000_100_000,
 )
 LEVEL = (0.0, 0.0, 0.0, 1.0)
+# The conformance kit's status is this file's, but for its counts and seq (REF's run).
+KIT_STATUS = KIT_SAMPLES[messages.VehicleStatus.KEY]
+assert isinstance(KIT_STATUS, messages.VehicleStatus)
 
 SAMPLES: dict[type, messages.Message] = {
     messages.Setpoint: messages.Setpoint((1.0, -2.0, 1.5), (0.1, 0.0, -0.2), 0.75),
@@ -27,21 +33,12 @@ SAMPLES: dict[type, messages.Message] = {
     messages.ArmJoints: messages.ArmJoints(
         (0.5, -0.3, 1.2), (0.0, 0.1, -0.1), 0.08, (0.035, 0.035), False, 12.5, None
     ),
-    messages.VehicleStatus: messages.VehicleStatus(
-        mode="flying",
-        armed=True,
-        offboard=True,
-        failsafe="none",
-        setpoints_blocked="",
-        grasped_object="payload",
-        rotor_speeds_rad_s=(700.0, 710.0, 705.0, 702.0, 708.0, 709.0),
+    messages.VehicleStatus: dataclasses.replace(
+        KIT_STATUS,
         last_setpoint_seq=41,
         accepted={"cmd/setpoint": 40},
         rejected={"cmd/setpoint": 2},
         last_rejection="cmd/setpoint: field 'yaw_rad': must be finite",
-        loop_overruns=3,
-        physics_rate_hz=1000.0,
-        sim_time_s=12.5,
     ),
     messages.WorldObjects: messages.WorldObjects(
         (messages.ObjectPose("payload", (2.0, 0.0, 0.77), LEVEL, False),), 12.5

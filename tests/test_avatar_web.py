@@ -307,6 +307,12 @@ def test_a_killed_avatar_takes_the_web_viewer_with_it(tmp_path: Path) -> None:
     assert wait_until(lambda: not any(_alive(pid) for pid in parts.values()), 30.0), parts
 
 
+def file_recording(application_id: str, path: Path) -> rr.RecordingStream:
+    rec = rr.RecordingStream(application_id)
+    rec.set_sinks(rr.FileSink(str(path)))
+    return rec
+
+
 def _status(rejected: int, reason: str) -> VehicleStatus:
     return dataclasses.replace(
         SAMPLES[VehicleStatus], rejected={"cmd/setpoint": rejected}, last_rejection=reason
@@ -317,8 +323,7 @@ def test_rejections_make_one_event_per_change_with_the_reason(
     session_pair: tuple[zenoh.Session, zenoh.Session], tmp_path: Path
 ) -> None:
     recording = tmp_path / "events.rrd"
-    rec = rr.RecordingStream("test-rejections")
-    rec.set_sinks(rr.FileSink(str(recording)))
+    rec = file_recording("test-rejections", recording)
     host = AvatarHost(Bus(session_pair[0], KeySpace(), "test-avatar", "avatar"), rec, AvatarConfig())
     counts = [(0, ""), (3, "landing"), (8, "landing"), (9, "landing"), (11, "no offboard"),
               (11, "no offboard"), (11, "no offboard"), (2, "landing")]  # fmt: skip  # the last: a new sim
@@ -360,8 +365,7 @@ def test_a_thinned_avatar_draws_the_newest_state_and_counts_every_message(
     session_pair: tuple[zenoh.Session, zenoh.Session], tmp_path: Path
 ) -> None:
     recording = tmp_path / "thinned.rrd"
-    rec = rr.RecordingStream("test-thinned")
-    rec.set_sinks(rr.FileSink(str(recording)))
+    rec = file_recording("test-thinned", recording)
     bus = Bus(session_pair[0], KeySpace(), "test-avatar", "avatar")
     host = AvatarHost(bus, rec, AvatarConfig(draw_rate_hz=30.0))
     publisher = Bus(session_pair[1], KeySpace(), "test-sim", "sim").publisher(VehiclePose)

@@ -11,8 +11,9 @@ import zenoh
 from conftest import wait_until
 
 from operator_host.mission import load_mission
-from schemas import KeySpace, Setpoint, VehiclePose
-from schemas.bus import Bus
+from schemas import Header, KeySpace, Setpoint, VehiclePose
+from schemas.bus import Bus, Inbox
+from schemas.codec import M
 from teleop_bench.analysis import (
     Clocks,
     Receipts,
@@ -115,17 +116,31 @@ def test_a_hosts_clock_queryable_answers_with_its_time_and_echoes_the_payload(
     bus.close()
 
 
+def _sent_once(
+    session_pair: tuple[zenoh.Session, zenoh.Session],
+    message_type: type[M],
+    to_role: str,
+    from_role: str,
+    ring: bool,
+) -> tuple[Bus, Inbox[M], Header]:
+    """The sample of `message_type` published once from `from_role`'s bus to an arrival-stamped inbox on
+    `to_role`'s: the receiving bus, the inbox and the header sent."""
+    from samples import SAMPLES
+
+    receiver = Bus(session_pair[0], KeySpace(), to_role, "receiver")
+    sender = Bus(session_pair[1], KeySpace(), from_role, "sender")
+    inbox = receiver.inbox(message_type, stamp_arrival=True, ring=ring)
+    publisher = sender.publisher(message_type)
+    assert publisher.wait_matched(10.0)
+    sample = SAMPLES[message_type]
+    assert isinstance(sample, message_type)
+    return receiver, inbox, publisher.publish(sample)
+
+
 def test_an_arrival_stamped_inbox_rings_the_doorbell_and_stamps_on_arrival(
     session_pair: tuple[zenoh.Session, zenoh.Session],
 ) -> None:
-    from samples import SAMPLES
-
-    receiver = Bus(session_pair[0], KeySpace(), "avatar-host", "a")
-    sender = Bus(session_pair[1], KeySpace(), "sim-host", "s")
-    inbox = receiver.inbox(VehiclePose, stamp_arrival=True)
-    publisher = sender.publisher(VehiclePose)
-    assert publisher.wait_matched(10.0)
-    header = publisher.publish(SAMPLES[VehiclePose])
+    receiver, inbox, header = _sent_once(session_pair, VehiclePose, "avatar-host", "sim-host", ring=True)
     assert receiver.wait_for_messages(10.0)
     assert wait_until(lambda: inbox.waiting() == 1, 5.0)
     time.sleep(0.05)  # drain well after arrival: the stamp must still be the arrival's
@@ -140,14 +155,7 @@ def test_a_ticking_loop_s_inbox_stamps_arrival_and_take_apart_without_ringing(
     session_pair: tuple[zenoh.Session, zenoh.Session],
 ) -> None:
     """ring=False (the sim's command inboxes): the arrival is stamped, the doorbell stays quiet."""
-    from samples import SAMPLES
-
-    receiver = Bus(session_pair[0], KeySpace(), "sim-host", "s")
-    sender = Bus(session_pair[1], KeySpace(), "operator-host", "o")
-    inbox = receiver.inbox(Setpoint, stamp_arrival=True, ring=False)
-    publisher = sender.publisher(Setpoint)
-    assert publisher.wait_matched(10.0)
-    header = publisher.publish(SAMPLES[Setpoint])
+    receiver, inbox, header = _sent_once(session_pair, Setpoint, "sim-host", "operator-host", ring=False)
     assert wait_until(lambda: inbox.waiting() == 1, 10.0)
     time.sleep(0.02)  # the tick takes it in later
     (message,) = inbox.drain()

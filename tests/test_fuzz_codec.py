@@ -11,6 +11,7 @@ import math
 import re
 import struct
 import time
+from collections.abc import Callable
 from typing import Any
 
 import msgpack
@@ -67,6 +68,12 @@ _PROFILE = settings.default
 assert _PROFILE is not None
 EXAMPLES_PER_PROPERTY = _PROFILE.max_examples
 shared_among_types = settings(max_examples=max(10, EXAMPLES_PER_PROPERTY // len(FUZZED_TYPES)))
+
+
+def each_type_drawing(test: Callable[..., None]) -> Callable[..., None]:
+    """A property of every message type, the profile's examples shared among them, drawing from `data`."""
+    drawing: Callable[..., None] = each_type(shared_among_types(given(data=st.data())(test)))
+    return drawing
 
 
 def pack(value: object, single_float: bool = False) -> bytes:
@@ -138,9 +145,7 @@ def test_every_message_type_is_fuzzed() -> None:
 # --- valid payloads ------------------------------------------------------------------------------
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_any_valid_payload_is_accepted_and_round_trips(
     message_type: MessageType, data: st.DataObject
 ) -> None:
@@ -158,9 +163,7 @@ def _blank_quaternions(message_type: MessageType, payload: WireMap) -> WireMap:
     return payload
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_payload_in_single_precision_floats_is_valid_or_rejected(
     message_type: MessageType, data: st.DataObject
 ) -> None:
@@ -180,9 +183,7 @@ def test_any_msgpack_value_is_rejected_or_valid(message_type: MessageType, value
     decode_or_reject(message_type, pack(value))
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_truncated_payload_is_rejected_as_not_msgpack(
     message_type: MessageType, data: st.DataObject
 ) -> None:
@@ -198,9 +199,7 @@ def test_every_truncation_of_the_sample_is_rejected(message_type: MessageType) -
         assert rejected(message_type, payload[:cut]).field == "<payload>"
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_payload_with_mutated_bytes_is_rejected_or_valid(
     message_type: MessageType, data: st.DataObject
 ) -> None:
@@ -222,31 +221,27 @@ def test_a_payload_with_mutated_bytes_is_rejected_or_valid(
 
 
 def draw_node(
-    data: st.DataObject, message_type: MessageType, payload: WireMap, fields_only: bool = False
-) -> Node:
+    data: st.DataObject, message_type: MessageType, fields_only: bool = False
+) -> tuple[WireMap, Node]:
+    """A valid payload and one of its nodes (a field, with fields_only)."""
+    payload = data.draw(valid_message(message_type))
     nodes = [n for n in message_nodes(message_type, payload) if n.is_field or not fields_only]
-    return data.draw(st.sampled_from(nodes), label="node")
+    return payload, data.draw(st.sampled_from(nodes), label="node")
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_any_field_replaced_by_anything_is_rejected_or_valid(
     message_type: MessageType, data: st.DataObject
 ) -> None:
-    payload = data.draw(valid_message(message_type))
-    node = draw_node(data, message_type, payload)
+    payload, node = draw_node(data, message_type)
     decode_or_reject(message_type, pack(replaced(payload, node.path, data.draw(adversarial_wire()))))
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_value_of_the_wrong_type_is_rejected_naming_it(
     message_type: MessageType, data: st.DataObject
 ) -> None:
-    payload = data.draw(valid_message(message_type))
-    node = draw_node(data, message_type, payload)
+    payload, node = draw_node(data, message_type)
     error = rejected(message_type, pack(replaced(payload, node.path, data.draw(wrong_type(node.spec)))))
     assert error.field == show(node.path) and "expected" in error.reason
 
@@ -269,12 +264,9 @@ def test_a_non_finite_number_is_rejected_naming_it(
     assert error.field == show(node.path) and "finite" in error.reason
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_missing_field_is_rejected_naming_it(message_type: MessageType, data: st.DataObject) -> None:
-    payload = data.draw(valid_message(message_type))
-    node = draw_node(data, message_type, payload, fields_only=True)
+    payload, node = draw_node(data, message_type, fields_only=True)
     if node.absent_reads_as is not REQUIRED:  # a field added within its version (schemas/README.md)
         decoded: object = accepted(message_type, pack(without(payload, node.path)))
         value = decoded if node.path[0] == "header" else decoded.body  # type: ignore[attr-defined]
@@ -286,9 +278,7 @@ def test_a_missing_field_is_rejected_naming_it(message_type: MessageType, data: 
     assert (error.field, error.reason) == (show(node.path), "missing")
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_unknown_fields_anywhere_are_ignored(message_type: MessageType, data: st.DataObject) -> None:
     payload = data.draw(valid_message(message_type))
     expected = accepted(message_type, pack(payload))
@@ -317,15 +307,12 @@ def check_payload(message_type: MessageType, payload: WireMap) -> None:
     check_struct(message_type, payload, "")
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_validators_raise_only_field_errors_on_any_python_value(
     message_type: MessageType, data: st.DataObject
 ) -> None:
     """check_struct also validates TOML missions and other Python data: integers of any size, tuples."""
-    payload = data.draw(valid_message(message_type))
-    node = draw_node(data, message_type, payload)
+    payload, node = draw_node(data, message_type)
     try:
         check_payload(message_type, replaced(payload, node.path, data.draw(adversarial_python())))
     except FieldError as error:

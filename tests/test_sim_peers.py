@@ -55,24 +55,28 @@ def test_the_peer_params_come_from_our_airframe_and_urdf() -> None:
     np.testing.assert_allclose(params["rotor_pos"]["r1"], np.array(first) - body.com_flu_m)
 
 
-def test_rotorpy_flies_the_step_to_the_target(runs: tuple[peers.PeerRun, peers.PeerRun]) -> None:
-    _, peer = runs
-    assert peer.name == peers.ROTORPY
-    assert peer.ticks == round(STEP_S * CoreConfig().physics_rate_hz)
-    assert peer.figures.rise_95_s <= 1.5
-    assert peer.figures.overshoot <= 0.1
-    assert peer.figures.steady_state_error_m <= 0.05
-    assert peer.figures.altitude_deviation_m <= 0.1
-    assert peer.cpu_s > 0.0 and peer.wall_s > 0.0
+# Each simulator's bounds on the step's figures; `runs` holds (ours, RotorPy's).
+STEP_BOUNDS = {
+    peers.OURS: {"rise_95_s": 1.2, "overshoot": 0.02, "altitude_deviation_m": 0.01},
+    peers.ROTORPY: {
+        "rise_95_s": 1.5,
+        "overshoot": 0.1,
+        "steady_state_error_m": 0.05,
+        "altitude_deviation_m": 0.1,
+    },
+}
 
 
-def test_ours_flies_the_same_step_in_the_same_run(runs: tuple[peers.PeerRun, peers.PeerRun]) -> None:
-    ours, _ = runs
-    assert ours.name == peers.OURS
-    assert ours.ticks == round(STEP_S * CoreConfig().physics_rate_hz)
-    assert ours.figures.rise_95_s <= 1.2
-    assert ours.figures.overshoot <= 0.02
-    assert ours.figures.altitude_deviation_m <= 0.01
+@pytest.mark.parametrize(("index", "name"), [(0, peers.OURS), (1, peers.ROTORPY)])
+def test_each_simulator_flies_the_step_in_the_same_run_within_its_bounds(
+    runs: tuple[peers.PeerRun, peers.PeerRun], index: int, name: str
+) -> None:
+    run = runs[index]
+    assert run.name == name
+    assert run.ticks == round(STEP_S * CoreConfig().physics_rate_hz)
+    for figure, bound in STEP_BOUNDS[name].items():
+        assert getattr(run.figures, figure) <= bound, figure
+    assert run.cpu_s > 0.0 and run.wall_s > 0.0
 
 
 def test_the_rotorpy_workaround_ends_with_the_flight(runs: tuple[peers.PeerRun, peers.PeerRun]) -> None:
