@@ -96,13 +96,15 @@ def _add_web_arguments(web: argparse._ArgumentGroup, defaults: WebViewerConfig) 
         "oldest flight data is dropped, so a late viewer gets the robot, the world, the layout and only "
         "the newest part of the flight (default: %(default)s, about 6 min)",
     )
-    web.add_argument(
-        "--web-draw-rate-hz",
-        type=float,
-        default=defaults.draw_rate_hz,
-        metavar="HZ",
-        help="the web viewer shows the newest state this often rather than every message (all are "
-        "still received and counted; --save keeps every one) (default: %(default)s)",
+    runtime.add_number_arguments(
+        web,
+        (
+            "--web-draw-rate-hz",
+            defaults.draw_rate_hz,
+            "the web viewer shows the newest state this often rather than every message (all are "
+            "still received and counted; --save keeps every one)",
+            "HZ",
+        ),
     )
 
 

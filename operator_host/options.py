@@ -95,13 +95,14 @@ def _add_mapping_arguments(mapping: argparse._ArgumentGroup, defaults: MappingCo
         default=defaults.yaw_from_controller,
         help="turn the vehicle with the thumbstick only, not with the controller's heading",
     )
-    mapping.add_argument(
-        "--input-stale-s",
-        type=float,
-        default=defaults.stale_after_s,
-        metavar="S",
-        help="no new controller input for S seconds: the hands are lost and the vehicle holds "
-        "(default: %(default)s)",
+    add_number_arguments(
+        mapping,
+        (
+            "--input-stale-s",
+            defaults.stale_after_s,
+            "no new controller input for S seconds: the hands are lost and the vehicle holds",
+            "S",
+        ),
     )
 
 

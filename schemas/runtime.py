@@ -38,7 +38,8 @@ class ZenohOptions:
     log_level: str = "INFO"
 
 
-NumberFlag = tuple[str, float | int, str]  # (flag, default, what it sets)
+# (flag, default, what it sets), and optionally the metavar its text names (e.g. "S" in "for S seconds")
+NumberFlag = tuple[str, float | int, str] | tuple[str, float | int, str, str]
 
 
 def add_number_arguments(
@@ -46,8 +47,14 @@ def add_number_arguments(
 ) -> None:
     """Numeric flags from a table: each typed as its default is (int or float), its help the text and
     the default. The default comes from the host's config dataclass, never a literal here."""
-    for flag, default, what in flags:
-        parser.add_argument(flag, type=type(default), default=default, help=f"{what} (default: %(default)s)")
+    for flag, default, what, *metavar in flags:
+        parser.add_argument(
+            flag,
+            type=type(default),
+            default=default,
+            metavar=metavar[0] if metavar else None,
+            help=f"{what} (default: %(default)s)",
+        )
 
 
 def add_common_arguments(

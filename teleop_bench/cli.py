@@ -85,13 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_measure_arguments(mode: argparse.ArgumentParser, soak: bool) -> None:
     """What every measuring mode takes: how long, what to leave out, where to write, the floor."""
-    mode.add_argument(
-        "--duration",
-        type=float,
-        default=600.0 if soak else 10.0,
-        metavar="S",
-        help="measure S seconds (default: %(default)s)",
-    )
+    add_number_arguments(mode, ("--duration", 600.0 if soak else 10.0, "measure S seconds", "S"))
     mode.add_argument(
         "--warmup",
         type=float,
@@ -129,12 +123,8 @@ def _add_started_arguments(mode: argparse.ArgumentParser) -> None:
 
 
 def _add_soak_arguments(soak_mode: argparse.ArgumentParser) -> None:
-    soak_mode.add_argument(
-        "--sample-s",
-        type=float,
-        default=10.0,
-        metavar="S",
-        help="sample memory, CPU and delays every S seconds (default: %(default)s)",
+    add_number_arguments(
+        soak_mode, ("--sample-s", 10.0, "sample memory, CPU and delays every S seconds", "S")
     )
     soak_mode.add_argument(
         "--web-memory-limit",
