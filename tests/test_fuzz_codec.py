@@ -11,6 +11,7 @@ import math
 import re
 import struct
 import time
+from collections.abc import Callable
 from typing import Any
 
 import msgpack
@@ -44,20 +45,11 @@ from schemas import (
     MAX_PAYLOAD_BYTES,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
-    ArmCommand,
-    ArmJoints,
     Envelope,
-    Header,
     MessageError,
-    ModeCommand,
-    RobotModel,
-    Setpoint,
-    VehiclePose,
-    VehicleStatus,
-    WorldDescription,
-    WorldObjects,
     decode,
     encode,
+    messages,
 )
 from schemas.fields import FieldError, Float, Int, Nested, UnitQuaternion, check_struct, to_wire
 from schemas.messages import READABLE_VERSIONS
@@ -65,7 +57,9 @@ from schemas.messages import READABLE_VERSIONS
 FUZZED_TYPES = message_types()
 # Generous: a decode of at most 64 KiB takes well under 10 ms; this only catches a hang or a slow path.
 DECODE_BOUND_S = 1.0
-HEADER = Header(seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=SCHEMA_VERSION)
+HEADER = messages.Header(
+    seq=7, stamp_ns=1_765_000_000_123_456_789, source="sim-host-a", version=SCHEMA_VERSION
+)
 
 each_type = pytest.mark.parametrize("message_type", FUZZED_TYPES, ids=lambda t: t.KEY)
 # The profile (tests/conftest.py) sets the examples a property gets; one run per message type
@@ -74,6 +68,12 @@ _PROFILE = settings.default
 assert _PROFILE is not None
 EXAMPLES_PER_PROPERTY = _PROFILE.max_examples
 shared_among_types = settings(max_examples=max(10, EXAMPLES_PER_PROPERTY // len(FUZZED_TYPES)))
+
+
+def each_type_drawing(test: Callable[..., None]) -> Callable[..., None]:
+    """A property of every message type, the profile's examples shared among them, drawing from `data`."""
+    drawing: Callable[..., None] = each_type(shared_among_types(given(data=st.data())(test)))
+    return drawing
 
 
 def pack(value: object, single_float: bool = False) -> bytes:
@@ -100,7 +100,7 @@ def decode_or_reject(message_type: MessageType, payload: bytes) -> Envelope[Any]
         assert _field_root(error.field) in {"<payload>", "header", *_field_names(message_type)}, error
         return error
     assert time.perf_counter() - started_s < DECODE_BOUND_S
-    assert isinstance(envelope.body, message_type) and isinstance(envelope.header, Header)
+    assert isinstance(envelope.body, message_type) and isinstance(envelope.header, messages.Header)
     assert envelope.header.version == SCHEMA_VERSION
     assert_struct_conforms(envelope.header)
     assert_struct_conforms(envelope.body)
@@ -129,17 +129,23 @@ def accepted(message_type: MessageType, payload: bytes) -> Envelope[Any]:
 
 
 def test_every_message_type_is_fuzzed() -> None:
-    known = {Setpoint, ArmCommand, ModeCommand, VehiclePose, ArmJoints, VehicleStatus, WorldObjects}
-    assert known | {RobotModel, WorldDescription} <= set(FUZZED_TYPES)
+    known = {
+        messages.Setpoint,
+        messages.ArmCommand,
+        messages.ModeCommand,
+        messages.VehiclePose,
+        messages.ArmJoints,
+        messages.VehicleStatus,
+        messages.WorldObjects,
+    }
+    assert known | {messages.RobotModel, messages.WorldDescription} <= set(FUZZED_TYPES)
     assert set(FUZZED_TYPES) == set(MESSAGE_TYPES), "a message type is missing from MESSAGE_TYPES"
 
 
 # --- valid payloads ------------------------------------------------------------------------------
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_any_valid_payload_is_accepted_and_round_trips(
     message_type: MessageType, data: st.DataObject
 ) -> None:
@@ -157,9 +163,7 @@ def _blank_quaternions(message_type: MessageType, payload: WireMap) -> WireMap:
     return payload
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_payload_in_single_precision_floats_is_valid_or_rejected(
     message_type: MessageType, data: st.DataObject
 ) -> None:
@@ -179,9 +183,7 @@ def test_any_msgpack_value_is_rejected_or_valid(message_type: MessageType, value
     decode_or_reject(message_type, pack(value))
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_truncated_payload_is_rejected_as_not_msgpack(
     message_type: MessageType, data: st.DataObject
 ) -> None:
@@ -197,9 +199,7 @@ def test_every_truncation_of_the_sample_is_rejected(message_type: MessageType) -
         assert rejected(message_type, payload[:cut]).field == "<payload>"
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_payload_with_mutated_bytes_is_rejected_or_valid(
     message_type: MessageType, data: st.DataObject
 ) -> None:
@@ -221,31 +221,27 @@ def test_a_payload_with_mutated_bytes_is_rejected_or_valid(
 
 
 def draw_node(
-    data: st.DataObject, message_type: MessageType, payload: WireMap, fields_only: bool = False
-) -> Node:
+    data: st.DataObject, message_type: MessageType, fields_only: bool = False
+) -> tuple[WireMap, Node]:
+    """A valid payload and one of its nodes (a field, with fields_only)."""
+    payload = data.draw(valid_message(message_type))
     nodes = [n for n in message_nodes(message_type, payload) if n.is_field or not fields_only]
-    return data.draw(st.sampled_from(nodes), label="node")
+    return payload, data.draw(st.sampled_from(nodes), label="node")
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_any_field_replaced_by_anything_is_rejected_or_valid(
     message_type: MessageType, data: st.DataObject
 ) -> None:
-    payload = data.draw(valid_message(message_type))
-    node = draw_node(data, message_type, payload)
+    payload, node = draw_node(data, message_type)
     decode_or_reject(message_type, pack(replaced(payload, node.path, data.draw(adversarial_wire()))))
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_value_of_the_wrong_type_is_rejected_naming_it(
     message_type: MessageType, data: st.DataObject
 ) -> None:
-    payload = data.draw(valid_message(message_type))
-    node = draw_node(data, message_type, payload)
+    payload, node = draw_node(data, message_type)
     error = rejected(message_type, pack(replaced(payload, node.path, data.draw(wrong_type(node.spec)))))
     assert error.field == show(node.path) and "expected" in error.reason
 
@@ -268,12 +264,9 @@ def test_a_non_finite_number_is_rejected_naming_it(
     assert error.field == show(node.path) and "finite" in error.reason
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_a_missing_field_is_rejected_naming_it(message_type: MessageType, data: st.DataObject) -> None:
-    payload = data.draw(valid_message(message_type))
-    node = draw_node(data, message_type, payload, fields_only=True)
+    payload, node = draw_node(data, message_type, fields_only=True)
     if node.absent_reads_as is not REQUIRED:  # a field added within its version (schemas/README.md)
         decoded: object = accepted(message_type, pack(without(payload, node.path)))
         value = decoded if node.path[0] == "header" else decoded.body  # type: ignore[attr-defined]
@@ -285,9 +278,7 @@ def test_a_missing_field_is_rejected_naming_it(message_type: MessageType, data: 
     assert (error.field, error.reason) == (show(node.path), "missing")
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_unknown_fields_anywhere_are_ignored(message_type: MessageType, data: st.DataObject) -> None:
     payload = data.draw(valid_message(message_type))
     expected = accepted(message_type, pack(payload))
@@ -312,19 +303,16 @@ def test_an_unknown_header_version_is_rejected(
 
 def check_payload(message_type: MessageType, payload: WireMap) -> None:
     """What decode checks once msgpack has unpacked the payload, for values msgpack cannot carry."""
-    check_struct(Header, payload["header"], "header")
+    check_struct(messages.Header, payload["header"], "header")
     check_struct(message_type, payload, "")
 
 
-@each_type
-@shared_among_types
-@given(data=st.data())
+@each_type_drawing
 def test_validators_raise_only_field_errors_on_any_python_value(
     message_type: MessageType, data: st.DataObject
 ) -> None:
     """check_struct also validates TOML missions and other Python data: integers of any size, tuples."""
-    payload = data.draw(valid_message(message_type))
-    node = draw_node(data, message_type, payload)
+    payload, node = draw_node(data, message_type)
     try:
         check_payload(message_type, replaced(payload, node.path, data.draw(adversarial_python())))
     except FieldError as error:
@@ -376,7 +364,7 @@ ADVERSARIAL_VALUES = {"deep arrays": DEEP_ARRAYS, "deep maps": DEEP_MAPS, **CLAI
 
 @pytest.mark.parametrize("raw", ADVERSARIAL_VALUES.values(), ids=ADVERSARIAL_VALUES.keys())
 def test_a_hand_built_payload_is_rejected(raw: bytes) -> None:
-    assert rejected(Setpoint, raw).field == "<payload>"
+    assert rejected(messages.Setpoint, raw).field == "<payload>"
 
 
 @each_type
@@ -413,17 +401,17 @@ def test_a_64_kib_payload_decodes_in_bounded_time(message_type: MessageType, fil
 
 
 def test_the_largest_allowed_messages_decode_in_bounded_time() -> None:
-    model = RobotModel("m" * 64, "u" * 60_000)
-    assert accepted(RobotModel, encode(model, HEADER)).body == model
-    world = SAMPLES[WorldDescription]
-    assert isinstance(world, WorldDescription)
+    model = messages.RobotModel("m" * 64, "u" * 60_000)
+    assert accepted(messages.RobotModel, encode(model, HEADER)).body == model
+    world = SAMPLES[messages.WorldDescription]
+    assert isinstance(world, messages.WorldDescription)
     crowded = dataclasses.replace(world, bodies=world.bodies[:1] * 256)
-    assert accepted(WorldDescription, encode(crowded, HEADER)).body == crowded
-    too_many = sample_map(VehicleStatus) | {"accepted": {str(i): i for i in range(1024)}}
-    assert rejected(VehicleStatus, pack(too_many)).field == "accepted"
+    assert accepted(messages.WorldDescription, encode(crowded, HEADER)).body == crowded
+    too_many = sample_map(messages.VehicleStatus) | {"accepted": {str(i): i for i in range(1024)}}
+    assert rejected(messages.VehicleStatus, pack(too_many)).field == "accepted"
 
 
 def test_an_oversized_payload_is_rejected_by_its_size() -> None:
-    payload = map_with_raw_value(sample_map(Setpoint), "padding", pack(b"\x00" * MAX_PAYLOAD_BYTES))
-    error = rejected(Setpoint, payload)
+    payload = map_with_raw_value(sample_map(messages.Setpoint), "padding", pack(b"\x00" * MAX_PAYLOAD_BYTES))
+    error = rejected(messages.Setpoint, payload)
     assert error.field == "<payload>" and "bytes" in error.reason
