@@ -70,8 +70,12 @@ class TokenBucket:
         self._last_s: float | None = None
 
     def take(self, now_s: float) -> bool:
+        """One message at `now_s`: allowed, or not (a flood). A clock that steps back (the operator
+        restarts its clock when it starts streaming, after a page may have connected) refills
+        nothing; it never drains the bucket."""
         if self._last_s is not None:
-            self.tokens = min(self.burst, self.tokens + (now_s - self._last_s) * self.rate_per_s)
+            elapsed_s = max(0.0, now_s - self._last_s)
+            self.tokens = min(self.burst, self.tokens + elapsed_s * self.rate_per_s)
         self._last_s = now_s
         if self.tokens < 1.0:
             return False

@@ -79,6 +79,17 @@ def test_gate_counts_each_kind_of_bad_message_and_limits_a_flood() -> None:
     assert kinds == {"not_json": 1, "invalid": 4, "too_large": 1, "binary": 1, "flood": 98}
 
 
+def test_a_clock_that_steps_back_does_not_turn_a_page_s_messages_into_a_flood() -> None:
+    """operator-host restarts its clock when it starts streaming; a page connected before (its
+    bucket stamped 60 s on the old clock) must go on being accepted at its normal rate."""
+    gate = InputGate(GateLimits(max_messages_per_s=100.0, burst_messages=10.0))
+    bucket = gate.bucket()
+    ack = json.dumps({"type": "ack", "received": 0})
+    assert gate.offer(ack, 60.0, bucket) is not None
+    accepted = sum(gate.offer(ack, 0.02 * i, bucket) is not None for i in range(50))  # 50 a second
+    assert accepted == 50 and gate.stats.rejected == 0
+
+
 def _recorded_trace(path: Path) -> None:
     """A short session: grip, move forward and up, turn, release, a tracking drop, re-grip."""
     recorder = TraceRecorder(path, "test")

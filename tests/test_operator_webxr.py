@@ -62,6 +62,8 @@ def test_emulated_headset_moving_the_right_controller_half_a_metre_forward_flies
     assert abs(moved[1]) < 0.03 and abs(moved[2]) < 0.05, moved
     assert live.watch.status is not None and live.watch.status.offboard
     assert "clutch engaged" in live.operator.log_text()
+    # The emulated headset draws far faster than a real one; the page still keeps under the flood limit.
+    assert "rejected WebSocket message" not in live.operator.log_text()
 
 
 async def _send_garbage(url: str) -> dict[str, object]:
