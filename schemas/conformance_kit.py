@@ -4,7 +4,8 @@
 under its key, and `manifest.json`), removing files it no longer makes. The verdicts below are written
 by hand, not computed by the codec: tests/test_conformance.py checks that the committed files equal
 this output and that the Python codec gives every verdict. Every invalid case has exactly one defect,
-so a reader that checks fields in another order names the same field.
+so a reader that checks fields in another order names the same field (for an edited sample, the
+field edited).
 
 Each valid payload is built from the samples below with the codec's encoder; a field added to a message
 or to the header needs a value in its sample (or in HEADER_SAMPLE), then a run of this script.
@@ -18,18 +19,19 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import msgpack
 
 from schemas import messages
-from schemas.codec import MAX_CONTAINER_ITEMS, MAX_NESTING_DEPTH, encode
+from schemas.codec import MAX_CONTAINER_ITEMS, MAX_NESTING_DEPTH, M, encode
 from schemas.fields import to_wire
 from schemas.messages import MAX_OBJECTS, SCHEMA_VERSION, URDF_MAX_CHARS, Message
 
 KIT_DIR = Path(__file__).resolve().parent / "conformance"
 MANIFEST = "manifest.json"
 PAYLOAD = "<payload>"
+REMOVED: Final = object()  # an edit's value that takes the field out
 
 Wire = dict[str, Any]
 FieldPath = tuple[str | int, ...]
@@ -157,23 +159,16 @@ def pack(value: object, single_float: bool = False) -> bytes:
 
 
 def edited(key: str, path: FieldPath, value: object) -> bytes:
-    """The sample with the value at `path` replaced (or added)."""
+    """The sample with the value at `path` replaced (or added), or taken out if `value` is REMOVED."""
     raw = wire_map(key)
     *parents, last = path
     target: Any = raw
     for step in parents:
         target = target[step]
-    target[last] = value
-    return pack(raw)
-
-
-def removed(key: str, path: FieldPath) -> bytes:
-    raw = wire_map(key)
-    *parents, last = path
-    target: Any = raw
-    for step in parents:
-        target = target[step]
-    del target[last]
+    if value is REMOVED:
+        del target[last]
+    else:
+        target[last] = value
     return pack(raw)
 
 
@@ -209,6 +204,32 @@ def reject(key: str, name: str, about: str, payload: bytes, field: str) -> Case:
     return Case(key, name, about, payload, field=field)
 
 
+# A case rejected for one edit of the sample: its name, what it is, the path of the value edited, and
+# the value put there (REMOVED: the field taken out). The reader must name the field edited.
+Edit = tuple[str, str, FieldPath, object]
+
+
+def rejected_edits(key: str, *rows: Edit) -> list[Case]:
+    """The sample edited once per row, each payload rejected naming the field at the row's path."""
+    return [
+        reject(key, name, about, edited(key, path, value), field_name(path))
+        for name, about, path, value in rows
+    ]
+
+
+def field_name(path: FieldPath) -> str:
+    """The field at `path` as a reader names it, e.g. `header.seq`, `objects[0].name`."""
+    first, *steps = path
+    return str(first) + "".join(f"[{step}]" if isinstance(step, int) else f".{step}" for step in steps)
+
+
+def sample_of(message_type: type[M]) -> M:
+    """The sample of a message type, typed as it."""
+    sample = SAMPLES[message_type.KEY]
+    assert isinstance(sample, message_type)
+    return sample
+
+
 def valid(key: str) -> Case:
     return accept(key, "valid", f"a valid {key}", encode(SAMPLES[key], header(key)))
 
@@ -237,9 +258,8 @@ def size_cases(message_type: type[Message]) -> list[Case]:
 
 
 def setpoint_cases() -> list[Case]:
-    key = messages.Setpoint.KEY
-    sample = SAMPLES[key]
-    assert isinstance(sample, messages.Setpoint)
+    sample = sample_of(messages.Setpoint)
+    key = sample.KEY
     whole = dataclasses.replace(sample, position_enu_m=(1.0, -2.0, 3.0), yaw_rad=0.0)
     return [
         valid(key),
@@ -260,139 +280,54 @@ def setpoint_cases() -> list[Case]:
             "fields a reader does not know, in the body and the header, are ignored",
             _with_unknown_fields(key),
         ),
-        *_number_cases(key),
-        *_shape_cases(key),
+        # Numbers not finite, out of range or not numbers; arrays of the wrong length; a field left out.
+        *rejected_edits(
+            key,
+            ("nan", "NaN in a position", ("position_enu_m", 1), float("nan")),
+            ("infinity", "+infinity as the yaw", ("yaw_rad",), float("inf")),
+            ("out-of-range", "z of 1e6 m, outside [-10000, 10000]", ("position_enu_m", 2), 1e6),
+            ("boolean-as-number", "true where a number is expected", ("yaw_rad",), True),
+            ("string-as-number", "a string where a number is expected", ("yaw_rad",), "north"),
+            ("nil-as-number", "nil where a number is expected", ("yaw_rad",), None),
+            ("short-array", "2 numbers where 3 are expected", ("velocity_enu_mps",), [0.0, 0.0]),
+            ("long-array", "4 numbers where 3 are expected", ("position_enu_m",), [1.0, -2.0, 1.5, 0.0]),
+            ("missing-field", "no position_enu_m", ("position_enu_m",), REMOVED),
+        ),
         *header_cases(key),
     ]
 
 
-def _number_cases(key: str) -> list[Case]:
-    """A setpoint's numbers: not finite, out of range, or not numbers at all."""
-    return [
-        reject(
-            key,
-            "nan",
-            "NaN in a position",
-            edited(key, ("position_enu_m", 1), float("nan")),
-            "position_enu_m[1]",
-        ),
-        reject(key, "infinity", "+infinity as the yaw", edited(key, ("yaw_rad",), float("inf")), "yaw_rad"),
-        reject(
-            key,
-            "out-of-range",
-            "z of 1e6 m, outside [-10000, 10000]",
-            edited(key, ("position_enu_m", 2), 1e6),
-            "position_enu_m[2]",
-        ),
-        reject(
-            key,
-            "boolean-as-number",
-            "true where a number is expected",
-            edited(key, ("yaw_rad",), True),
-            "yaw_rad",
-        ),
-        reject(
-            key,
-            "string-as-number",
-            "a string where a number is expected",
-            edited(key, ("yaw_rad",), "north"),
-            "yaw_rad",
-        ),
-        reject(
-            key, "nil-as-number", "nil where a number is expected", edited(key, ("yaw_rad",), None), "yaw_rad"
-        ),
-    ]
-
-
-def _shape_cases(key: str) -> list[Case]:
-    """A setpoint's arrays of the wrong length, and a field left out."""
-    return [
-        reject(
-            key,
-            "short-array",
-            "2 numbers where 3 are expected",
-            edited(key, ("velocity_enu_mps",), [0.0, 0.0]),
-            "velocity_enu_mps",
-        ),
-        reject(
-            key,
-            "long-array",
-            "4 numbers where 3 are expected",
-            edited(key, ("position_enu_m",), [1.0, -2.0, 1.5, 0.0]),
-            "position_enu_m",
-        ),
-        reject(
-            key, "missing-field", "no position_enu_m", removed(key, ("position_enu_m",)), "position_enu_m"
-        ),
-    ]
-
-
 def header_cases(key: str) -> list[Case]:
-    """The header's defects, the same on every key: missing, not a map, versions, epoch, seq,
-    stamp and source."""
+    """The header's defects, the same on every key: missing, not a map, versions this reader does not
+    know (and version 1's, which it takes), epoch, seq, stamp and source."""
     return [
-        reject(key, "missing-header", "no header", removed(key, ("header",)), "header"),
-        reject(
+        *rejected_edits(
             key,
-            "header-not-a-map",
-            "the header is an array",
-            edited(key, ("header",), [1042, 0, "x", 1]),
-            "header",
-        ),
-        *_version_cases(key),
-        reject(key, "seq-negative", "header.seq -1", edited(key, ("header", "seq"), -1), "header.seq"),
-        reject(
-            key,
-            "seq-float",
-            "header.seq 1042.0: a float is not an integer, even a whole one",
-            edited(key, ("header", "seq"), 1042.0),
-            "header.seq",
-        ),
-        reject(
-            key,
-            "stamp-missing",
-            "no header.stamp_ns",
-            removed(key, ("header", "stamp_ns")),
-            "header.stamp_ns",
-        ),
-        reject(
-            key,
-            "source-too-long",
-            "header.source of 65 characters",
-            edited(key, ("header", "source"), "o" * 65),
-            "header.source",
-        ),
-    ]
-
-
-def _version_cases(key: str) -> list[Case]:
-    """The header's version and epoch: versions this reader does not know, and version 1's."""
-    return [
-        reject(key, "version-0", "header.version 0", edited(key, ("header", "version"), 0), "header.version"),
-        reject(
-            key,
-            "version-next",
-            f"header.version {SCHEMA_VERSION + 1}, a version this reader does not know",
-            edited(key, ("header", "version"), SCHEMA_VERSION + 1),
-            "header.version",
+            ("missing-header", "no header", ("header",), REMOVED),
+            ("header-not-a-map", "the header is an array", ("header",), [1042, 0, "x", 1]),
+            ("version-0", "header.version 0", ("header", "version"), 0),
+            (
+                "version-next",
+                f"header.version {SCHEMA_VERSION + 1}, a version this reader does not know",
+                ("header", "version"),
+                SCHEMA_VERSION + 1,
+            ),
         ),
         *_version_1_cases(key),
-        reject(
+        *rejected_edits(
             key,
-            "epoch-missing",
-            "a version-2 header without epoch",
-            removed(key, ("header", "epoch")),
-            "header.epoch",
-        ),
-        reject(
-            key, "epoch-negative", "header.epoch -1", edited(key, ("header", "epoch"), -1), "header.epoch"
-        ),
-        reject(
-            key,
-            "epoch-float",
-            "header.epoch as a float",
-            edited(key, ("header", "epoch"), 1.5e18),
-            "header.epoch",
+            ("epoch-missing", "a version-2 header without epoch", ("header", "epoch"), REMOVED),
+            ("epoch-negative", "header.epoch -1", ("header", "epoch"), -1),
+            ("epoch-float", "header.epoch as a float", ("header", "epoch"), 1.5e18),
+            ("seq-negative", "header.seq -1", ("header", "seq"), -1),
+            (
+                "seq-float",
+                "header.seq 1042.0: a float is not an integer, even a whole one",
+                ("header", "seq"),
+                1042.0,
+            ),
+            ("stamp-missing", "no header.stamp_ns", ("header", "stamp_ns"), REMOVED),
+            ("source-too-long", "header.source of 65 characters", ("header", "source"), "o" * 65),
         ),
     ]
 
@@ -449,36 +384,20 @@ def payload_cases() -> list[Case]:
 
 
 def _value_type_cases(key: str) -> list[Case]:
-    """Values msgpack can carry and the protocol does not use (extension types, invalid UTF-8)."""
-    return [
-        reject(
-            key,
-            "ext-type",
-            "an extension type (code 5, 1 byte), in an unknown field",
-            with_raw_field(key, "extra", b"\xd4\x05\x01"),
-            PAYLOAD,
-        ),
-        reject(
-            key,
-            "ext-type-empty",
-            "an empty extension type (code 5, no data), in an unknown field",
-            with_raw_field(key, "extra", b"\xc7\x00\x05"),
-            PAYLOAD,
-        ),
-        reject(
-            key,
+    """Values msgpack can carry and the protocol does not use (extension types, invalid UTF-8), each as
+    the raw msgpack of an unknown field."""
+    extras = (
+        ("ext-type", "an extension type (code 5, 1 byte), in an unknown field", b"\xd4\x05\x01"),
+        ("ext-type-empty", "an empty extension type (code 5, no data), in an unknown field", b"\xc7\x00\x05"),
+        (
             "timestamp-ext",
             "msgpack's timestamp extension (-1) in an unknown field",
-            with_raw_field(key, "extra", b"\xd6\xff" + (1_765_530_000).to_bytes(4, "big")),
-            PAYLOAD,
+            b"\xd6\xff" + (1_765_530_000).to_bytes(4, "big"),
         ),
-        reject(
-            key,
-            "invalid-utf8",
-            "a string that is not UTF-8, in an unknown field",
-            with_raw_field(key, "extra", b"\xa2\xff\xfe"),
-            PAYLOAD,
-        ),
+        ("invalid-utf8", "a string that is not UTF-8, in an unknown field", b"\xa2\xff\xfe"),
+    )
+    return [
+        reject(key, name, about, with_raw_field(key, "extra", raw), PAYLOAD) for name, about, raw in extras
     ]
 
 
@@ -524,23 +443,16 @@ def _container_limit_cases(key: str) -> list[Case]:
 
 
 def pose_cases() -> list[Case]:
-    key = messages.VehiclePose.KEY
-    sample = SAMPLES[key]
-    assert isinstance(sample, messages.VehiclePose)
+    sample = sample_of(messages.VehiclePose)
+    key = sample.KEY
     return [
         valid(key),
-        accept(
-            key,
-            "reflects-nil",
-            "reflects nil (before the first setpoint)",
-            edited(key, ("reflects",), None),
-            dataclasses.replace(sample, reflects=None),
-        ),
+        reflects_nil(sample, "setpoint"),
         accept(
             key,
             "reflects-arrived-missing",
             "no reflects.arrived_ns (a sim of before it): read as 0, 'not given'",
-            removed(key, ("reflects", "arrived_ns")),
+            edited(key, ("reflects", "arrived_ns"), REMOVED),
             dataclasses.replace(sample, reflects=dataclasses.replace(REF, arrived_ns=0)),
         ),
         accept(
@@ -550,54 +462,36 @@ def pose_cases() -> list[Case]:
             edited(key, ("orientation_xyzw",), [0.0, 0.0, 0.6003, 0.8004]),
             dataclasses.replace(sample, orientation_xyzw=_normalised((0.0, 0.0, 0.6003, 0.8004))),
         ),
-        reject(
+        *rejected_edits(
             key,
-            "quaternion-not-unit",
-            "a quaternion of norm 0.5",
-            edited(key, ("orientation_xyzw",), [0.0, 0.0, 0.0, 0.5]),
-            "orientation_xyzw",
+            ("quaternion-not-unit", "a quaternion of norm 0.5", ("orientation_xyzw",), [0.0, 0.0, 0.0, 0.5]),
+            ("quaternion-3", "a quaternion of 3 numbers", ("orientation_xyzw",), [0.0, 0.0, 1.0]),
+            # `reflects`, the command the state shows applied: its defects.
+            (
+                "reflects-missing",
+                "no reflects: a nil field is sent as nil, never left out",
+                ("reflects",),
+                REMOVED,
+            ),
+            ("reflects-arrived-negative", "reflects.arrived_ns -1", ("reflects", "arrived_ns"), -1),
+            ("reflects-seq-negative", "reflects.seq -3", ("reflects", "seq"), -3),
+            ("reflects-not-a-map", "reflects is a string", ("reflects",), "1041"),
+            ("sim-time-negative", "sim_time_s -1", ("sim_time_s",), -1.0),
         ),
-        reject(
-            key,
-            "quaternion-3",
-            "a quaternion of 3 numbers",
-            edited(key, ("orientation_xyzw",), [0.0, 0.0, 1.0]),
-            "orientation_xyzw",
-        ),
-        *_reflects_cases(key),
-        reject(key, "sim-time-negative", "sim_time_s -1", edited(key, ("sim_time_s",), -1.0), "sim_time_s"),
         *payload_cases(),
     ]
 
 
-def _reflects_cases(key: str) -> list[Case]:
-    """A state message's `reflects`, the command it shows applied: its defects."""
-    return [
-        reject(
-            key,
-            "reflects-missing",
-            "no reflects: a nil field is sent as nil, never left out",
-            removed(key, ("reflects",)),
-            "reflects",
-        ),
-        reject(
-            key,
-            "reflects-arrived-negative",
-            "reflects.arrived_ns -1",
-            edited(key, ("reflects", "arrived_ns"), -1),
-            "reflects.arrived_ns",
-        ),
-        reject(
-            key,
-            "reflects-seq-negative",
-            "reflects.seq -3",
-            edited(key, ("reflects", "seq"), -3),
-            "reflects.seq",
-        ),
-        reject(
-            key, "reflects-not-a-map", "reflects is a string", edited(key, ("reflects",), "1041"), "reflects"
-        ),
-    ]
+def reflects_nil(sample: messages.VehiclePose | messages.ArmJoints, before: str) -> Case:
+    """A state message whose `reflects` is nil, as before the first command of its kind: read."""
+    key = sample.KEY
+    return accept(
+        key,
+        "reflects-nil",
+        f"reflects nil (before the first {before})",
+        edited(key, ("reflects",), None),
+        dataclasses.replace(sample, reflects=None),
+    )
 
 
 def _normalised(xyzw: tuple[float, ...]) -> tuple[float, ...]:
@@ -610,22 +504,16 @@ def arm_cases() -> list[Case]:
     return [
         valid(key),
         *size_cases(messages.ArmCommand),
-        reject(
+        *rejected_edits(
             key,
-            "gripper-integer",
-            "gripper_closed 1: an integer is not a boolean",
-            edited(key, ("gripper_closed",), 1),
-            "gripper_closed",
-        ),
-        reject(
-            key,
-            "joint-out-of-range",
-            "a joint target of 7 rad, outside [-2π, 2π]",
-            edited(key, ("joint_positions_rad", 1), 7.0),
-            "joint_positions_rad[1]",
-        ),
-        reject(
-            key, "missing-gripper", "no gripper_closed", removed(key, ("gripper_closed",)), "gripper_closed"
+            ("gripper-integer", "gripper_closed 1: an integer is not a boolean", ("gripper_closed",), 1),
+            (
+                "joint-out-of-range",
+                "a joint target of 7 rad, outside [-2π, 2π]",
+                ("joint_positions_rad", 1),
+                7.0,
+            ),
+            ("missing-gripper", "no gripper_closed", ("gripper_closed",), REMOVED),
         ),
     ]
 
@@ -635,55 +523,38 @@ def mode_cases() -> list[Case]:
     return [
         valid(key),
         *size_cases(messages.ModeCommand),
-        reject(key, "unknown-request", "request 'fly'", edited(key, ("request",), "fly"), "request"),
-        reject(
+        *rejected_edits(
             key,
-            "upper-case",
-            "request 'TAKEOFF': values are case-sensitive",
-            edited(key, ("request",), "TAKEOFF"),
-            "request",
+            ("unknown-request", "request 'fly'", ("request",), "fly"),
+            ("upper-case", "request 'TAKEOFF': values are case-sensitive", ("request",), "TAKEOFF"),
+            ("request-integer", "request 1", ("request",), 1),
         ),
-        reject(key, "request-integer", "request 1", edited(key, ("request",), 1), "request"),
     ]
 
 
 def joints_cases() -> list[Case]:
-    key = messages.ArmJoints.KEY
-    sample = SAMPLES[key]
-    assert isinstance(sample, messages.ArmJoints)
+    sample = sample_of(messages.ArmJoints)
+    key = sample.KEY
     return [
         valid(key),
-        accept(
+        reflects_nil(sample, "cmd/arm"),
+        *rejected_edits(
             key,
-            "reflects-nil",
-            "reflects nil (before the first cmd/arm)",
-            edited(key, ("reflects",), None),
-            dataclasses.replace(sample, reflects=None),
-        ),
-        reject(
-            key,
-            "fingers-3",
-            "3 finger positions where 2 are expected",
-            edited(key, ("finger_positions_m",), [0.0, 0.0, 0.0]),
-            "finger_positions_m",
-        ),
-        reject(
-            key,
-            "opening-out-of-range",
-            "gripper_opening_m 1.5, outside [0, 1]",
-            edited(key, ("gripper_opening_m",), 1.5),
-            "gripper_opening_m",
-        ),
-        reject(
-            key, "gripper-nil", "gripper_closed nil", edited(key, ("gripper_closed",), None), "gripper_closed"
+            (
+                "fingers-3",
+                "3 finger positions where 2 are expected",
+                ("finger_positions_m",),
+                [0.0, 0.0, 0.0],
+            ),
+            ("opening-out-of-range", "gripper_opening_m 1.5, outside [0, 1]", ("gripper_opening_m",), 1.5),
+            ("gripper-nil", "gripper_closed nil", ("gripper_closed",), None),
         ),
     ]
 
 
 def status_cases() -> list[Case]:
-    key = messages.VehicleStatus.KEY
-    sample = SAMPLES[key]
-    assert isinstance(sample, messages.VehicleStatus)
+    sample = sample_of(messages.VehicleStatus)
+    key = sample.KEY
     start = dataclasses.replace(sample, last_setpoint_seq=-1, accepted={}, rejected={}, last_rejection="")
     too_many = {f"key{i}": 1 for i in range(33)}
     return [
@@ -698,49 +569,21 @@ def status_cases() -> list[Case]:
             ),
             start,
         ),
-        reject(key, "unknown-mode", "mode 'hovering'", edited(key, ("mode",), "hovering"), "mode"),
-        reject(
+        *rejected_edits(
             key,
-            "last-setpoint-seq-2",
-            "last_setpoint_seq -2, below -1",
-            edited(key, ("last_setpoint_seq",), -2),
-            "last_setpoint_seq",
-        ),
-        reject(
-            key,
-            "count-negative",
-            "a negative count",
-            edited(key, ("rejected", "cmd/setpoint"), -1),
-            "rejected.cmd/setpoint",
-        ),
-        reject(
-            key,
-            "counts-too-many",
-            "33 entries in accepted, at most 32",
-            edited(key, ("accepted",), too_many),
-            "accepted",
-        ),
-        reject(
-            key,
-            "rejection-too-long",
-            "last_rejection of 501 characters",
-            edited(key, ("last_rejection",), "x" * 501),
-            "last_rejection",
-        ),
-        reject(
-            key,
-            "rotors-5",
-            "5 rotor speeds where 6 are expected",
-            edited(key, ("rotor_speeds_rad_s",), [700.0] * 5),
-            "rotor_speeds_rad_s",
+            ("unknown-mode", "mode 'hovering'", ("mode",), "hovering"),
+            ("last-setpoint-seq-2", "last_setpoint_seq -2, below -1", ("last_setpoint_seq",), -2),
+            ("count-negative", "a negative count", ("rejected", "cmd/setpoint"), -1),
+            ("counts-too-many", "33 entries in accepted, at most 32", ("accepted",), too_many),
+            ("rejection-too-long", "last_rejection of 501 characters", ("last_rejection",), "x" * 501),
+            ("rotors-5", "5 rotor speeds where 6 are expected", ("rotor_speeds_rad_s",), [700.0] * 5),
         ),
     ]
 
 
 def objects_cases() -> list[Case]:
-    key = messages.WorldObjects.KEY
-    sample = SAMPLES[key]
-    assert isinstance(sample, messages.WorldObjects)
+    sample = sample_of(messages.WorldObjects)
+    key = sample.KEY
     one = to_wire(sample.objects[0])
     return [
         valid(key),
@@ -751,41 +594,29 @@ def objects_cases() -> list[Case]:
             edited(key, ("objects",), []),
             dataclasses.replace(sample, objects=()),
         ),
-        reject(
+        *rejected_edits(
             key,
-            "too-many-objects",
-            f"{MAX_OBJECTS + 1} objects, at most {MAX_OBJECTS}",
-            edited(key, ("objects",), [one] * (MAX_OBJECTS + 1)),
-            "objects",
-        ),
-        reject(
-            key,
-            "object-quaternion-not-unit",
-            "an object's quaternion of norm 1.13",
-            edited(key, ("objects", 0, "orientation_xyzw"), [0.0, 0.0, 0.8, 0.8]),
-            "objects[0].orientation_xyzw",
-        ),
-        reject(
-            key,
-            "object-name-missing",
-            "an object without a name",
-            removed(key, ("objects", 0, "name")),
-            "objects[0].name",
-        ),
-        reject(
-            key,
-            "objects-not-an-array",
-            "objects is a map",
-            edited(key, ("objects",), {"payload": one}),
-            "objects",
+            (
+                "too-many-objects",
+                f"{MAX_OBJECTS + 1} objects, at most {MAX_OBJECTS}",
+                ("objects",),
+                [one] * (MAX_OBJECTS + 1),
+            ),
+            (
+                "object-quaternion-not-unit",
+                "an object's quaternion of norm 1.13",
+                ("objects", 0, "orientation_xyzw"),
+                [0.0, 0.0, 0.8, 0.8],
+            ),
+            ("object-name-missing", "an object without a name", ("objects", 0, "name"), REMOVED),
+            ("objects-not-an-array", "objects is a map", ("objects",), {"payload": one}),
         ),
     ]
 
 
 def model_cases() -> list[Case]:
-    key = messages.RobotModel.KEY
-    sample = SAMPLES[key]
-    assert isinstance(sample, messages.RobotModel)
+    sample = sample_of(messages.RobotModel)
+    key = sample.KEY
     wide = "é" * 64  # 64 characters, 128 bytes of UTF-8
     return [
         valid(key),
@@ -798,23 +629,22 @@ def model_cases() -> list[Case]:
             edited(key, ("name",), wide),
             dataclasses.replace(sample, name=wide),
         ),
-        reject(
-            key, "name-65-characters", "a name of 65 characters", edited(key, ("name",), wide + "é"), "name"
-        ),
-        reject(
+        *rejected_edits(
             key,
-            "urdf-too-long",
-            f"urdf_xml of {URDF_MAX_CHARS + 1:,} characters",
-            edited(key, ("urdf_xml",), " " * (URDF_MAX_CHARS + 1)),
-            "urdf_xml",
+            ("name-65-characters", "a name of 65 characters", ("name",), wide + "é"),
+            (
+                "urdf-too-long",
+                f"urdf_xml of {URDF_MAX_CHARS + 1:,} characters",
+                ("urdf_xml",),
+                " " * (URDF_MAX_CHARS + 1),
+            ),
         ),
     ]
 
 
 def world_cases() -> list[Case]:
-    key = messages.WorldDescription.KEY
-    sample = SAMPLES[key]
-    assert isinstance(sample, messages.WorldDescription)
+    sample = sample_of(messages.WorldDescription)
+    key = sample.KEY
     return [
         valid(key),
         accept(
@@ -824,33 +654,12 @@ def world_cases() -> list[Case]:
             pack(wire_map(key) | {"bodies": [], "zones": []}),
             dataclasses.replace(sample, bodies=(), zones=()),
         ),
-        reject(
+        *rejected_edits(
             key,
-            "unknown-shape",
-            "a body of shape 'sphere'",
-            edited(key, ("bodies", 2, "shape"), "sphere"),
-            "bodies[2].shape",
-        ),
-        reject(
-            key,
-            "colour-256",
-            "a colour channel of 256, outside [0, 255]",
-            edited(key, ("bodies", 0, "color_rgb", 0), 256.0),
-            "bodies[0].color_rgb[0]",
-        ),
-        reject(
-            key,
-            "zone-size-negative",
-            "a zone of height -0.01 m",
-            edited(key, ("zones", 0, "size_m", 2), -0.01),
-            "zones[0].size_m[2]",
-        ),
-        reject(
-            key,
-            "mass-negative",
-            "a mass of -1 kg",
-            edited(key, ("bodies", 1, "mass_kg"), -1.0),
-            "bodies[1].mass_kg",
+            ("unknown-shape", "a body of shape 'sphere'", ("bodies", 2, "shape"), "sphere"),
+            ("colour-256", "a colour channel of 256, outside [0, 255]", ("bodies", 0, "color_rgb", 0), 256.0),
+            ("zone-size-negative", "a zone of height -0.01 m", ("zones", 0, "size_m", 2), -0.01),
+            ("mass-negative", "a mass of -1 kg", ("bodies", 1, "mass_kg"), -1.0),
         ),
     ]
 
