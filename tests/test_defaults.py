@@ -12,6 +12,8 @@ import argparse
 import dataclasses
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
+from types import ModuleType
 from typing import Any, TypeVar
 
 import pytest
@@ -75,6 +77,11 @@ def assert_flags(parser: argparse.ArgumentParser, expected: dict[str, Any]) -> N
     assert not unchecked, f"flags with a default not compared with a config here: {unchecked}"
 
 
+def same_named(config: object, *names: str) -> dict[str, Any]:
+    """The flags whose dest is the name of the config's field they default to."""
+    return {name: getattr(config, name) for name in names}
+
+
 def numbers_in(text: str | None, values: list[float]) -> bool:
     return text is not None and " ".join(f"{v:g}" for v in values) in text
 
@@ -85,20 +92,12 @@ def numbers_in(text: str | None, values: list[float]) -> bool:
 def sim_flags(config: SimConfig) -> dict[str, Any]:
     core, safety = config.core, config.core.safety
     return {
-        "physics_rate_hz": core.physics_rate_hz,
-        "state_rate_hz": config.state_rate_hz,
-        "status_rate_hz": config.status_rate_hz,
-        "objects_rate_hz": config.objects_rate_hz,
-        "fast": config.fast,
-        "scenario": config.scenario,
-        "realtime_priority": config.realtime_priority,
+        **same_named(core, "physics_rate_hz"),
+        **same_named(config, "state_rate_hz", "status_rate_hz", "objects_rate_hz", "fast", "scenario"),
+        **same_named(config, "realtime_priority", "max_command_age_s", "command_budget_s"),
+        **same_named(safety, "setpoint_timeout_s", "hold_before_land_s", "disarm_after_touchdown_s"),
         "duration": config.duration_s,
         "start_position": list(core.start_position_enu_m),
-        "max_command_age_s": config.max_command_age_s,
-        "command_budget_s": config.command_budget_s,
-        "setpoint_timeout_s": safety.setpoint_timeout_s,
-        "hold_before_land_s": safety.hold_before_land_s,
-        "disarm_after_touchdown_s": safety.disarm_after_touchdown_s,
         "geofence": [*safety.geofence_min_enu_m, *safety.geofence_max_enu_m],
     }
 
@@ -112,15 +111,6 @@ def changed_sim_config() -> SimConfig:
 
 def test_sim_flags_default_to_the_sim_config() -> None:
     assert_flags(sim_cli.build_parser(), sim_flags(SimConfig()))
-
-
-def test_sim_flags_follow_a_changed_config(monkeypatch: pytest.MonkeyPatch) -> None:
-    config = changed_sim_config()
-    monkeypatch.setattr(sim_cli, "SimConfig", lambda: config)
-    parser = sim_cli.build_parser()
-    assert_flags(parser, sim_flags(config))
-    fence = sim_flags(config)["geofence"]
-    assert numbers_in(action(parser, "geofence").help, fence), "the help states the config's fence"
 
 
 def test_sim_default_flags_give_the_default_config() -> None:
@@ -138,22 +128,16 @@ def test_sim_default_flags_give_the_default_config() -> None:
 def operator_flags(config: OperatorConfig) -> dict[str, Any]:
     mapping, limits, web = config.mapping, config.mapping.limits, config.web
     return {
-        "input": config.input,
-        "rate_hz": config.rate_hz,
-        "wait_for_vehicle_s": config.wait_for_vehicle_s,
-        "gamepad_index": config.gamepad_index,
+        **same_named(config, "input", "rate_hz", "wait_for_vehicle_s", "gamepad_index"),
+        **same_named(web, "https", "certificate", "private_key"),
         "web_host": web.host,
         "web_port": web.port,
-        "https": web.https,
-        "certificate": web.certificate,
-        "private_key": web.private_key,
         "web_modules": web.modules,
         "scale": mapping.translation_scale,
         "pilot_heading_deg": math.degrees(mapping.pilot_heading_rad),
         "controller_yaw": mapping.yaw_from_controller,
         "input_stale_s": mapping.stale_after_s,
-        "max_speed_mps": limits.max_speed_mps,
-        "max_acceleration_mps2": limits.max_acceleration_mps2,
+        **same_named(limits, "max_speed_mps", "max_acceleration_mps2"),
         "geofence": [*limits.geofence_min_enu_m, *limits.geofence_max_enu_m],
     }
 
@@ -169,21 +153,44 @@ def test_operator_flags_default_to_the_operator_config() -> None:
     assert_flags(operator_daemon.build_parser(), operator_flags(OperatorConfig()))
 
 
-def test_operator_flags_follow_a_changed_config(monkeypatch: pytest.MonkeyPatch) -> None:
-    config = changed_operator_config()
-    for module in (operator_daemon, operator_options):
-        monkeypatch.setattr(module, "OperatorConfig", lambda: config)
-    parser = operator_daemon.build_parser()
-    assert_flags(parser, operator_flags(config))
-    fence = operator_flags(config)["geofence"]
-    assert numbers_in(action(parser, "geofence").help, fence), "the help states the config's fence"
-
-
 def test_operator_default_flags_give_the_default_mapping() -> None:
     parser = operator_daemon.build_parser()
     scripted = operator_options.mapping_config(parser.parse_args([]))
     assert scripted == dataclasses.replace(MappingConfig(), frozen_pose_s=None)  # no frozen poses
     assert operator_options.mapping_config(parser.parse_args(["--input", "webxr"])) == MappingConfig()
+
+
+@pytest.mark.parametrize(
+    ("build_parser", "flags", "changed_config", "modules", "config_class"),
+    [
+        (sim_cli.build_parser, sim_flags, changed_sim_config, (sim_cli,), "SimConfig"),
+        (
+            operator_daemon.build_parser,
+            operator_flags,
+            changed_operator_config,
+            (operator_daemon, operator_options),
+            "OperatorConfig",
+        ),
+    ],
+    ids=["sim-host", "operator-host"],
+)
+def test_flags_follow_a_changed_config(
+    monkeypatch: pytest.MonkeyPatch,
+    build_parser: Callable[[], argparse.ArgumentParser],
+    flags: Callable[[Any], dict[str, Any]],
+    changed_config: Callable[[], object],
+    modules: tuple[ModuleType, ...],
+    config_class: str,
+) -> None:
+    """sim-host's and operator-host's flags, each from one config (read in `modules`), follow it; so
+    does the geofence their help states."""
+    config = changed_config()
+    for module in modules:
+        monkeypatch.setattr(module, config_class, lambda: config)
+    parser = build_parser()
+    assert_flags(parser, flags(config))
+    fence = flags(config)["geofence"]
+    assert numbers_in(action(parser, "geofence").help, fence), "the help states the config's fence"
 
 
 # --- avatar-host ---
