@@ -262,7 +262,6 @@ def setpoint_cases() -> list[Case]:
     key = sample.KEY
     whole = dataclasses.replace(sample, position_enu_m=(1.0, -2.0, 3.0), yaw_rad=0.0)
     return [
-        valid(key),
         *size_cases(messages.Setpoint),
         accept(
             key,
@@ -446,7 +445,6 @@ def pose_cases() -> list[Case]:
     sample = sample_of(messages.VehiclePose)
     key = sample.KEY
     return [
-        valid(key),
         reflects_nil(sample, "setpoint"),
         accept(
             key,
@@ -502,7 +500,6 @@ def _normalised(xyzw: tuple[float, ...]) -> tuple[float, ...]:
 def arm_cases() -> list[Case]:
     key = messages.ArmCommand.KEY
     return [
-        valid(key),
         *size_cases(messages.ArmCommand),
         *rejected_edits(
             key,
@@ -521,7 +518,6 @@ def arm_cases() -> list[Case]:
 def mode_cases() -> list[Case]:
     key = messages.ModeCommand.KEY
     return [
-        valid(key),
         *size_cases(messages.ModeCommand),
         *rejected_edits(
             key,
@@ -536,7 +532,6 @@ def joints_cases() -> list[Case]:
     sample = sample_of(messages.ArmJoints)
     key = sample.KEY
     return [
-        valid(key),
         reflects_nil(sample, "cmd/arm"),
         *rejected_edits(
             key,
@@ -558,7 +553,6 @@ def status_cases() -> list[Case]:
     start = dataclasses.replace(sample, last_setpoint_seq=-1, accepted={}, rejected={}, last_rejection="")
     too_many = {f"key{i}": 1 for i in range(33)}
     return [
-        valid(key),
         accept(
             key,
             "before-any-command",
@@ -586,7 +580,6 @@ def objects_cases() -> list[Case]:
     key = sample.KEY
     one = to_wire(sample.objects[0])
     return [
-        valid(key),
         accept(
             key,
             "no-objects",
@@ -619,7 +612,6 @@ def model_cases() -> list[Case]:
     key = sample.KEY
     wide = "é" * 64  # 64 characters, 128 bytes of UTF-8
     return [
-        valid(key),
         # On a key whose messages may be large (the URDF): the protocol's largest cap.
         *size_cases(messages.RobotModel),
         accept(
@@ -646,7 +638,6 @@ def world_cases() -> list[Case]:
     sample = sample_of(messages.WorldDescription)
     key = sample.KEY
     return [
-        valid(key),
         accept(
             key,
             "empty",
@@ -664,21 +655,22 @@ def world_cases() -> list[Case]:
     ]
 
 
-CASE_MAKERS: tuple[Callable[[], list[Case]], ...] = (
-    setpoint_cases,
-    arm_cases,
-    mode_cases,
-    pose_cases,
-    joints_cases,
-    status_cases,
-    objects_cases,
-    model_cases,
-    world_cases,
-)
+# Each key's cases: its valid sample, then those its maker makes.
+CASE_MAKERS: dict[type[Message], Callable[[], list[Case]]] = {
+    messages.Setpoint: setpoint_cases,
+    messages.ArmCommand: arm_cases,
+    messages.ModeCommand: mode_cases,
+    messages.VehiclePose: pose_cases,
+    messages.ArmJoints: joints_cases,
+    messages.VehicleStatus: status_cases,
+    messages.WorldObjects: objects_cases,
+    messages.RobotModel: model_cases,
+    messages.WorldDescription: world_cases,
+}
 
 
 def cases() -> list[Case]:
-    return [case for make in CASE_MAKERS for case in make()]
+    return [case for message_type, make in CASE_MAKERS.items() for case in [valid(message_type.KEY), *make()]]
 
 
 def manifest(kit: list[Case]) -> str:
