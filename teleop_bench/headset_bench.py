@@ -31,6 +31,7 @@ import msgpack
 
 from harness.hosts import loopback_flags, start_host
 from schemas.ports import free_tcp_port
+from schemas.runtime import add_number_arguments
 from teleop_bench.headset import Headset, missing_browser_parts
 from teleop_bench.stats import delay_stats
 
@@ -44,9 +45,7 @@ CIRCLE_PERIOD_S = 8.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--duration", type=float, default=10.0, metavar="S", help="measure S seconds (default: %(default)s)"
-    )
+    add_number_arguments(parser, ("--duration", 10.0, "measure S seconds", "S"))
     parser.add_argument(
         "--view",
         choices=("xr", "flat", "both"),

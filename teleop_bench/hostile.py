@@ -32,7 +32,7 @@ from schemas import ModeCommand, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
 from schemas.keys import KeySpace
 from schemas.ports import free_tcp_port
-from schemas.runtime import ZenohOptions, zenoh_config
+from schemas.runtime import ZenohOptions, add_number_arguments, zenoh_config
 from sim_host.realtime import add_bench_priority_argument
 from teleop_bench import procfs
 
@@ -401,11 +401,8 @@ def report_lines(report: dict[str, Any]) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--duration", type=float, default=10.0, metavar="S", help="each phase, s (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--rate-hz", type=float, default=1000.0, help="payloads a second (default: %(default)s)"
+    add_number_arguments(
+        parser, ("--duration", 10.0, "each phase, s", "S"), ("--rate-hz", 1000.0, "payloads a second")
     )
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
     add_bench_priority_argument(parser)
