@@ -32,10 +32,8 @@ from schemas import (
 )
 from schemas.bus import Bus, Inbox, InboxStats, Received
 from schemas.codec import M
-from schemas.runtime import (
-    StopSignal,
-    freeze_heap,
-)
+from schemas.messages import STATE_TYPES
+from schemas.runtime import StopSignal, freeze_heap
 
 ROLE = "avatar-host"
 VEHICLE_ROLE = "sim-host"
@@ -46,7 +44,7 @@ RATE_PERIOD_S = 1.0
 TRAIL_PERIOD_S = 0.2
 QUERY_TRIES = 5
 QUERY_RETRY_S = 0.2
-STATE_KEYS = (VehiclePose.KEY, ArmJoints.KEY, VehicleStatus.KEY, WorldObjects.KEY)
+STATE_KEYS = tuple(message_type.KEY for message_type in STATE_TYPES)
 # Rerun's batcher hands what was logged to the sinks this often; the file sink writes it at once
 # (no buffering of its own), so a recording whose avatar is killed holds all but the last ~0.2 s.
 # Each flush starts a new chunk per entity: a shorter period means a bigger file, not a slower loop.

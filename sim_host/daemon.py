@@ -25,10 +25,7 @@ from schemas import (
 )
 from schemas.bus import Bus, Inbox, Received
 from schemas.codec import M
-from schemas.runtime import (
-    StopSignal,
-    freeze_heap,
-)
+from schemas.runtime import StopSignal, freeze_heap
 from sim_host import intake, scenarios
 from sim_host.control import Target
 from sim_host.core import CoreConfig, SimCore
