@@ -18,7 +18,7 @@ from samples import SAMPLES
 
 from avatar_host.daemon import AvatarConfig, AvatarHost, open_recording
 from avatar_host.overlays import ATTITUDE_PLOT, JOINTS_PLOT, POSITION_PLOT, attitude_deg, delay_entity
-from avatar_host.recording import read_scalars, read_seqs, read_stamped_seqs, read_transforms
+from avatar_host.recording import read_scalars, read_seqs, read_stamped_seqs, read_transforms, stream_chunks
 from avatar_host.robot import MovingJoint, RobotView, read_base
 from avatar_host.world import FRAMES_ENTITY
 from schemas import ArmJoints, Header, KeySpace, VehiclePose
@@ -114,6 +114,10 @@ def test_every_message_is_in_the_batched_recording_with_its_seq_stamp_and_values
         assert len(delay_ns) == MESSAGES and np.all(delays_ms > 0), key
     _, joints_rad = read_scalars(running.recording, f"/{JOINTS_PLOT}")
     assert np.allclose(joints_rad, [_joints(i).positions_rad for i in range(MESSAGES)])
+    # One chunk a tick: the pose's and the joints' rows go together once the joints are in (the
+    # rows of one entity; a message a chunk would make 2 * MESSAGES).
+    frames_chunks = sum(1 for _ in stream_chunks(running.recording, f"/{FRAMES_ENTITY}"))
+    assert frames_chunks <= 1.1 * MESSAGES, frames_chunks
     pitch_ns, _, pitch_q = read_transforms(running.recording, f"/{FRAMES_ENTITY}", "arm_upper_link")
     assert np.array_equal(pitch_ns, [h.stamp_ns for h in joint_headers])  # one row per message
     angles_rad = 2 * np.arctan2(pitch_q[:, 0], pitch_q[:, 3])  # arm_pitch turns about x
