@@ -1,4 +1,6 @@
-"""avatar-host's command line: flags, sinks, and the daemon's entry point."""
+"""The robot's avatar: asks the sim for its model and world, subscribes to the state and command
+streams and logs the live scene, plots and per-key delays to Rerun. Give at least one of --save,
+--spawn, --serve-web, or --connect with a viewer URL."""
 
 from __future__ import annotations
 
@@ -7,7 +9,6 @@ import ipaddress
 import logging
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 import rerun as rr
 
@@ -31,18 +32,9 @@ WATCH_PERIOD_S = 0.2
 
 def build_parser() -> argparse.ArgumentParser:
     """The flags; every default is read from AvatarConfig and WebViewerConfig."""
-    parser = argparse.ArgumentParser(
-        prog="avatar-host",
-        description="The robot's avatar: asks the sim for its model and world, subscribes to the state "
-        "and command streams and logs the live scene, plots and per-key delays to Rerun. Give at least "
-        "one of --save, --spawn, --serve-web, or --connect with a viewer URL.",
-    )
-    parser.add_argument(
-        "--save",
-        type=Path,
-        default=None,
-        metavar="FILE.rrd",
-        help="write the recording to this file (every state message is kept)",
+    parser = argparse.ArgumentParser(prog="avatar-host", description=__doc__)
+    runtime.add_file_argument(
+        parser, "--save", "write the recording to this file (every state message is kept)", "FILE.rrd"
     )
     parser.add_argument(
         "--spawn", action="store_true", help="start the native Rerun viewer here and stream to it"
@@ -52,12 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_web_arguments(web, WebViewerConfig())
     _add_scene_arguments(parser, AvatarConfig())
-    parser.add_argument(
-        "--stats-json",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="on exit, write delay, processing and CPU figures to this JSON file",
+    runtime.add_file_argument(
+        parser, "--stats-json", "on exit, write delay, processing and CPU figures to this JSON file"
     )
     runtime.add_common_arguments(
         parser,
@@ -147,12 +135,8 @@ def split_connect(targets: Sequence[str]) -> tuple[list[str], list[str]]:
 
 
 def avatar_config(args: argparse.Namespace) -> AvatarConfig:
-    return AvatarConfig(
-        stale_after_s=args.stale_after_s,
-        trail_points=args.trail_points,
-        stats_json=args.stats_json,
-        log_window_s=args.log_window_ms * 1e-3,
-        plot_window_s=args.plot_window_ms * 1e-3,
+    return runtime.from_flags(
+        AvatarConfig, args, log_window_s=args.log_window_ms * 1e-3, plot_window_s=args.plot_window_ms * 1e-3
     )
 
 

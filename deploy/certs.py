@@ -61,19 +61,49 @@ def _now() -> datetime.datetime:
     return datetime.datetime.now(datetime.UTC)
 
 
-def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.touch(mode=0o600, exist_ok=True)
-    path.chmod(0o600)
-    path.write_bytes(
+def new_certificate(
+    subject: x509.Name,
+    issuer: x509.Name,
+    key: ec.EllipticCurvePrivateKey,
+    days: int,
+    start: datetime.datetime | None = None,
+) -> x509.CertificateBuilder:
+    """A certificate for `key` valid `days` from `start` (default: 5 minutes ago, for clock skew), a
+    new serial number, no extensions yet."""
+    start = start or _now() - datetime.timedelta(minutes=5)
+    return (
+        x509.CertificateBuilder()
+        .subject_name(subject)
+        .issuer_name(issuer)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(start)
+        .not_valid_after(start + datetime.timedelta(days=days))
+    )
+
+
+def write_pair(files: IssuedFiles, key: ec.EllipticCurvePrivateKey, certificate: x509.Certificate) -> None:
+    """The private key (owner-only, 0600, before any byte is written) and the certificate, as PEM."""
+    files.private_key.parent.mkdir(parents=True, exist_ok=True)
+    files.private_key.touch(mode=0o600, exist_ok=True)
+    files.private_key.chmod(0o600)
+    files.private_key.write_bytes(
         key.private_bytes(
             serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
         )
     )
+    files.certificate.write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
 
 
-def _write_certificate(path: Path, certificate: x509.Certificate) -> None:
-    path.write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
+def subject_alternative_names(names: Sequence[str]) -> x509.SubjectAlternativeName:
+    """The names and addresses a certificate is valid for (an IP address where one parses), in order."""
+    out: list[x509.GeneralName] = []
+    for name in dict.fromkeys(names):  # keep order, drop repeats
+        try:
+            out.append(x509.IPAddress(ipaddress.ip_address(name)))
+        except ValueError:
+            out.append(x509.DNSName(name))
+    return x509.SubjectAlternativeName(out)
 
 
 def create_ca(directory: Path, days: int = CA_DAYS, organisation: str = "aerial-avatar") -> IssuedFiles:
@@ -85,15 +115,8 @@ def create_ca(directory: Path, days: int = CA_DAYS, organisation: str = "aerial-
             x509.NameAttribute(NameOID.COMMON_NAME, f"{organisation} CA"),
         ]
     )
-    now = _now()
     certificate = (
-        x509.CertificateBuilder()
-        .subject_name(name)
-        .issuer_name(name)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - datetime.timedelta(minutes=5))
-        .not_valid_after(now + datetime.timedelta(days=days))
+        new_certificate(name, name, key, days)
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
         .add_extension(
             x509.KeyUsage(False, False, False, False, False, True, True, False, False), critical=True
@@ -102,19 +125,8 @@ def create_ca(directory: Path, days: int = CA_DAYS, organisation: str = "aerial-
         .sign(key, hashes.SHA256())
     )
     files = IssuedFiles(certificate_path(directory, CA_NAME), key_path(directory, CA_NAME))
-    _write_key(files.private_key, key)
-    _write_certificate(files.certificate, certificate)
+    write_pair(files, key, certificate)
     return files
-
-
-def _subject_alternative_names(names: Sequence[str]) -> list[x509.GeneralName]:
-    out: list[x509.GeneralName] = []
-    for name in dict.fromkeys(names):  # keep order, drop repeats
-        try:
-            out.append(x509.IPAddress(ipaddress.ip_address(name)))
-        except ValueError:
-            out.append(x509.DNSName(name))
-    return out
 
 
 def _load_ca(directory: Path) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:
@@ -163,35 +175,24 @@ def issue(
         raise ValueError("the router serves the whole fleet: issue it without --vehicle")
     ca_certificate, ca_key = _load_ca(directory)
     key = ec.generate_private_key(ec.SECP256R1())
-    start = valid_from or _now() - datetime.timedelta(minutes=5)
     usages = [ExtendedKeyUsageOID.CLIENT_AUTH]
     if name == ROUTER_NAME:
         usages.append(ExtendedKeyUsageOID.SERVER_AUTH)
-    builder = (
-        x509.CertificateBuilder()
-        .subject_name(
-            x509.Name(
-                [
-                    x509.NameAttribute(NameOID.ORGANIZATION_NAME, "aerial-avatar"),
-                    x509.NameAttribute(NameOID.COMMON_NAME, secure.common_name(name, namespace)),
-                ]
-            )
-        )
-        .issuer_name(ca_certificate.subject)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(start)
-        .not_valid_after(start + datetime.timedelta(days=days))
+    subject = x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, "aerial-avatar"),
+            x509.NameAttribute(NameOID.COMMON_NAME, secure.common_name(name, namespace)),
+        ]
     )
+    builder = new_certificate(subject, ca_certificate.subject, key, days, valid_from)
     builder = _host_extensions(builder, ca_key, usages)
     if name == ROUTER_NAME:  # a client's names are checked by no one: its common name is its identity
-        alternative_names = _subject_alternative_names([*server_names, *LOOPBACK_NAMES])
-        builder = builder.add_extension(x509.SubjectAlternativeName(alternative_names), critical=False)
+        alternative_names = subject_alternative_names([*server_names, *LOOPBACK_NAMES])
+        builder = builder.add_extension(alternative_names, critical=False)
     certificate = builder.sign(ca_key, hashes.SHA256())
     out = secure.vehicle_dir(directory, namespace)
     files = IssuedFiles(certificate_path(out, name), key_path(out, name))
-    _write_key(files.private_key, key)
-    _write_certificate(files.certificate, certificate)
+    write_pair(files, key, certificate)
     return files
 
 

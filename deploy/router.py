@@ -11,11 +11,18 @@ import json
 import logging
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 import zenoh
 
-from schemas.runtime import StartupError, StopSignal, ZenohOptions, open_session, setup_logging, zenoh_config
+from schemas.runtime import (
+    StartupError,
+    StopSignal,
+    ZenohOptions,
+    add_file_argument,
+    open_session,
+    setup_logging,
+    zenoh_config,
+)
 
 log = logging.getLogger("zenoh-router")
 
@@ -24,12 +31,10 @@ READY_MESSAGE = "zenoh router running"
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="zenoh-router", description=__doc__)
-    parser.add_argument(
+    add_file_argument(
+        parser,
         "--zenoh-config",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="Zenoh JSON5 config file, e.g. deploy/zenoh/router-secure.json5 (default: listen on TCP 7447)",
+        "Zenoh JSON5 config file, e.g. deploy/zenoh/router-secure.json5 (default: listen on TCP 7447)",
     )
     parser.add_argument(
         "--listen",

@@ -11,7 +11,7 @@ from operator_host.config import INPUTS, OperatorConfig, WebConfig
 from operator_host.limits import Limits
 from operator_host.mapping import MappingConfig
 from operator_host.sources import InputSource, ReplaySource, load_trace
-from schemas.runtime import add_number_arguments
+from schemas.runtime import add_geofence_argument, add_number_arguments, add_switch_argument, from_flags
 from schemas.vehicle_limits import MAX_SPEED_MPS
 
 
@@ -58,11 +58,11 @@ def _add_web_arguments(web: argparse._ArgumentGroup, defaults: WebConfig) -> Non
     web.add_argument(
         "--web-port", type=int, default=defaults.port, help="port, 0 for any free one (default: %(default)s)"
     )
-    web.add_argument(
+    add_switch_argument(
+        web,
         "--https",
-        action="store_true",
-        default=defaults.https,
-        help="serve https (needed off localhost) with --certificate, or a self-signed one made once",
+        defaults.https,
+        "serve https (needed off localhost) with --certificate, or a self-signed one made once",
     )
     web.add_argument(
         "--certificate", type=Path, default=None, metavar="PEM", help="TLS certificate for --https"
@@ -116,15 +116,11 @@ def _add_limit_arguments(mapping: argparse._ArgumentGroup, defaults: Limits) -> 
         ),
         ("--max-acceleration-mps2", defaults.max_acceleration_mps2, "setpoint acceleration limit, m/s²"),
     )
-    fence_m = [*defaults.geofence_min_enu_m, *defaults.geofence_max_enu_m]
-    mapping.add_argument(
-        "--geofence",
-        type=float,
-        nargs=6,
-        default=fence_m,
-        metavar=("XMIN", "YMIN", "ZMIN", "XMAX", "YMAX", "ZMAX"),
-        help="setpoints are clamped into this box, world ENU, m "
-        f"(default: {' '.join(f'{v:g}' for v in fence_m)})",
+    add_geofence_argument(
+        mapping,
+        defaults.geofence_min_enu_m,
+        defaults.geofence_max_enu_m,
+        "setpoints are clamped into this box",
     )
 
 
@@ -140,9 +136,9 @@ def mapping_config(args: argparse.Namespace) -> MappingConfig:
         )
     fence = args.geofence
     try:
-        limits = Limits(
-            max_speed_mps=args.max_speed_mps,
-            max_acceleration_mps2=args.max_acceleration_mps2,
+        limits = from_flags(
+            Limits,
+            args,
             geofence_min_enu_m=(fence[0], fence[1], fence[2]),
             geofence_max_enu_m=(fence[3], fence[4], fence[5]),
         )

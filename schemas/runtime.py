@@ -14,9 +14,9 @@ import threading
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import zenoh
 
@@ -57,6 +57,56 @@ def add_number_arguments(
         )
 
 
+def add_switch_argument(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, flag: str, default: bool, what: str
+) -> None:
+    """An on/off flag whose default (normally off) is read from the host's config dataclass."""
+    parser.add_argument(flag, action="store_true", default=default, help=what)
+
+
+def add_geofence_argument(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    low_enu_m: Sequence[float],
+    high_enu_m: Sequence[float],
+    what: str,
+) -> None:
+    """--geofence X0 Y0 Z0 X1 Y1 Z1: a box in world ENU, m, whose default corners are the host's config's."""
+    fence_m = [*low_enu_m, *high_enu_m]
+    parser.add_argument(
+        "--geofence",
+        type=float,
+        nargs=6,
+        default=fence_m,
+        metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+        help=f"{what}, world ENU, m (default: {' '.join(f'{v:g}' for v in fence_m)})",
+    )
+
+
+def add_file_argument(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, flag: str, what: str, metavar: str = "FILE"
+) -> None:
+    """A flag naming a file, unset by default: `what` says what it is and what happens without it."""
+    parser.add_argument(flag, type=Path, default=None, metavar=metavar, help=what)
+
+
+def add_output_arguments(parser: argparse.ArgumentParser, out_default: Path, out_what: str) -> None:
+    """A benchmark's outputs: --json FILE for its figures, --out DIR for what it keeps of the run."""
+    parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+    parser.add_argument(
+        "--out", type=Path, default=out_default, metavar="DIR", help=f"{out_what} (default: %(default)s)"
+    )
+
+
+Config = TypeVar("Config")
+
+
+def from_flags(config: type[Config], args: argparse.Namespace, **given: Any) -> Config:
+    """A config dataclass filled from the flags named as its fields (--state-rate-hz sets
+    state_rate_hz); `given` sets the others, and a field neither names keeps its default."""
+    named = {f.name: getattr(args, f.name) for f in fields(config) if hasattr(args, f.name)}  # type: ignore[arg-type]
+    return config(**(named | given))
+
+
 def add_common_arguments(
     parser: argparse.ArgumentParser,
     role: str,
@@ -84,13 +134,7 @@ def add_common_arguments(
         metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
     )
-    group.add_argument(
-        "--zenoh-config",
-        type=Path,
-        default=defaults.config_file,
-        metavar="FILE",
-        help="Zenoh JSON5 config file; the flags above override it",
-    )
+    add_file_argument(group, "--zenoh-config", "Zenoh JSON5 config file; the flags above override it")
     group.add_argument(
         "--no-multicast-scouting",
         action="store_true",

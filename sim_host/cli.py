@@ -1,4 +1,6 @@
-"""sim-host's command line: flags, their checks, and the daemon's entry point."""
+"""Simulated aerial manipulator: PyBullet physics, rotor model, SE(3) control, arm, grasping and
+failsafe. Subscribes cmd/setpoint, cmd/arm, cmd/mode; publishes vehicle/pose, arm/joints,
+vehicle/status, world/objects; answers queries on vehicle/model and world/description."""
 
 from __future__ import annotations
 
@@ -8,7 +10,6 @@ import logging
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 from schemas import runtime
 from schemas.runtime import StartupError
@@ -25,45 +26,37 @@ log = logging.getLogger("sim_host")
 
 def build_parser() -> argparse.ArgumentParser:
     """The flags; every default is read from SimConfig (and the CoreConfig and SafetyConfig in it)."""
-    parser = argparse.ArgumentParser(
-        prog="sim-host",
-        description="Simulated aerial manipulator: PyBullet physics, rotor model, SE(3) control, arm, "
-        "grasping and failsafe. Subscribes cmd/setpoint, cmd/arm, cmd/mode; publishes vehicle/pose, "
-        "arm/joints, vehicle/status, world/objects; answers queries on vehicle/model and world/description.",
-    )
+    parser = argparse.ArgumentParser(prog="sim-host", description=__doc__)
     defaults = SimConfig()
     _add_rate_arguments(parser, defaults)
     _add_run_arguments(parser, defaults)
     _add_world_arguments(parser, defaults.core)
     _add_safety_arguments(parser, defaults)
-    parser.add_argument(
+    runtime.add_file_argument(
+        parser,
         "--stats-json",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="on exit, write the run's figures (loop timing, accepted/invalid/refused per command key)",
+        "on exit, write the run's figures (loop timing, accepted/invalid/refused per command key)",
     )
     runtime.add_common_arguments(parser, ROLE)
     return parser
 
 
 def _add_rate_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> None:
-    rates = (
-        ("--physics-rate-hz", defaults.core.physics_rate_hz, "physics and control rate"),
-        ("--state-rate-hz", defaults.state_rate_hz, "vehicle/pose and arm/joints publish rate"),
-        ("--status-rate-hz", defaults.status_rate_hz, "vehicle/status publish rate"),
-        ("--objects-rate-hz", defaults.objects_rate_hz, "world/objects publish rate"),
+    runtime.add_number_arguments(
+        parser,
+        ("--physics-rate-hz", defaults.core.physics_rate_hz, "physics and control rate, Hz"),
+        ("--state-rate-hz", defaults.state_rate_hz, "vehicle/pose and arm/joints publish rate, Hz"),
+        ("--status-rate-hz", defaults.status_rate_hz, "vehicle/status publish rate, Hz"),
+        ("--objects-rate-hz", defaults.objects_rate_hz, "world/objects publish rate, Hz"),
     )
-    for flag, default_hz, what in rates:
-        parser.add_argument(flag, type=float, default=default_hz, help=f"{what}, Hz (default: %(default)s)")
 
 
 def _add_run_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> None:
-    parser.add_argument(
+    runtime.add_switch_argument(
+        parser,
         "--fast",
-        action="store_true",
-        default=defaults.fast,
-        help="step as fast as possible instead of in real time (tests, benchmarks)",
+        defaults.fast,
+        "step as fast as possible instead of in real time (tests, benchmarks)",
     )
     parser.add_argument(
         "--scenario",
@@ -73,14 +66,16 @@ def _add_run_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> 
         "instead of taking commands, publishing as usual, and exit when it ends; with --fast, a batch "
         "run (commands sent meanwhile are refused, with the reason)",
     )
-    parser.add_argument(
-        "--realtime-priority",
-        type=int,
-        default=defaults.realtime_priority,
-        metavar="N",
-        help="run the tick thread under SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE), as "
-        "an autopilot runs its control loop: far fewer late ticks on a busy machine. Not with --fast (it "
-        "never sleeps, and would hold a core). Default: %(default)s, the normal policy",
+    runtime.add_number_arguments(
+        parser,
+        (
+            "--realtime-priority",
+            defaults.realtime_priority,
+            "run the tick thread under SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE), as an "
+            "autopilot runs its control loop: far fewer late ticks on a busy machine. Not with --fast (it "
+            "never sleeps, and would hold a core). 0: the normal policy",
+            "N",
+        ),
     )
     parser.add_argument(
         "--duration",
@@ -100,20 +95,10 @@ def _add_world_arguments(parser: argparse.ArgumentParser, core: CoreConfig) -> N
         metavar=("X_M", "Y_M", "Z_M"),
         help="initial base position, world ENU, m; it settles onto its legs (default: %(default)s)",
     )
-    parser.add_argument(
-        "--world",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="world file (TOML; default: the shipped pick-and-place yard)",
+    runtime.add_file_argument(
+        parser, "--world", "world file (TOML; default: the shipped pick-and-place yard)"
     )
-    parser.add_argument(
-        "--urdf",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help=f"robot model (default: the shipped {core.urdf_path.name})",
-    )
+    runtime.add_file_argument(parser, "--urdf", f"robot model (default: the shipped {core.urdf_path.name})")
 
 
 def _add_safety_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) -> None:
@@ -148,14 +133,8 @@ def _add_safety_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) 
             "not descending, thrust well below hover), s",
         ),
     )
-    fence_m = [*safety.geofence_min_enu_m, *safety.geofence_max_enu_m]
-    parser.add_argument(
-        "--geofence",
-        type=float,
-        nargs=6,
-        default=fence_m,
-        metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
-        help=f"box setpoints must stay in, world ENU, m (default: {' '.join(f'{v:g}' for v in fence_m)})",
+    runtime.add_geofence_argument(
+        parser, safety.geofence_min_enu_m, safety.geofence_max_enu_m, "box setpoints must stay in"
     )
 
 
@@ -186,32 +165,18 @@ def config_from(args: argparse.Namespace) -> SimConfig:
     urdf_path = args.urdf or default_urdf()
     if not urdf_path.is_file():
         raise StartupError(f"--urdf: {urdf_path} does not exist")
-    safety = SafetyConfig(
-        setpoint_timeout_s=args.setpoint_timeout_s,
-        hold_before_land_s=args.hold_before_land_s,
-        disarm_after_touchdown_s=args.disarm_after_touchdown_s,
-        geofence_min_enu_m=tuple(low),
-        geofence_max_enu_m=tuple(high),
+    safety = runtime.from_flags(
+        SafetyConfig, args, geofence_min_enu_m=tuple(low), geofence_max_enu_m=tuple(high)
     )
-    core = CoreConfig(
-        physics_rate_hz=args.physics_rate_hz,
+    core = runtime.from_flags(
+        CoreConfig,
+        args,
         start_position_enu_m=tuple(args.start_position),
         urdf_path=urdf_path,
         world_path=world_path,
         safety=safety,
     )
-    return SimConfig(
-        core,
-        state_rate_hz=args.state_rate_hz,
-        status_rate_hz=args.status_rate_hz,
-        objects_rate_hz=args.objects_rate_hz,
-        fast=args.fast,
-        duration_s=args.duration,
-        max_command_age_s=args.max_command_age_s,
-        command_budget_s=args.command_budget_s,
-        realtime_priority=args.realtime_priority,
-        scenario=args.scenario,
-    )
+    return runtime.from_flags(SimConfig, args, core=core, duration_s=args.duration)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -18,7 +18,7 @@ from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
 from harness import netns
 from operator_host.config import OperatorConfig
 from schemas import ArmJoints, VehiclePose
-from schemas.runtime import add_common_arguments, add_number_arguments
+from schemas.runtime import add_common_arguments, add_number_arguments, add_output_arguments, from_flags
 from sim_host.bench import GOAL_JITTER_P99_MS, GOAL_OVERRUN_FRACTION
 from sim_host.daemon import SimConfig
 from sim_host.realtime import add_bench_priority_argument
@@ -93,7 +93,9 @@ def _add_measure_arguments(mode: argparse.ArgumentParser, soak: bool) -> None:
         metavar="S",
         help="leave out each stream's first S seconds (connection set-up; default: %(default)s)",
     )
-    mode.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+    add_output_arguments(
+        mode, Path("bench-output"), "folder for host logs, the avatar's recording and raw samples"
+    )
     if not soak:
         mode.add_argument(
             "--plot", type=Path, metavar="FILE.png", help="draw delay histograms and vehicle vs avatar"
@@ -101,13 +103,6 @@ def _add_measure_arguments(mode: argparse.ArgumentParser, soak: bool) -> None:
     mode.add_argument("--load", action="store_true", help="run a CPU hog beside each host (a busy machine)")
     # The floor pings at the sim's state rate, so it carries the load the state keys do.
     add_number_arguments(mode, ("--floor-rate-hz", SimConfig().state_rate_hz, "floor ping rate, Hz"))
-    mode.add_argument(
-        "--out",
-        type=Path,
-        default=Path("bench-output"),
-        metavar="DIR",
-        help="folder for host logs, the avatar's recording and raw samples (default: %(default)s)",
-    )
 
 
 def _add_started_arguments(mode: argparse.ArgumentParser) -> None:
@@ -318,17 +313,12 @@ def soak_main(args: argparse.Namespace) -> int:
     reporter = Reporter(args.duration)
     progress = SoakProgress(reporter)
     sampler = soak.Sampler(args.sample_s, args.duration, args.out / "avatar.rrd", progress.sampled)
-    setup = StartedSetup(
-        args.duration + soak.TAIL_S,
-        args.physics_rate_hz,
-        args.state_rate_hz,
-        args.command_rate_hz,
-        args.floor_rate_hz,
-        args.load,
-        0.0,
-        args.out,
+    setup = from_flags(
+        StartedSetup,
+        args,
+        duration_s=args.duration + soak.TAIL_S,
+        out_dir=args.out,
         spill_every_s=args.sample_s,
-        web_memory_limit=args.web_memory_limit,
         realtime_priority=args.sim_realtime_priority,
     )
     raw = _guarded(reporter, lambda: run_started(setup, two_hosts=False, progress=progress, watch=sampler))
@@ -422,16 +412,11 @@ def _run(args: argparse.Namespace, reporter: Reporter) -> RawRun | int:
                 flags, args.namespace, args.duration, args.floor_rate_hz, args.load, args.out, reporter
             ),
         )
-    setup = StartedSetup(
+    setup = from_flags(
+        StartedSetup,
+        args,
         duration_s=args.duration,
-        physics_rate_hz=args.physics_rate_hz,
-        state_rate_hz=args.state_rate_hz,
-        command_rate_hz=args.command_rate_hz,
-        floor_rate_hz=args.floor_rate_hz,
-        load=args.load,
-        link_delay_ms=getattr(args, "link_delay_ms", 0.0),
         out_dir=args.out,
-        layout=getattr(args, "layout", "peer"),
         realtime_priority=args.sim_realtime_priority,
     )
     two_hosts = args.bench_mode == "two-hosts"

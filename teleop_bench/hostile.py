@@ -32,7 +32,7 @@ from schemas import ModeCommand, VehiclePose, VehicleStatus
 from schemas.bus import Bus, Received
 from schemas.keys import KeySpace
 from schemas.ports import free_tcp_port
-from schemas.runtime import ZenohOptions, add_number_arguments, zenoh_config
+from schemas.runtime import ZenohOptions, add_number_arguments, add_output_arguments, zenoh_config
 from sim_host.realtime import add_bench_priority_argument
 from teleop_bench import procfs
 
@@ -404,15 +404,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_number_arguments(
         parser, ("--duration", 10.0, "each phase, s", "S"), ("--rate-hz", 1000.0, "payloads a second")
     )
-    parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+    add_output_arguments(parser, Path("bench-output/hostile"), "folder for the sim's log and stats")
     add_bench_priority_argument(parser)
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=Path("bench-output/hostile"),
-        metavar="DIR",
-        help="folder for the sim's log and stats (default: %(default)s)",
-    )
 
 
 def main(args: argparse.Namespace) -> int:

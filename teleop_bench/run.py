@@ -44,8 +44,8 @@ class StartedSetup:
     command_rate_hz: float
     floor_rate_hz: float
     load: bool
-    link_delay_ms: float
     out_dir: Path
+    link_delay_ms: float = 0.0  # two-hosts: each veth delays this much
     layout: str = "peer"  # two-hosts: "peer" (the bench's own), or a deploy/ layout ("routed", "secure")
     spill_every_s: float | None = None  # the probe and the ping write their samples to disk this often
     web_memory_limit: str | None = None  # the avatar also serves the web viewer (the soak), with this history

@@ -145,7 +145,7 @@ def attack(fleet: Fleet) -> tuple[dict[str, dict[str, object]], dict[str, dict[s
 
 def fly_both(fleet: Fleet) -> dict[str, int]:
     mission = fleet.out / "short.toml"
-    mission.write_text(SHORT_MISSION)
+    mission.write_text(SHORT_MISSION.read_text())
     operators = {
         namespace: fleet.start(
             "operator-host",

@@ -35,7 +35,7 @@ INTRUDER = Path(__file__).with_name("intruder.py")
 
 def mission_file(directory: Path) -> Path:
     mission = directory / "short.toml"
-    mission.write_text(SHORT_MISSION)
+    mission.write_text(SHORT_MISSION.read_text())
     return mission
 
 
