@@ -51,11 +51,11 @@ STATE_KEYS = tuple(message_type.KEY for message_type in STATE_TYPES)
 RECORDING_FLUSH_PERIOD_S = 0.2
 # The state streams are gathered as columns and sent past Rerun's batcher, straight to the sinks
 # (see columns.py: the cost is per chunk sent). The scene (the vehicle's, the joints' and the
-# objects' transforms, rows of one entity) goes once a sim tick's state is in: the vehicle publishes
-# a tick's world/objects, vehicle/pose, arm/joints in that order, so at the end of the loop pass that
-# took in an arm/joints message; or once its oldest row has waited LOG_WINDOW_S (a pose published
-# alone, on the tick that applied a new setpoint; another vehicle's order). One chunk a tick, not
-# one a message. The plots and delay series, which no one reads to the millisecond, go every
+# objects' transforms, rows of one entity) goes once a sim tick's state is in: at the end of the
+# loop pass that drew the tick's vehicle/pose and arm/joints (the same sim time; they may arrive in
+# either order), or once its oldest row has waited LOG_WINDOW_S (a pose published alone, on the tick
+# that applied a new setpoint; a tick's world/objects that came after its pose and joints). One
+# chunk a tick, not one a message. The plots and delay series, which no one reads to the millisecond, go every
 # PLOT_WINDOW_S: ~40 rows a chunk instead of one.
 LOG_WINDOW_S = 0.001
 PLOT_WINDOW_S = RECORDING_FLUSH_PERIOD_S  # as late as what goes through Rerun's batcher
@@ -127,7 +127,11 @@ class AvatarHost:
         self.scene = Columns(rec)  # the transforms the 3-D views draw
         self.plots = Columns(rec)  # the time series: plots and delays
         self.waiting_received_ns: list[int] = []  # arrival of each message whose scene rows wait
-        self.tick_complete = False  # an arm/joints message, a tick's last state, waits in the scene
+        # A tick's scene is in once its vehicle/pose and arm/joints (the same sim time) are drawn,
+        # whichever came first; what waits for its partner goes after the window at the latest.
+        self.drawn_sim_time_s: dict[str, float | None] = {VehiclePose.KEY: None, ArmJoints.KEY: None}
+        self.complete_sim_time_s: float | None = None  # of the newest tick whose pose and joints are in
+        self.tick_complete = False
 
     def state_inboxes(
         self,
@@ -248,6 +252,7 @@ class AvatarHost:
             batch_base(self.scene, message.header, message.body, self.root_frame, now_ns)
             overlays.batch_pose_plots(self.plots, message.header, message.body, now_ns)
             self._done(VehiclePose.KEY, message, now_ns)
+            self._drawn_at(VehiclePose.KEY, message.body.sim_time_s)
         if messages:
             self.last_pose = messages[-1].body
             self.last_pose_ns = messages[-1].received_ns
@@ -261,8 +266,15 @@ class AvatarHost:
                 self.robot.batch_joints(self.scene, message.header, message.body, now_ns)
             overlays.batch_joint_plots(self.plots, message.header, message.body, now_ns)
             self._done(ArmJoints.KEY, message, now_ns)
-            self.tick_complete = True
+            self._drawn_at(ArmJoints.KEY, message.body.sim_time_s)
         return len(messages)
+
+    def _drawn_at(self, key: str, sim_time_s: float) -> None:
+        """A pose or joints of `sim_time_s` is in the scene: with its partner of that tick, the tick is."""
+        self.drawn_sim_time_s[key] = sim_time_s
+        if self.drawn_sim_time_s[VehiclePose.KEY] == self.drawn_sim_time_s[ArmJoints.KEY]:
+            self.tick_complete, self.complete_sim_time_s = True, sim_time_s
+            self.drawn_sim_time_s = dict.fromkeys(self.drawn_sim_time_s)  # the next tick's pair
 
     def _log_status(self) -> int:
         messages = self.status.drain()
@@ -305,6 +317,8 @@ class AvatarHost:
         for message in self._drawn(messages, WorldObjects.KEY):
             batch_objects(self.scene, message.header, message.body, now_ns)
             self._done(WorldObjects.KEY, message, now_ns)
+            if message.body.sim_time_s == self.complete_sim_time_s:
+                self.tick_complete = True  # they came after their tick's pose and joints
         return len(messages)
 
     def _log_commands(self) -> None:

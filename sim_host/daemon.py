@@ -401,7 +401,7 @@ class SimHost:
         self.ticks += 1
         if self.ticks % self.every_objects == 0:
             self.publish_objects()
-        self.publish_state(  # the joints last: a tick's scene is in once they are (the avatar's cue)
+        self.publish_state(  # the avatar draws a tick once its pose and joints (same sim time) are in
             pose=state_due(self.ticks, self.every_state, self.setpoint_ref is not setpoint_ref),
             joints=state_due(self.ticks, self.every_state, self.arm_ref is not arm_ref),
         )

@@ -77,15 +77,28 @@ def _joints(index: int) -> ArmJoints:
     return replace(SAMPLES[ArmJoints], positions_rad=angles_rad)  # type: ignore[type-var]
 
 
-def _publish(sender: Bus) -> tuple[list[Header], list[Header]]:
+def _publish(sender: Bus, joints_first: bool = False) -> tuple[list[Header], list[Header]]:
+    """A tick's pose and joints (the same sim time) for each of MESSAGES ticks, in the order asked."""
     poses, joints = sender.publisher(VehiclePose), sender.publisher(ArmJoints)
     assert poses.wait_matched(5.0) and joints.wait_matched(5.0)
     pose_headers, joint_headers = [], []
     for index in range(MESSAGES):
-        pose_headers.append(poses.publish(_pose(index)))
-        joint_headers.append(joints.publish(_joints(index)))
+        sim_time_s = 0.001 * index
+        pose, arm = (
+            replace(_pose(index), sim_time_s=sim_time_s),
+            replace(_joints(index), sim_time_s=sim_time_s),
+        )
+        if joints_first:
+            joint_headers.append(joints.publish(arm))
+        pose_headers.append(poses.publish(pose))
+        if not joints_first:
+            joint_headers.append(joints.publish(arm))
         time.sleep(0.001)  # about 1 kHz, as a fast sim would publish
     return pose_headers, joint_headers
+
+
+def _frames_chunks(recording: Path) -> int:
+    return sum(1 for _ in stream_chunks(recording, f"/{FRAMES_ENTITY}"))
 
 
 def test_every_message_is_in_the_batched_recording_with_its_seq_stamp_and_values(running: Running) -> None:
@@ -116,12 +129,34 @@ def test_every_message_is_in_the_batched_recording_with_its_seq_stamp_and_values
     assert np.allclose(joints_rad, [_joints(i).positions_rad for i in range(MESSAGES)])
     # One chunk a tick: the pose's and the joints' rows go together once the joints are in (the
     # rows of one entity; a message a chunk would make 2 * MESSAGES).
-    frames_chunks = sum(1 for _ in stream_chunks(running.recording, f"/{FRAMES_ENTITY}"))
-    assert frames_chunks <= 1.1 * MESSAGES, frames_chunks
+    assert _frames_chunks(running.recording) <= 1.1 * MESSAGES, _frames_chunks(running.recording)
     pitch_ns, _, pitch_q = read_transforms(running.recording, f"/{FRAMES_ENTITY}", "arm_upper_link")
     assert np.array_equal(pitch_ns, [h.stamp_ns for h in joint_headers])  # one row per message
     angles_rad = 2 * np.arctan2(pitch_q[:, 0], pitch_q[:, 3])  # arm_pitch turns about x
     assert np.allclose(angles_rad, [_joints(i).positions_rad[1] for i in range(MESSAGES)], atol=1e-5)
+
+
+def test_a_tick_is_one_chunk_whichever_of_its_pose_and_joints_comes_first(
+    session_pair: tuple[zenoh.Session, zenoh.Session], tmp_path: Path
+) -> None:
+    """The pair is matched by sim time, not by arrival order (two keys may arrive either way round):
+    a tick's joints taken in before its pose wait for it, and the tick still goes as one chunk. (The
+    window is long, so that only the pairing, not the clock, can send the joints before the pose.)"""
+    running = _start(session_pair, tmp_path, AvatarConfig(log_window_s=0.5))
+    poses, joints = running.sender.publisher(VehiclePose), running.sender.publisher(ArmJoints)
+    assert poses.wait_matched(5.0) and joints.wait_matched(5.0)
+    host, ticks, pose_stamps_ns = running.host, 40, []
+    try:
+        for index in range(ticks):
+            sim_time_s = 0.005 * index
+            joints.publish(replace(_joints(index), sim_time_s=sim_time_s))
+            assert wait_until(lambda i=index: host.joints.stats.accepted == i + 1, 5.0, poll_s=0.0005)
+            pose_stamps_ns.append(poses.publish(replace(_pose(index), sim_time_s=sim_time_s)).stamp_ns)
+            assert wait_until(lambda i=index: host.processing.count == 2 * (i + 1), 5.0, poll_s=0.0005)
+    finally:
+        running.close()
+    assert np.array_equal(read_base(running.recording)[0], pose_stamps_ns)
+    assert _frames_chunks(running.recording) == ticks  # not a chunk of joints, then one of the pose
 
 
 def test_a_lone_message_is_sent_within_the_window_without_more_traffic(
