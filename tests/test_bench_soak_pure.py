@@ -1,17 +1,20 @@
-"""teleop-bench soak's pure parts: trends and verdicts, /proc parsing, spilled chunks, per-window delays."""
+"""teleop-bench soak's parts: trends and verdicts, process usage, spilled chunks, per-window delays."""
 
 from __future__ import annotations
 
 import json
 import math
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import wait_until
 
 from teleop_bench.analysis import Receipts, Window
-from teleop_bench.procfs import ProcessUsage, cpu_seconds, read_usage, status_fields, usage_of
+from teleop_bench.procfs import ProcessUsage, command_line, read_usage
 from teleop_bench.run import merge_floor, merge_probe
 from teleop_bench.soak import (
     DELAY_KEYS,
@@ -70,21 +73,28 @@ def test_trends_skip_the_settling_samples_and_nan_windows_and_need_three_points(
     assert trend(times_s, values, floor=2.0, after_s=30.0).verdict == TOO_FEW
 
 
-def test_proc_status_and_stat_are_parsed_into_mib_seconds_and_threads() -> None:
-    status = (
-        "Name:\tsim-host\nState:\tS (sleeping)\nVmRSS:\t  204800 kB\nRssAnon:\t  102400 kB\nThreads:\t12\n"
-    )
-    # The command name may hold spaces and parentheses; utime, stime are fields 14 and 15.
-    stat = "4242 (odd (name) x) S 1 4242 4242 0 -1 4194304 100 0 0 0 250 50 0 0 20 0 12 0 1 2 3"
-    usage = usage_of(status, stat, ticks_per_s=100)
-    assert usage == ProcessUsage(rss_mib=200.0, rss_anon_mib=100.0, cpu_s=3.0, threads=12)
-    assert cpu_seconds(stat, 100) == 3.0 and status_fields(status)["State"] == "S (sleeping)"
-
-
 def test_this_process_reads_as_resident_and_a_gone_one_as_none() -> None:
     usage = read_usage(os.getpid())
     assert usage is not None and usage.rss_mib > 10.0 and usage.cpu_s > 0.0 and usage.threads >= 1
+    assert 0.0 < usage.rss_anon_mib < usage.rss_mib  # the heap, less the mapped files (numpy's, ...)
     assert read_usage(2**22 + 1) is None  # above the kernel's largest pid
+
+
+def test_the_heap_alone_grows_with_what_the_process_allocates() -> None:
+    before = read_usage(os.getpid())
+    block = bytearray(64 * 1024 * 1024)  # zero-filled: every page is touched, so resident
+    after = read_usage(os.getpid())
+    assert before is not None and after is not None and len(block) > 0
+    assert after.rss_anon_mib - before.rss_anon_mib > 50.0, (before, after)
+
+
+def test_an_exited_child_not_yet_reaped_reads_as_gone() -> None:
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    try:
+        assert wait_until(lambda: read_usage(child.pid) is None, 10.0)  # a zombie until waited for
+        assert command_line(child.pid) == ""
+    finally:
+        child.wait()
 
 
 def test_a_running_total_counts_what_it_grew_by_in_the_window() -> None:
