@@ -39,6 +39,12 @@ class CoreConfig:
     airframe: Airframe = field(default_factory=Airframe)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(
+                f"controller '{self.controller}' is not one of: {', '.join(sorted(CONTROLLERS))}"
+            )
+
 
 class SimCore:
     def __init__(self, config: CoreConfig, world: World | None = None) -> None:

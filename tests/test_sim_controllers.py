@@ -66,3 +66,8 @@ def test_the_cascade_carries_the_object_to_the_zone() -> None:
     figures = scenarios.pick_and_place(config=CoreConfig(controller="cascaded-pid"))
     assert figures.grasped and figures.ends_in_zone, figures
     assert figures.altitude_dip_m < 0.1, figures
+
+
+def test_an_unknown_controller_is_refused_by_name_with_the_known_ones() -> None:
+    with pytest.raises(ValueError, match="controller 'pid' is not one of: cascaded-pid, geometric"):
+        CoreConfig(controller="pid")
