@@ -25,6 +25,7 @@ class Site:
     namespace: str | None = None
 
     def prefix(self) -> list[str]:
+        """The command prefix that runs a program here (`ip netns exec NAMESPACE`, or nothing)."""
         return ["ip", "netns", "exec", self.namespace] if self.namespace else []
 
 

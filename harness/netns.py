@@ -60,7 +60,7 @@ class NamespacePair:
 
     def prefix(self, namespace: str) -> list[str]:
         """The command prefix that runs a program inside `namespace`."""
-        return ["ip", "netns", "exec", namespace]
+        return Site(namespace).prefix()
 
     def delete(self) -> None:
         """Remove both namespaces (the veth link goes with them); missing ones are fine."""
