@@ -5,6 +5,7 @@ Everything here is I/O with the physics engine; the control laws live in pure mo
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -14,7 +15,8 @@ import pybullet
 
 from sim_host.compiled import kernel, matvec3, tmatvec3
 from sim_host.control import GRAVITY_MPS2, BaseState
-from sim_host.rotation import Vec, cross, matrix_from_quaternion
+from sim_host.rigid import base_link_inertia_kgm2, fold_fixed_links
+from sim_host.rotation import Vec, cross, matrix_from_quaternion, quaternion_product
 from sim_host.vehicle import (
     ARM_JOINTS,
     FINGER_JOINTS,
@@ -53,6 +55,21 @@ def _rgba(body: Body) -> list[float]:
     return [c / 255 for c in body.color_rgb] + [1.0]
 
 
+def _load_folded(urdf_path: Path, start_position_enu_m: Vec, client: int) -> int:
+    """The robot, its fixed links folded into the base (sim_host/rigid.py: the same rigid body with
+    eight links fewer, about half of PyBullet's step)."""
+    with tempfile.TemporaryDirectory(prefix="aerial-avatar-urdf-") as folder:
+        folded = Path(folder) / urdf_path.name
+        folded.write_text(fold_fixed_links(urdf_path.read_text(encoding="utf-8"), urdf_path.parent))
+        handle: int = pybullet.loadURDF(
+            str(folded),
+            basePosition=start_position_enu_m.tolist(),
+            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=client,
+        )
+    return handle
+
+
 class PhysicsWorld:
     """Owns one PyBullet client in DIRECT mode (no display)."""
 
@@ -66,12 +83,7 @@ class PhysicsWorld:
         pybullet.setTimeStep(self.dt_s, physicsClientId=client)
         plane = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=client)
         self._ground = pybullet.createMultiBody(0.0, plane, physicsClientId=client)
-        self.robot = pybullet.loadURDF(
-            str(urdf_path),
-            basePosition=start_position_enu_m.tolist(),
-            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
-            physicsClientId=client,
-        )
+        self.robot = _load_folded(urdf_path, start_position_enu_m, client)
         self._links = self._index_links()
         self._arm = [self._links[name] for name in ARM_JOINTS]
         self._fingers = [self._links[name] for name in FINGER_JOINTS]
@@ -80,8 +92,13 @@ class PhysicsWorld:
         self._gripper = self._links[GRIPPER_LINK]
         self.mass_kg = self._total_mass_kg()
         base = pybullet.getDynamicsInfo(self.robot, -1, physicsClientId=client)
-        self.base_inertia_kgm2 = np.array(base[2])
-        self.com_offset_m = np.array(base[3])  # base link origin → centre of mass, body frame
+        # The base link's own inertia (its folded links' apart), diagonal, as the controller models it.
+        self.base_inertia_kgm2 = base_link_inertia_kgm2(urdf_path.read_text(encoding="utf-8"))
+        self.com_offset_m = np.array(base[3])  # base link origin → the base body's centre of mass, FLU
+        # PyBullet reports the base's pose as its principal axes' frame: this turns that back into
+        # the link's (a rotation of 0.25° here: the folded legs give the body a product of inertia).
+        x, y, z, w = base[4]
+        self._principal_to_link_xyzw = np.array([-x, -y, -z, w])
         self.arm_limits_rad = self._limits(self._arm)
         # Torque control of the arm needs PyBullet's default velocity motors switched off.
         pybullet.setJointMotorControlArray(
@@ -178,7 +195,7 @@ class PhysicsWorld:
         com, orientation = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
         velocity, angular_world = pybullet.getBaseVelocity(self.robot, physicsClientId=self._client)
         readings = np.array(com + orientation + velocity + angular_world)
-        packed = _base_from_com(readings, self.com_offset_m)
+        packed = _base_from_com(readings, self._principal_to_link_xyzw, self.com_offset_m)
         return BaseState(packed[:3], packed[3:6], packed[6:10], packed[10:13], packed[13:].reshape(3, 3))
 
     def arm_state(self) -> tuple[Vec, Vec]:
@@ -284,11 +301,13 @@ class PhysicsWorld:
 
 
 @kernel
-def _base_from_com(readings: Vec, com_offset_m: Vec) -> Vec:
-    """PyBullet's base readings (its centre of mass position, orientation, velocity and world
-    rates, concatenated) → the base link origin's position and velocity, orientation, body rates
-    and rotation matrix, concatenated (one array handed back to Python costs a fifth of five)."""
-    com, q_xyzw, velocity, omega_world = readings[:3], readings[3:7], readings[7:10], readings[10:]
+def _base_from_com(readings: Vec, principal_to_link_xyzw: Vec, com_offset_m: Vec) -> Vec:
+    """PyBullet's base readings (its centre of mass position, its principal axes' orientation, the
+    velocity and world rates, concatenated) → the base link origin's position and velocity,
+    orientation, body rates and rotation matrix, concatenated (one array handed back to Python costs
+    a fifth of five)."""
+    com, velocity, omega_world = readings[:3], readings[7:10], readings[10:]
+    q_xyzw = quaternion_product(readings[3:7], principal_to_link_xyzw)
     rotation = matrix_from_quaternion(q_xyzw)
     lever = matvec3(rotation, com_offset_m)
     velocity_origin = velocity - cross(omega_world, lever)

@@ -29,6 +29,21 @@ def matrix_from_quaternion(q_xyzw: Vec) -> Vec:
 
 
 @kernel
+def quaternion_product(a: Vec, b: Vec) -> Vec:
+    """a ⊗ b, both [x, y, z, w]: the rotation b, then a."""
+    ax, ay, az, aw = a[0], a[1], a[2], a[3]
+    bx, by, bz, bw = b[0], b[1], b[2], b[3]
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+@kernel
 def yaw_of(q_xyzw: Vec) -> float:
     """Heading about world z of the body x axis, rad."""
     x, y, z, w = q_xyzw[0], q_xyzw[1], q_xyzw[2], q_xyzw[3]
