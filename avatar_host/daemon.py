@@ -55,8 +55,8 @@ RECORDING_FLUSH_PERIOD_S = 0.2
 # loop pass that drew the tick's vehicle/pose and arm/joints (the same sim time; they may arrive in
 # either order), or once its oldest row has waited LOG_WINDOW_S (a pose published alone, on the tick
 # that applied a new setpoint; a tick's world/objects that came after its pose and joints). One
-# chunk a tick, not one a message. The plots and delay series, which no one reads to the millisecond, go every
-# PLOT_WINDOW_S: ~40 rows a chunk instead of one.
+# chunk a tick, not one a message. The plots and delay series, which no one reads to the
+# millisecond, go every PLOT_WINDOW_S: ~40 rows a chunk instead of one.
 LOG_WINDOW_S = 0.001
 PLOT_WINDOW_S = RECORDING_FLUSH_PERIOD_S  # as late as what goes through Rerun's batcher
 log = logging.getLogger("avatar_host")
