@@ -30,6 +30,7 @@ from teleop_bench.sample import representative_pose
 from teleop_bench.spill import clear, read_chunks
 
 NETNS_PORTS = (7447, 7448)  # fresh namespaces: the usual Zenoh port is free
+NETNS_AVATAR_PORT = 7449  # two-hosts: avatar-host listens here, on the ground side
 START_TIMEOUT_S = 60.0
 SIM_STATS = "sim-stats.json"  # sim-host --stats-json: its loop's overruns and lateness
 
@@ -314,6 +315,14 @@ def _network(
     net = ["--no-multicast-scouting"]
     flags = {role: ["--connect", ground_sim, *net] for role in ("avatar", "operator", "monitor")}
     flags["vehicle"] = ["--listen", sim_endpoint, *net]
+    if two_hosts:
+        # The ground peers also link to each other directly, as gossip would have them: the probe
+        # that starts after avatar-host then sees its presence for certain (relayed through the sim
+        # alone, it once went unseen for the whole minute the bench waits).
+        avatar_endpoint = f"tcp/{pair.ground_address}:{NETNS_AVATAR_PORT}"
+        flags["avatar"] += ["--listen", avatar_endpoint]
+        for role in ("operator", "monitor"):
+            flags[role] += ["--connect", avatar_endpoint]
     if setup.layout != "peer":
         if not two_hosts:
             raise BenchError("--layout works in two-hosts mode only")

@@ -118,6 +118,19 @@ def _processing_rows(recording: Path) -> tuple[np.ndarray, np.ndarray]:
     return stamps, values.reshape(len(stamps), -1)
 
 
+def _first_row_ns(recording: Path) -> int:
+    """The first processing row's stamp, read again while the avatar is mid-write (a torn last frame)."""
+    found: list[int] = []
+
+    def read() -> bool:
+        with contextlib.suppress(RuntimeError):
+            found.append(int(_processing_rows(recording)[0][0]))
+        return bool(found)
+
+    assert wait_until(read, 10.0, 0.2), f"{recording} never read whole"
+    return found[0]
+
+
 def _rows_after(recording: Path, stamp_ns: int) -> int:
     try:
         stamps, _ = _processing_rows(recording)
@@ -144,7 +157,7 @@ def web_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebRun]:
         assert wait_for_hosts(port, ["sim-host", "avatar-host"], 30.0), sim.log_text() + avatar.log_text()
         assert avatar.wait_for_log("web viewer: open ", 60.0), avatar.log_text()
         wait_for_rows(avatar, recording, 0, 5)  # a few seconds with no browser at all
-        started_ns = int(_processing_rows(recording)[0][0])
+        started_ns = _first_row_ns(recording)
         match = URL.search(avatar.log_text())
         assert match is not None, avatar.log_text()
         viewer_ns = time.time_ns()
