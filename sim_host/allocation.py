@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_host.compiled import clip, kernel
+from sim_host.compiled import kernel
 from sim_host.rotation import Vec
 from sim_host.vehicle import Airframe
 
@@ -35,23 +35,32 @@ class Allocator:
 @kernel
 def allocate(inverse: Vec, limit: float, thrust_n: float, torque_flu_nm: Vec) -> Vec:
     """Allocator.rotor_thrusts on plain numbers (sim_host/drive.py chains it with the motors)."""
-    attitude = inverse[:, 1] * torque_flu_nm[0] + inverse[:, 2] * torque_flu_nm[1]
+    n = inverse.shape[0]
+    attitude = np.empty(n)
+    for i in range(n):
+        attitude[i] = inverse[i, 1] * torque_flu_nm[0] + inverse[i, 2] * torque_flu_nm[1]
     spread = attitude.max() - attitude.min()
     if spread > limit:  # even roll/pitch alone do not fit: keep their direction, shrink them
-        attitude = attitude * (limit / spread)
-    thrusts = inverse[:, 0] * thrust_n + attitude
+        attitude *= limit / spread
+    thrusts = np.empty(n)
+    for i in range(n):
+        thrusts[i] = inverse[i, 0] * thrust_n + attitude[i]
     # Shift every rotor by the same amount: the collective thrust gives way, attitude does not.
-    thrusts = thrusts + max(0.0, -thrusts.min())
-    thrusts = thrusts - max(0.0, thrusts.max() - limit)
-    yaw = inverse[:, 3] * torque_flu_nm[2]
-    wanted: Vec = thrusts + yaw
+    thrusts += max(0.0, -thrusts.min())
+    thrusts -= max(0.0, thrusts.max() - limit)
+    wanted, yaw = np.empty(n), np.empty(n)
+    for i in range(n):
+        yaw[i] = inverse[i, 3] * torque_flu_nm[2]
+        wanted[i] = thrusts[i] + yaw[i]
     if wanted.min() >= 0.0 and wanted.max() <= limit:
         return wanted
     # Yaw last: the largest share of the yaw torque that keeps every rotor within its limits.
     scale = 1.0
-    for i in range(len(yaw)):
+    for i in range(n):
         if yaw[i] > 0.0:
             scale = min(scale, (limit - thrusts[i]) / yaw[i])
         elif yaw[i] < 0.0:
             scale = min(scale, -thrusts[i] / yaw[i])
-    return clip(thrusts + max(scale, 0.0) * yaw, 0.0, limit)
+    for i in range(n):
+        wanted[i] = min(max(thrusts[i] + max(scale, 0.0) * yaw[i], 0.0), limit)
+    return wanted

@@ -26,7 +26,6 @@ from sim_host.compiled import clip, kernel, matvec3, tmatmul3
 from sim_host.rotation import Vec, cross, matrix_from_quaternion, norm
 
 GRAVITY_MPS2 = 9.81
-_IDENTITY = np.eye(3)
 _MIN_UPRIGHT = 0.5  # cos of 60 deg: never more than double the thrust to hold altitude while tilted
 
 
@@ -70,16 +69,28 @@ class Gains:
     min_thrust_per_weight: float = 0.1  # never ask for less (PX4's MPC_THR_MIN): the attitude stays defined
 
 
+# The controller's memory between ticks, one array: the force observer's estimate and integral, the
+# torque observer's, the previous desired attitude R_d (row-major) and the filtered desired rate.
+DISTURBANCE, INTEGRAL = slice(0, 3), slice(3, 6)
+TORQUE_DISTURBANCE, ANGULAR_INTEGRAL = slice(6, 9), slice(9, 12)
+DESIRED_ROTATION, DESIRED_RATE = slice(12, 21), slice(21, 24)
+MEMORY_SIZE = 24
+
+
 @dataclass(frozen=True, slots=True)
 class ControllerState:
-    """What the controller remembers between ticks."""
+    """What the controller remembers between ticks (`memory`, laid out as above); None before its
+    first tick, when the observers start from the vehicle's momentum and there is no previous R_d."""
 
-    disturbance_enu_n: Vec = field(default_factory=lambda: np.zeros(3))
-    momentum_integral_enu_ns: Vec | None = None  # observer's integral of the applied forces
-    torque_disturbance_flu_nm: Vec = field(default_factory=lambda: np.zeros(3))
-    angular_momentum_integral_flu_nms: Vec | None = None
-    desired_rotation: Vec | None = None
-    desired_rate_flu_rps: Vec = field(default_factory=lambda: np.zeros(3))
+    memory: Vec | None = None
+
+    @property
+    def disturbance_enu_n(self) -> Vec:
+        return np.zeros(3) if self.memory is None else self.memory[DISTURBANCE]
+
+    @property
+    def torque_disturbance_flu_nm(self) -> Vec:
+        return np.zeros(3) if self.memory is None else self.memory[TORQUE_DISTURBANCE]
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,49 +239,51 @@ def _torque(
 
 
 @kernel
-def _law(
+def law(
     position: Vec,
     velocity: Vec,
     rotation: Vec,
     omega: Vec,
-    target_position: Vec,
-    target_velocity: Vec,
-    target_acceleration: Vec,
+    target: Vec,
     yaw_rad: float,
-    disturbance: Vec,
-    integral: Vec,
-    torque_disturbance: Vec,
-    angular_integral: Vec,
-    rotation_d_previous: Vec,
-    rate_d: Vec,
+    memory: Vec,
     first: bool,
     applied_force: Vec,
     applied_torque: Vec,
     constants: Vec,
     dt_s: float,
 ) -> Vec:
-    """The law of control() on plain arrays: thrust, torque, R_d (row-major) and the next memory
-    (disturbance, integral, torque disturbance, angular integral, desired rate), concatenated: one
-    array handed back to Python rather than seven saves ≈ 4 µs a tick. `constants`: law_constants()."""
+    """The law of control() on plain arrays: the thrust, the body torque and the next memory,
+    concatenated (28 numbers). `target`: position, velocity and acceleration (9); `memory`: the
+    previous tick's, ignored on the `first`; `constants`: law_constants()."""
     mass_kg, inertia, kp, kv = constants[0], constants[1:4], constants[4:7], constants[7:10]
     katt, krate = constants[10:13], constants[13:16]
     bandwidth, max_disturbance, torque_bandwidth, max_torque_disturbance = constants[16:20]
     rate_filter_s, max_rate, max_tilt, min_thrust_per_weight = constants[20:24]
+    if first:
+        memory = np.zeros(MEMORY_SIZE)
+        memory[INTEGRAL] = mass_kg * velocity
+        memory[ANGULAR_INTEGRAL] = inertia * omega
     force, disturbance, integral = _force(
-        position, velocity, target_position, target_velocity, target_acceleration, disturbance, integral,
+        position, velocity, target[0:3], target[3:6], target[6:9], memory[DISTURBANCE], memory[INTEGRAL],
         applied_force, mass_kg, kp, kv, bandwidth, max_disturbance, max_tilt, min_thrust_per_weight, dt_s,
     )  # fmt: skip
     rotation_d = desired_rotation(force, yaw_rad)
     # Altitude first: the thrust whose vertical part is the desired one at the *actual* tilt.
     thrust_n = max(force[2] / max(rotation[2, 2], _MIN_UPRIGHT), 0.0)
     torque, torque_disturbance, angular_integral, rate_d = _torque(
-        rotation, omega, rotation_d, rotation_d_previous, rate_d, first, torque_disturbance,
-        angular_integral, applied_torque, inertia, katt, krate, torque_bandwidth, max_torque_disturbance,
-        rate_filter_s, max_rate, dt_s,
+        rotation, omega, rotation_d, memory[DESIRED_ROTATION].reshape(3, 3), memory[DESIRED_RATE], first,
+        memory[TORQUE_DISTURBANCE], memory[ANGULAR_INTEGRAL], applied_torque, inertia, katt, krate,
+        torque_bandwidth, max_torque_disturbance, rate_filter_s, max_rate, dt_s,
     )  # fmt: skip
-    head = np.array([thrust_n])
-    memory = (disturbance, integral, torque_disturbance, angular_integral, rate_d)
-    return np.concatenate((head, torque, rotation_d.ravel(), *memory))
+    out = np.empty(4 + MEMORY_SIZE)
+    out[0] = thrust_n
+    out[1:4] = torque
+    after = out[4:]
+    after[DISTURBANCE], after[INTEGRAL] = disturbance, integral
+    after[TORQUE_DISTURBANCE], after[ANGULAR_INTEGRAL] = torque_disturbance, angular_integral
+    after[DESIRED_ROTATION], after[DESIRED_RATE] = rotation_d.ravel(), rate_d
+    return out
 
 
 def law_constants(mass_kg: float, inertia_kgm2: Vec, gains: Gains) -> Vec:
@@ -321,33 +334,25 @@ def control_with(
     dt_s: float,
 ) -> tuple[Command, ControllerState]:
     """control() with its mass, inertia and gains as law_constants() gives them."""
-    omega = state.angular_velocity_flu_rps
-    momentum_integral = previous.momentum_integral_enu_ns
-    angular_integral = previous.angular_momentum_integral_flu_nms
-    mass_kg, inertia_kgm2 = constants[0], constants[1:4]
-    packed = _law(
+    packed = law(
         state.position_enu_m,
         state.velocity_enu_mps,
         state.rotation_matrix(),
-        omega,
-        target.position_enu_m,
-        target.velocity_enu_mps,
-        target.acceleration_enu_mps2,
+        state.angular_velocity_flu_rps,
+        target_array(target),
         target.yaw_rad,
-        previous.disturbance_enu_n,
-        mass_kg * state.velocity_enu_mps if momentum_integral is None else momentum_integral,
-        previous.torque_disturbance_flu_nm,
-        inertia_kgm2 * omega if angular_integral is None else angular_integral,
-        _IDENTITY if previous.desired_rotation is None else previous.desired_rotation,
-        previous.desired_rate_flu_rps,
-        previous.desired_rotation is None,
+        np.zeros(MEMORY_SIZE) if previous.memory is None else previous.memory,
+        previous.memory is None,
         applied.force_enu_n,
         applied.torque_flu_nm,
         constants,
         dt_s,
     )
-    torque, rotation_d = packed[1:4], packed[4:13].reshape(3, 3)
-    next_state = ControllerState(
-        packed[13:16], packed[16:19], packed[19:22], packed[22:25], rotation_d, packed[25:28]
-    )
-    return Command(float(packed[0]), torque, rotation_d), next_state
+    memory = packed[4:]
+    command = Command(float(packed[0]), packed[1:4], memory[DESIRED_ROTATION].reshape(3, 3))
+    return command, ControllerState(memory)
+
+
+def target_array(target: Target) -> Vec:
+    """A target's position, velocity and acceleration in one array, as law() reads them."""
+    return np.concatenate((target.position_enu_m, target.velocity_enu_mps, target.acceleration_enu_mps2))

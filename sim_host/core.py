@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_host import arm, land_detector, safety
-from sim_host.control import GRAVITY_MPS2, Applied, BaseState, Gains, Target
-from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller
+from sim_host import arm, land_detector, safety, tick
+from sim_host.control import GRAVITY_MPS2, Applied, BaseState, Gains, Target, target_array
+from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller, Geometric
 from sim_host.drive import Drive
-from sim_host.physics import JointReadings, ObjectState, PhysicsWorld, default_urdf
+from sim_host.physics import JointReadings, ObjectState, PhysicsWorld, base_state_of, default_urdf
 from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
 from sim_host.refusal import Refusal
 from sim_host.rotation import Vec, yaw_of
@@ -24,6 +24,8 @@ from sim_host.vehicle import ARM_JOINTS, Airframe
 from sim_host.world import World, default_world_path, load_world
 
 SETTLE_S = 0.5
+_RESTING = np.zeros(9)  # the target handed to the tick's maths with the motors off (it reads none)
+_NO_WRENCH = np.zeros(4)  # the wrench handed to it when the geometric law makes its own
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,20 +60,23 @@ class SimCore:
         )
         self.dt_s = self.physics.dt_s
         self.drive = Drive.for_airframe(config.airframe, self.physics.com_offset_m, self.dt_s)
-        self.rotor_speeds_rad_s = np.zeros(len(config.airframe.rotors))
-        self.desired_speeds_rad_s = np.zeros(len(config.airframe.rotors))
-        self.rotor_thrusts_n = np.zeros(len(config.airframe.rotors))
         self.controller = self._new_controller()
-        self.applied = Applied(np.zeros(3), np.zeros(3))
+        # The geometric law runs inside the tick's compiled call, on the memory kept there; another
+        # controller is called first and its wrench handed in (sim_host/tick.py).
+        self._law_on = isinstance(self.controller, Geometric)
+        self._law_constants = (
+            self.controller.constants if isinstance(self.controller, Geometric) else np.zeros(0)
+        )
+        self._arm_constants = tick.arm_constants(config.arm_gains)
+        self.layout = tick.Layout.of(len(config.airframe.rotors))
+        self.memory = self.layout.initial(np.array(config.safety.stowed_arm_rad))
         self.arm_command_rad = np.zeros(3)
-        self.arm_target_rad = np.array(config.safety.stowed_arm_rad)
         self.gripper_closed = False
         self.stream = Stream()
         self._fence_enu_m = (
             np.array(config.safety.geofence_min_enu_m),
             np.array(config.safety.geofence_max_enu_m),
         )
-        self.thrust_command_n = 0.0
         self.hover_thrust_n = self.physics.mass_kg * GRAVITY_MPS2
         self.resting_s = config.safety.land_detector.trigger_s  # it starts on the ground, as PX4
         self._settle()
@@ -81,7 +86,7 @@ class SimCore:
     def _settle(self) -> None:
         """Let the vehicle come to rest on its legs, the arm stowed, before anything is commanded."""
         self.physics.reset_arm(self.arm_target_rad)
-        self.state = self.physics.base_state()
+        self._read_physics()
         for _ in range(int(SETTLE_S / self.dt_s)):
             self._step_physics(motors_on=False, arm_goal_rad=self.arm_target_rad)
         self.physics.sim_time_s = 0.0
@@ -91,11 +96,46 @@ class SimCore:
         keeping nothing: each loads on its first call (~10 ms from numba's cache), which must not
         happen on a tick in flight."""
         hold = Target(self.state.position_enu_m, np.zeros(3), 0.0)
-        command = self._new_controller().update(self.state, hold, self.applied, self.dt_s)
-        state = self.state
-        speeds = self.rotor_speeds_rad_s
-        wrench = (command.thrust_n, command.torque_flu_nm)
-        self.drive.tick(wrench, speeds, speeds, state.position_enu_m, state.rotation_matrix())
+        self._maths(hold, self.arm_target_rad)
+        self._new_controller().update(self.state, hold, self.applied, self.dt_s)
+
+    def _maths(self, target: Target | None, arm_goal_rad: Vec) -> Vec:
+        """The next tick's memory (sim_host/tick.py), flying toward `target`, or with the motors off
+        (None)."""
+        wrench = _NO_WRENCH
+        if target is not None and not self._law_on:
+            command = self.controller.update(self.state, target, self.applied, self.dt_s)
+            wrench = np.concatenate(([command.thrust_n], command.torque_flu_nm))
+        aim, yaw_rad = (_RESTING, 0.0) if target is None else (target_array(target), target.yaw_rad)
+        drive = self.drive
+        return tick.flight_maths(
+            self.memory, self._readings, aim, yaw_rad, wrench, target is not None,
+            self._law_on, arm_goal_rad, self._law_constants, drive.inverse,
+            drive.allocation_matrix, drive.rotor, drive.com_offset_m, self._arm_constants, self.dt_s,
+        )  # fmt: skip
+
+    @property
+    def rotor_speeds_rad_s(self) -> Vec:
+        return self.memory[self.layout.speeds]
+
+    @property
+    def rotor_thrusts_n(self) -> Vec:
+        return self.memory[self.layout.thrusts]
+
+    @property
+    def thrust_command_n(self) -> float:
+        """The collective thrust the controller asks for, N (0 with the motors off)."""
+        return float(self.memory[tick.THRUST_COMMAND])
+
+    @property
+    def arm_target_rad(self) -> Vec:
+        """The arm's target now, moving toward its goal at the arm's rate limit."""
+        return self.memory[tick.ARM_TARGET]
+
+    @property
+    def applied(self) -> Applied:
+        """What the rotors produced on the last tick: their force (world) and torque (body)."""
+        return Applied(self.memory[self.layout.force], self.memory[self.layout.torque_flu])
 
     def _new_controller(self) -> Controller:
         return CONTROLLERS[self.config.controller](
@@ -194,38 +234,24 @@ class SimCore:
         self._step_physics(motors_on=self.flight.motors_on, arm_goal_rad=goal)
 
     def _step_physics(self, motors_on: bool, arm_goal_rad: Vec) -> None:
-        config = self.config
-        state = self.state
-        wrench = None
-        if motors_on:
-            command = self.controller.update(state, self.tracked_target(), self.applied, self.dt_s)
-            wrench = (command.thrust_n, command.torque_flu_nm)
-            self.thrust_command_n = command.thrust_n
-        else:
+        target = self.tracked_target() if motors_on else None
+        if target is None:
             self.controller.reset()
-            self.thrust_command_n = 0.0
-        driven = self.drive.tick(
-            wrench,
-            self.desired_speeds_rad_s,
-            self.rotor_speeds_rad_s,
-            state.position_enu_m,
-            state.rotation_matrix(),
-        )
-        self.desired_speeds_rad_s, self.rotor_speeds_rad_s = driven.desired_speeds_rad_s, driven.speeds_rad_s
-        self.rotor_thrusts_n = driven.thrusts_n
-        self.physics.apply_wrench(driven.com_enu_m, driven.force_enu_n, driven.torque_com_enu_nm)
-        self.applied = Applied(driven.force_enu_n, driven.torque_flu_nm)
-        angles_rad, rates_rad_s = self.physics.arm_state()
-        self.arm_target_rad, torques_nm = arm.tick(
-            angles_rad, rates_rad_s, self.arm_target_rad, arm_goal_rad, config.arm_gains, self.dt_s
-        )
-        self.physics.apply_arm_torques(torques_nm)
-        self.physics.command_gripper(self.gripper_closed)
-        self.physics.step()
-        self.state = self.physics.base_state()
+        self.memory = memory = self._maths(target, arm_goal_rad)
+        layout, physics = self.layout, self.physics
+        physics.apply_wrench(memory[layout.com], memory[layout.force], memory[layout.torque_com])
+        physics.apply_arm_torques(memory[tick.ARM_TORQUE])
+        physics.command_gripper(self.gripper_closed)
+        physics.step()
+        self._read_physics()
         self.resting_s = land_detector.held_s(
-            self.resting_s, self._motion(), self.dt_s, config.safety.land_detector
+            self.resting_s, self._motion(), self.dt_s, self.config.safety.land_detector
         )
+
+    def _read_physics(self) -> None:
+        """What the next tick starts from: the base's state and the arm's joints."""
+        self._readings = self.physics.readings()
+        self.state = base_state_of(self._readings)
 
     def joints(self) -> JointReadings:
         return self.physics.joints()

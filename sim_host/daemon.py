@@ -155,6 +155,10 @@ class SimHost:
             return Refusal(f"sim-host is flying the scenario '{self.config.scenario}' (--scenario)")
         return self.gate.check(key, message.header, message.received_ns)
 
+    def commands_waiting(self) -> bool:
+        """Whether any command (valid or not) has arrived since the last take_commands()."""
+        return bool(self.mode_commands.waiting() or self.setpoints.waiting() or self.arm_commands.waiting())
+
     def take_commands(self) -> None:
         """Drain the mode requests in order, then the setpoints and arm commands: all of them, or,
         on a tick that started behind, the newest its budget pays for (sim_host/intake.py; the older
@@ -394,9 +398,12 @@ class SimHost:
         core = self.core
         mode, failsafe = core.flight.mode, core.flight.failsafe
         setpoint_ref, arm_ref = self.setpoint_ref, self.arm_ref
-        intake_start = time.thread_time()
-        self.take_commands()
-        self.intake_s[self.ticks % JITTER_WINDOW] = time.thread_time() - intake_start
+        intake_s = 0.0
+        if self.commands_waiting():  # most ticks have none: nothing to drain, count or time
+            intake_start = time.thread_time()
+            self.take_commands()
+            intake_s = time.thread_time() - intake_start
+        self.intake_s[self.ticks % JITTER_WINDOW] = intake_s
         core.step()
         self.ticks += 1
         if self.ticks % self.every_objects == 0:

@@ -192,16 +192,19 @@ class PhysicsWorld:
 
     def base_state(self) -> BaseState:
         """Pose and velocity of the base link origin (the URDF frame, not the centre of mass)."""
-        com, orientation = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
-        velocity, angular_world = pybullet.getBaseVelocity(self.robot, physicsClientId=self._client)
-        readings = np.array(com + orientation + velocity + angular_world)
-        packed = _base_from_com(readings, self._principal_to_link_xyzw, self.com_offset_m)
-        return BaseState(packed[:3], packed[3:6], packed[6:10], packed[10:13], packed[13:].reshape(3, 3))
+        return base_state_of(self.readings())
 
-    def arm_state(self) -> tuple[Vec, Vec]:
-        """The arm joints' angles (rad) and rates (rad/s)."""
-        states = pybullet.getJointStates(self.robot, self._arm, physicsClientId=self._client)
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+    def readings(self) -> Vec:
+        """What a tick reads, in one array: the base link origin's position and velocity, its
+        orientation [x, y, z, w], body rates and rotation matrix (row-major), then the arm joints'
+        angles (rad) and rates (rad/s); sim_host/tick.py reads it."""
+        robot, client = self.robot, self._client
+        com, orientation = pybullet.getBasePositionAndOrientation(robot, physicsClientId=client)
+        velocity, angular_world = pybullet.getBaseVelocity(robot, physicsClientId=client)
+        arm = pybullet.getJointStates(robot, self._arm, physicsClientId=client)
+        angles, rates = [joint[0] for joint in arm], [joint[1] for joint in arm]
+        raw = np.array([*com, *orientation, *velocity, *angular_world, *angles, *rates])
+        return _base_from_com(raw, self._principal_to_link_xyzw, self.com_offset_m)
 
     def joints(self) -> JointReadings:
         states = pybullet.getJointStates(self.robot, self._arm_and_fingers, physicsClientId=self._client)
@@ -300,16 +303,22 @@ class PhysicsWorld:
         pybullet.disconnect(physicsClientId=self._client)
 
 
+def base_state_of(readings: Vec) -> BaseState:
+    """The BaseState in PhysicsWorld.readings()' array (its parts are views of it)."""
+    return BaseState(
+        readings[:3], readings[3:6], readings[6:10], readings[10:13], readings[13:22].reshape(3, 3)
+    )
+
+
 @kernel
-def _base_from_com(readings: Vec, principal_to_link_xyzw: Vec, com_offset_m: Vec) -> Vec:
-    """PyBullet's base readings (its centre of mass position, its principal axes' orientation, the
-    velocity and world rates, concatenated) → the base link origin's position and velocity,
-    orientation, body rates and rotation matrix, concatenated (one array handed back to Python costs
-    a fifth of five)."""
-    com, velocity, omega_world = readings[:3], readings[7:10], readings[10:]
-    q_xyzw = quaternion_product(readings[3:7], principal_to_link_xyzw)
+def _base_from_com(raw: Vec, principal_to_link_xyzw: Vec, com_offset_m: Vec) -> Vec:
+    """PyBullet's readings (the base's centre of mass position, its principal axes' orientation, the
+    velocity and world rates, then the arm's) → PhysicsWorld.readings(): the base link origin's
+    position and velocity, orientation, body rates and rotation matrix, then the arm's as read."""
+    com, velocity, omega_world = raw[:3], raw[7:10], raw[10:13]
+    q_xyzw = quaternion_product(raw[3:7], principal_to_link_xyzw)
     rotation = matrix_from_quaternion(q_xyzw)
     lever = matvec3(rotation, com_offset_m)
     velocity_origin = velocity - cross(omega_world, lever)
     rates = tmatvec3(rotation, omega_world)
-    return np.concatenate((com - lever, velocity_origin, q_xyzw, rates, rotation.ravel()))
+    return np.concatenate((com - lever, velocity_origin, q_xyzw, rates, rotation.ravel(), raw[13:]))

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from sim_host.compiled import clip, kernel
+from sim_host.compiled import kernel
 from sim_host.rotation import Vec
 from sim_host.vehicle import Airframe, RotorParams
 
@@ -54,15 +54,22 @@ def lagged_tick(
     decay_down: float,
     dt_s: float,
 ) -> tuple[Vec, Vec, Vec]:
-    """tick() on plain numbers (sim_host/drive.py chains it with the allocation)."""
-    desired = _commanded(wanted_n, coefficient, max_speed_rad_s)
-    commanded = desired
-    if on:
-        commanded = _lead(
-            desired, previous_desired, time_constant_up_s, time_constant_down_s, max_speed_rad_s, dt_s
-        )
-    reached = _lagged(speeds, commanded, decay_up, decay_down)
-    return desired, reached, coefficient * reached**2
+    """tick() on plain numbers (sim_host/drive.py chains it with the allocation), rotor by rotor."""
+    desired, reached, thrusts = np.empty_like(speeds), np.empty_like(speeds), np.empty_like(speeds)
+    for i in range(len(speeds)):
+        desired[i] = commanded = _commanded(wanted_n[i], coefficient, max_speed_rad_s)
+        if on:
+            commanded = _lead(
+                commanded,
+                previous_desired[i],
+                time_constant_up_s,
+                time_constant_down_s,
+                max_speed_rad_s,
+                dt_s,
+            )
+        reached[i] = _lagged(speeds[i], commanded, decay_up, decay_down)
+        thrusts[i] = coefficient * reached[i] ** 2
+    return desired, reached, thrusts
 
 
 @kernel
@@ -78,32 +85,32 @@ def resultant(thrusts_n: Vec, allocation_matrix: Vec) -> tuple[float, Vec]:
 
 
 @kernel
-def _commanded(thrusts_n: Vec, coefficient: float, max_speed_rad_s: float) -> Vec:
-    """Speeds that produce `thrusts_n` at steady state (T = k * omega**2), capped at the maximum."""
-    return np.minimum(np.sqrt(np.maximum(thrusts_n, 0.0) / coefficient), max_speed_rad_s)
+def _commanded(thrust_n: float, coefficient: float, max_speed_rad_s: float) -> float:
+    """The speed that produces `thrust_n` at steady state (T = k * omega**2), capped at the maximum."""
+    return min(math.sqrt(max(thrust_n, 0.0) / coefficient), max_speed_rad_s)
 
 
 @kernel
-def _lagged(speeds: Vec, commanded: Vec, decay_up: float, decay_down: float) -> Vec:
-    """Exact first-order lag over a tick with the up or down time constant, per rotor."""
-    return commanded + (speeds - commanded) * np.where(commanded > speeds, decay_up, decay_down)
+def _lagged(speed: float, commanded: float, decay_up: float, decay_down: float) -> float:
+    """Exact first-order lag over a tick with the up or down time constant."""
+    return commanded + (speed - commanded) * (decay_up if commanded > speed else decay_down)
 
 
 @kernel
 def _lead(
-    desired: Vec,
-    previous: Vec,
+    desired: float,
+    previous: float,
     time_constant_up_s: float,
     time_constant_down_s: float,
     top: float,
     dt_s: float,
-) -> Vec:
+) -> float:
     """Speed command with a lead that cancels the motor's first-order lag (as an ESC speed loop
     would): omega_cmd = omega_d + tau * d(omega_d)/dt, within [0, max]. Without it the slow spin-down
     (25 ms) leaves extra thrust whenever the vehicle levels out, and it climbs."""
     rate = (desired - previous) / dt_s
-    time_constant = np.where(rate > 0.0, time_constant_up_s, time_constant_down_s)
-    return clip(desired + time_constant * rate, 0.0, top)
+    time_constant = time_constant_up_s if rate > 0.0 else time_constant_down_s
+    return min(max(desired + time_constant * rate, 0.0), top)
 
 
 def hover_speed_rad_s(mass_kg: float, gravity_mps2: float, airframe: Airframe) -> float:
