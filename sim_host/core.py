@@ -16,7 +16,7 @@ from sim_host import arm, land_detector, safety, tick
 from sim_host.control import GRAVITY_MPS2, Applied, BaseState, Gains, Target, target_array
 from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller, Geometric
 from sim_host.drive import Drive
-from sim_host.physics import JointReadings, ObjectState, PhysicsWorld, base_state_of, default_urdf
+from sim_host.physics import JointReadings, ObjectState, PhysicsWorld, base_state_of, default_urdf, joints_of
 from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
 from sim_host.refusal import Refusal
 from sim_host.rotation import Vec, yaw_of
@@ -254,7 +254,7 @@ class SimCore:
         self.state = base_state_of(self._readings)
 
     def joints(self) -> JointReadings:
-        return self.physics.joints()
+        return joints_of(self._readings)
 
     def objects(self) -> list[ObjectState]:
         return self.physics.objects()

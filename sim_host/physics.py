@@ -197,24 +197,15 @@ class PhysicsWorld:
     def readings(self) -> Vec:
         """What a tick reads, in one array: the base link origin's position and velocity, its
         orientation [x, y, z, w], body rates and rotation matrix (row-major), then the arm joints'
-        angles (rad) and rates (rad/s); sim_host/tick.py reads it."""
+        angles (rad) and rates (rad/s) and the two fingers' positions (m); sim_host/tick.py reads it
+        and joints_of() the joints."""
         robot, client = self.robot, self._client
         com, orientation = pybullet.getBasePositionAndOrientation(robot, physicsClientId=client)
         velocity, angular_world = pybullet.getBaseVelocity(robot, physicsClientId=client)
-        arm = pybullet.getJointStates(robot, self._arm, physicsClientId=client)
+        *arm, left, right = pybullet.getJointStates(robot, self._arm_and_fingers, physicsClientId=client)
         angles, rates = [joint[0] for joint in arm], [joint[1] for joint in arm]
-        raw = np.array([*com, *orientation, *velocity, *angular_world, *angles, *rates])
+        raw = np.array([*com, *orientation, *velocity, *angular_world, *angles, *rates, left[0], right[0]])
         return _base_from_com(raw, self._principal_to_link_xyzw, self.com_offset_m)
-
-    def joints(self) -> JointReadings:
-        states = pybullet.getJointStates(self.robot, self._arm_and_fingers, physicsClientId=self._client)
-        arm, fingers = states[:3], states[3:]
-        return JointReadings(
-            np.array([s[0] for s in arm]),
-            np.array([s[1] for s in arm]),
-            float(fingers[0][0] + fingers[1][0]) + FINGER_PAD_OFFSET_M,
-            (float(fingers[0][0]), float(fingers[1][0])),
-        )
 
     def apply_wrench(self, com_enu_m: Vec, force_enu_n: Vec, torque_enu_nm: Vec) -> None:
         """The rotors' resultant (sim_host/drive.py) as one force at the centre of mass and one
@@ -310,11 +301,22 @@ def base_state_of(readings: Vec) -> BaseState:
     )
 
 
+def joints_of(readings: Vec) -> JointReadings:
+    """The JointReadings in PhysicsWorld.readings()' array."""
+    left, right = float(readings[28]), float(readings[29])
+    return JointReadings(
+        readings[22:25],
+        readings[25:28],
+        float(readings[28] + readings[29]) + FINGER_PAD_OFFSET_M,
+        (left, right),
+    )
+
+
 @kernel
 def _base_from_com(raw: Vec, principal_to_link_xyzw: Vec, com_offset_m: Vec) -> Vec:
     """PyBullet's readings (the base's centre of mass position, its principal axes' orientation, the
-    velocity and world rates, then the arm's) → PhysicsWorld.readings(): the base link origin's
-    position and velocity, orientation, body rates and rotation matrix, then the arm's as read."""
+    velocity and world rates, then the joints') → PhysicsWorld.readings(): the base link origin's
+    position and velocity, orientation, body rates and rotation matrix, then the joints as read."""
     com, velocity, omega_world = raw[:3], raw[7:10], raw[10:13]
     q_xyzw = quaternion_product(raw[3:7], principal_to_link_xyzw)
     rotation = matrix_from_quaternion(q_xyzw)
