@@ -29,6 +29,10 @@ from sim_host.vehicle import (
 from sim_host.world import Body, World
 
 Triple = tuple[float, float, float]
+# Sweeps of Bullet's constraint solver a step (its default: 50). Ten hold the payload in the fingers
+# and the vehicle on its legs as well: the pick and place's figures move by < 0.5 %, and a step with
+# contacts costs three quarters as much (flying, the solver has nothing to sweep).
+SOLVER_ITERATIONS = 10
 
 
 def default_urdf() -> Path:
@@ -81,6 +85,7 @@ class PhysicsWorld:
         self._client = client = pybullet.connect(pybullet.DIRECT)
         pybullet.setGravity(0.0, 0.0, -GRAVITY_MPS2, physicsClientId=client)
         pybullet.setTimeStep(self.dt_s, physicsClientId=client)
+        pybullet.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, physicsClientId=client)
         plane = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=client)
         self._ground = pybullet.createMultiBody(0.0, plane, physicsClientId=client)
         self.robot = _load_folded(urdf_path, start_position_enu_m, client)
