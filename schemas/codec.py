@@ -9,7 +9,16 @@ from typing import Generic, TypeVar
 
 import msgpack
 
-from schemas.fields import FieldError, MessageError, check_fields, check_struct, since_version, to_wire
+from schemas.fields import (
+    FieldError,
+    MessageError,
+    check_fields,
+    check_struct,
+    shallow_wire,
+    since_version,
+    to_wire,
+    wire_default,
+)
 from schemas.messages import MAX_PAYLOAD_BYTES as MAX_PAYLOAD_BYTES  # re-exported: the codec's limit
 from schemas.messages import READABLE_VERSIONS, SCHEMA_VERSION, Header, Message
 
@@ -60,9 +69,9 @@ def header_wire(header: Header) -> dict[str, object]:
 
 def encode(body: Message, header: Header) -> bytes:
     """The msgpack map of `body` with `header` under the key "header"."""
-    payload = to_wire(body)
+    payload = shallow_wire(body)
     payload["header"] = header_wire(header)
-    packed: bytes = msgpack.packb(payload, use_bin_type=True)
+    packed: bytes = msgpack.packb(payload, use_bin_type=True, default=wire_default)
     return packed
 
 

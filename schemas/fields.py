@@ -341,12 +341,29 @@ def _check_planned(value: object, path: str, plan: _Plan) -> dict[str, object]:
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
 
+def _field_names(struct_type: type) -> tuple[str, ...]:
+    names = _FIELD_NAMES.get(struct_type)
+    if names is None:
+        names = _FIELD_NAMES[struct_type] = tuple(f.name for f in dataclasses.fields(struct_type))
+    return names
+
+
 def to_wire(struct: object) -> dict[str, object]:
     """The msgpack-ready map of a dataclass instance (msgpack writes tuples as arrays)."""
-    names = _FIELD_NAMES.get(type(struct))
-    if names is None:
-        names = _FIELD_NAMES[type(struct)] = tuple(f.name for f in dataclasses.fields(struct))  # type: ignore[arg-type]
-    return {name: _wire_value(getattr(struct, name)) for name in names}
+    return {name: _wire_value(getattr(struct, name)) for name in _field_names(type(struct))}
+
+
+def shallow_wire(struct: object) -> dict[str, object]:
+    """The map of a dataclass instance one level deep: for msgpack with `wire_default`, which maps
+    the nested ones as msgpack meets them (what to_wire() gives, without walking every value)."""
+    return {name: getattr(struct, name) for name in _field_names(type(struct))}
+
+
+def wire_default(value: object) -> dict[str, object]:
+    """msgpack's `default` for what it cannot write itself: a nested dataclass, as its map."""
+    if not dataclasses.is_dataclass(value) or isinstance(value, type):
+        raise TypeError(f"cannot write {type(value).__name__} into a message")
+    return shallow_wire(value)
 
 
 def _wire_value(value: object) -> object:

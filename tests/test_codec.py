@@ -72,6 +72,18 @@ def test_round_trip_returns_the_same_message_and_header(message_type: type) -> N
 
 
 @pytest.mark.parametrize("message_type", MESSAGE_TYPES, ids=lambda t: t.KEY)
+def test_encode_writes_the_bytes_of_the_whole_map(message_type: type) -> None:
+    """encode() lets msgpack map the nested structs as it meets them: the same bytes as packing the
+    map to_wire() builds whole, field order included."""
+    assert encode(SAMPLES[message_type], HEADER) == msgpack.packb(wire_map(message_type), use_bin_type=True)
+
+
+def test_a_value_msgpack_cannot_write_is_refused_by_name() -> None:
+    with pytest.raises(TypeError, match="cannot write object into a message"):
+        encode(dataclasses.replace(SAMPLES[ModeCommand], request=object()), HEADER)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("message_type", MESSAGE_TYPES, ids=lambda t: t.KEY)
 def test_payload_is_a_map_with_string_keys(message_type: type) -> None:
     raw = msgpack.unpackb(encode(SAMPLES[message_type], HEADER))
     assert isinstance(raw, dict) and all(isinstance(k, str) for k in raw)
