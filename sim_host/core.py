@@ -5,7 +5,6 @@ Tests drive it directly and deterministically; the daemon feeds it commands from
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,10 +15,22 @@ from sim_host import arm, land_detector, safety, tick
 from sim_host.control import GRAVITY_MPS2, Applied, BaseState, Gains, Target, target_array
 from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER, Controller, Geometric
 from sim_host.drive import Drive
-from sim_host.physics import JointReadings, ObjectState, PhysicsWorld, base_state_of, default_urdf, joints_of
+from sim_host.physics import (
+    HORIZONTAL_SPEED,
+    POSITION,
+    ROTATION_RATE,
+    VELOCITY,
+    YAW,
+    JointReadings,
+    ObjectState,
+    PhysicsWorld,
+    base_state_of,
+    default_urdf,
+    joints_of,
+)
 from sim_host.reference import ReferenceConfig, Stream, acceleration_at, extrapolated, with_acceleration
 from sim_host.refusal import Refusal
-from sim_host.rotation import Vec, yaw_of
+from sim_host.rotation import Vec
 from sim_host.vehicle import ARM_JOINTS, Airframe
 from sim_host.world import World, default_world_path, load_world
 
@@ -52,6 +63,8 @@ class SimCore:
     def __init__(self, config: CoreConfig, world: World | None = None) -> None:
         self.config = config
         self.world_description = world or load_world(config.world_path)
+        self._readings: Vec
+        self._state: BaseState | None = None
         self.physics = PhysicsWorld(
             config.urdf_path,
             self.world_description,
@@ -149,21 +162,26 @@ class SimCore:
     def vehicle(self) -> safety.Vehicle:
         """What the safety rules see: where the vehicle is, and whether the land detector says it
         rests on something (the ground, a table, a roof)."""
-        state = self.state
+        readings = self._readings
         on_ground = land_detector.landed(self.resting_s, self.config.safety.land_detector)
-        return safety.Vehicle(
-            state.position_enu_m, yaw_of(state.orientation_xyzw), on_ground, state.velocity_enu_mps
-        )
+        return safety.Vehicle(readings[POSITION], float(readings[YAW]), on_ground, readings[VELOCITY])
 
     def _motion(self) -> land_detector.Motion:
-        vx, vy, vz = self.state.velocity_enu_mps.tolist()
+        readings = self._readings
         return land_detector.Motion(
-            vz,
-            math.hypot(vx, vy),
-            math.hypot(*self.state.angular_velocity_flu_rps.tolist()),
+            float(readings[VELOCITY][2]),
+            float(readings[HORIZONTAL_SPEED]),
+            float(readings[ROTATION_RATE]),
             self.thrust_command_n,
             self.hover_thrust_n,
         )
+
+    @property
+    def state(self) -> BaseState:
+        """The base's state after the last step."""
+        if self._state is None:
+            self._state = base_state_of(self._readings)
+        return self._state
 
     def request_mode(self, request: str) -> Refusal | None:
         """Carry out a mode request, or say why not (and change nothing)."""
@@ -251,7 +269,7 @@ class SimCore:
     def _read_physics(self) -> None:
         """What the next tick starts from: the base's state and the arm's joints."""
         self._readings = self.physics.readings()
-        self.state = base_state_of(self._readings)
+        self._state = None  # made of the readings when asked for
 
     def joints(self) -> JointReadings:
         return joints_of(self._readings)

@@ -5,6 +5,7 @@ Everything here is I/O with the physics engine; the control laws live in pure mo
 
 from __future__ import annotations
 
+import math
 import tempfile
 from dataclasses import dataclass
 from importlib import resources
@@ -16,7 +17,7 @@ import pybullet
 from sim_host.compiled import kernel, matvec3, tmatvec3
 from sim_host.control import GRAVITY_MPS2, BaseState
 from sim_host.rigid import base_link_inertia_kgm2, fold_fixed_links
-from sim_host.rotation import Vec, cross, matrix_from_quaternion, quaternion_product
+from sim_host.rotation import Vec, cross, matrix_from_quaternion, norm, quaternion_product, yaw_of
 from sim_host.vehicle import (
     ARM_JOINTS,
     FINGER_JOINTS,
@@ -33,6 +34,18 @@ Triple = tuple[float, float, float]
 # and the vehicle on its legs as well: the pick and place's figures move by < 0.5 %, and a step with
 # contacts costs three quarters as much (flying, the solver has nothing to sweep).
 SOLVER_ITERATIONS = 10
+
+
+# PhysicsWorld.readings(), what a tick reads after the step, in one array: the base link origin's
+# position (world ENU, m) and velocity (m/s), orientation [x, y, z, w], body rates (FLU, rad/s) and
+# rotation matrix (row-major); the arm joints' angles (rad) and rates (rad/s); the fingers' positions
+# (m); and, for the safety rules and the land detector, the heading (rad), the horizontal speed (m/s)
+# and the rotation rate (rad/s).
+POSITION, VELOCITY, ORIENTATION, RATES, ROTATION = (
+    slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 22)
+)  # fmt: skip
+ARM_ANGLES, ARM_RATES, FINGERS = slice(22, 25), slice(25, 28), slice(28, 30)
+YAW, HORIZONTAL_SPEED, ROTATION_RATE = 30, 31, 32
 
 
 def default_urdf() -> Path:
@@ -200,10 +213,8 @@ class PhysicsWorld:
         return base_state_of(self.readings())
 
     def readings(self) -> Vec:
-        """What a tick reads, in one array: the base link origin's position and velocity, its
-        orientation [x, y, z, w], body rates and rotation matrix (row-major), then the arm joints'
-        angles (rad) and rates (rad/s) and the two fingers' positions (m); sim_host/tick.py reads it
-        and joints_of() the joints."""
+        """What a tick reads, in one array (POSITION .. ROTATION_RATE above); sim_host/tick.py reads
+        it, base_state_of() and joints_of() make the state and the joints of it."""
         robot, client = self.robot, self._client
         com, orientation = pybullet.getBasePositionAndOrientation(robot, physicsClientId=client)
         velocity, angular_world = pybullet.getBaseVelocity(robot, physicsClientId=client)
@@ -301,31 +312,26 @@ class PhysicsWorld:
 
 def base_state_of(readings: Vec) -> BaseState:
     """The BaseState in PhysicsWorld.readings()' array (its parts are views of it)."""
-    return BaseState(
-        readings[:3], readings[3:6], readings[6:10], readings[10:13], readings[13:22].reshape(3, 3)
-    )
+    rotation = readings[ROTATION].reshape(3, 3)
+    return BaseState(readings[POSITION], readings[VELOCITY], readings[ORIENTATION], readings[RATES], rotation)
 
 
 def joints_of(readings: Vec) -> JointReadings:
     """The JointReadings in PhysicsWorld.readings()' array."""
-    left, right = float(readings[28]), float(readings[29])
-    return JointReadings(
-        readings[22:25],
-        readings[25:28],
-        float(readings[28] + readings[29]) + FINGER_PAD_OFFSET_M,
-        (left, right),
-    )
+    left, right = readings[FINGERS].tolist()
+    opening_m = float(readings[FINGERS.start] + readings[FINGERS.start + 1]) + FINGER_PAD_OFFSET_M
+    return JointReadings(readings[ARM_ANGLES], readings[ARM_RATES], opening_m, (left, right))
 
 
 @kernel
 def _base_from_com(raw: Vec, principal_to_link_xyzw: Vec, com_offset_m: Vec) -> Vec:
     """PyBullet's readings (the base's centre of mass position, its principal axes' orientation, the
-    velocity and world rates, then the joints') → PhysicsWorld.readings(): the base link origin's
-    position and velocity, orientation, body rates and rotation matrix, then the joints as read."""
+    velocity and world rates, then the joints') → PhysicsWorld.readings()."""
     com, velocity, omega_world = raw[:3], raw[7:10], raw[10:13]
     q_xyzw = quaternion_product(raw[3:7], principal_to_link_xyzw)
     rotation = matrix_from_quaternion(q_xyzw)
     lever = matvec3(rotation, com_offset_m)
     velocity_origin = velocity - cross(omega_world, lever)
     rates = tmatvec3(rotation, omega_world)
-    return np.concatenate((com - lever, velocity_origin, q_xyzw, rates, rotation.ravel(), raw[13:]))
+    motion = np.array([yaw_of(q_xyzw), math.hypot(velocity_origin[0], velocity_origin[1]), norm(rates)])
+    return np.concatenate((com - lever, velocity_origin, q_xyzw, rates, rotation.ravel(), raw[13:], motion))

@@ -24,6 +24,7 @@ from sim_host.arm import _tick as arm_tick
 from sim_host.compiled import kernel
 from sim_host.control import MEMORY_SIZE, law
 from sim_host.drive import _drive
+from sim_host.physics import ARM_ANGLES, ARM_RATES, POSITION, RATES, ROTATION, VELOCITY
 from sim_host.rotation import Vec
 
 CONTROLLER = slice(0, MEMORY_SIZE)  # the geometric law's memory (sim_host/control.py)
@@ -96,8 +97,8 @@ def flight_maths(
     rotors = (len(memory) - DRIVEN - WRENCH) // 3
     applied = memory[DRIVEN + 3 * rotors + 3 : DRIVEN + 3 * rotors + 6]  # last tick's force, world
     applied_torque = memory[DRIVEN + 3 * rotors + 9 :]  # and torque, body
-    position, velocity, omega = readings[0:3], readings[3:6], readings[10:13]
-    rotation, arm_readings = readings[13:22].reshape(3, 3), readings[22:28]
+    position, velocity, omega = readings[POSITION], readings[VELOCITY], readings[RATES]
+    rotation, angles, rates = readings[ROTATION].reshape(3, 3), readings[ARM_ANGLES], readings[ARM_RATES]
     thrust_n, torque_flu_nm = wrench[0], wrench[1:4]
     if not motors_on:
         thrust_n, torque_flu_nm = 0.0, np.zeros(3)
@@ -119,7 +120,7 @@ def flight_maths(
         position, rotation, com_offset_m,
     )  # fmt: skip
     out[MEMORY_SIZE + 2 : MEMORY_SIZE + 8] = arm_tick(
-        arm_readings[0:3], arm_readings[3:6], memory[ARM_TARGET], arm_goal_rad, arm[0], arm[1:4],
+        angles, rates, memory[ARM_TARGET], arm_goal_rad, arm[0], arm[1:4],
         arm[4:7], arm[7:10], dt_s,
     )  # fmt: skip
     return out
