@@ -26,7 +26,7 @@ import zenoh
 from schemas import KeySpace, VehiclePose
 from schemas.bus import Bus
 from schemas.ports import free_tcp_port
-from schemas.runtime import StopSignal, ZenohOptions, zenoh_config
+from schemas.runtime import StopSignal, ZenohOptions, freeze_heap, zenoh_config
 from sim_host import follow, scenarios
 from sim_host.controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from sim_host.core import CoreConfig
@@ -107,7 +107,9 @@ def run_loop(
 def tick_rate(seconds: float = 20.0, rounds: int = 3, config: CoreConfig | None = None) -> dict[str, float]:
     """SimCore.step() flying the 1 m step with the arm on, no network: steps per second of wall
     time and of this thread's CPU time, the median of `rounds` flights (the first in a process runs
-    colder than the rest)."""
+    colder than the rest). The start-up's objects are frozen out of the collector first, as
+    sim-host does when its loop starts."""
+    freeze_heap()
     wall: list[float] = []
     cpu: list[float] = []
     for _ in range(rounds):

@@ -256,9 +256,8 @@ class SimCore:
         if target is None:
             self.controller.reset()
         self.memory = memory = self._maths(target, arm_goal_rad)
-        layout, physics = self.layout, self.physics
-        physics.apply_wrench(memory[layout.com], memory[layout.force], memory[layout.torque_com])
-        physics.apply_arm_torques(memory[tick.ARM_TORQUE])
+        physics = self.physics
+        physics.actuate(memory[self.layout.wrench], memory[tick.ARM_TORQUE])
         physics.command_gripper(self.gripper_closed)
         physics.step()
         self._read_physics()

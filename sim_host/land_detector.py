@@ -24,7 +24,7 @@ class LandDetectorConfig:
     trigger_s: float = 0.3
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: one is made every tick, and a frozen one costs 4x as much to make
 class Motion:
     """What the detector reads each tick."""
 

@@ -223,21 +223,18 @@ class PhysicsWorld:
         raw = np.array([*com, *orientation, *velocity, *angular_world, *angles, *rates, left[0], right[0]])
         return _base_from_com(raw, self._principal_to_link_xyzw, self.com_offset_m)
 
-    def apply_wrench(self, com_enu_m: Vec, force_enu_n: Vec, torque_enu_nm: Vec) -> None:
-        """The rotors' resultant (sim_host/drive.py) as one force at the centre of mass and one
-        torque about it, world frame; cleared each step."""
+    def actuate(self, wrench: Vec, arm_torques_nm: Vec) -> None:
+        """The rotors' resultant (sim_host/drive.py: the centre of mass, the force and the torque
+        about it, world frame, in one array) as one force and one torque, cleared each step; and
+        the arm's joint torques."""
         robot, client, world = self.robot, self._client, pybullet.WORLD_FRAME
-        force, com = force_enu_n.tolist(), com_enu_m.tolist()
+        values = wrench.tolist()
+        com, force, torque = values[0:3], values[3:6], values[6:9]
         pybullet.applyExternalForce(robot, -1, force, com, world, physicsClientId=client)
-        pybullet.applyExternalTorque(robot, -1, torque_enu_nm.tolist(), world, physicsClientId=client)
-
-    def apply_arm_torques(self, torques_nm: Vec) -> None:
+        pybullet.applyExternalTorque(robot, -1, torque, world, physicsClientId=client)
+        torque_control, forces = pybullet.TORQUE_CONTROL, arm_torques_nm.tolist()
         pybullet.setJointMotorControlArray(
-            self.robot,
-            self._arm,
-            pybullet.TORQUE_CONTROL,
-            forces=torques_nm.tolist(),
-            physicsClientId=self._client,
+            robot, self._arm, torque_control, forces=forces, physicsClientId=client
         )
 
     def command_gripper(self, closed: bool) -> None:

@@ -83,7 +83,7 @@ class FlightState:
         return self.mode != "disarmed"
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: one is made every tick, and a frozen one costs 4x as much to make
 class Vehicle:
     """What the safety logic needs to know of the vehicle now."""
 

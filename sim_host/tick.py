@@ -48,12 +48,17 @@ class Layout:
     force: slice  # the rotors' force, world ENU, N
     torque_com: slice  # their torque about the centre of mass, world ENU, N*m
     torque_flu: slice  # their torque about the base origin, body FLU, N*m
+    wrench: slice  # com, force and torque_com together, as PhysicsWorld.actuate() takes them
 
     @classmethod
     def of(cls, rotors: int) -> Layout:
         starts = [DRIVEN + i * rotors for i in range(3)] + [DRIVEN + 3 * rotors + 3 * i for i in range(4)]
         ends = [start + rotors for start in starts[:3]] + [start + 3 for start in starts[3:]]
-        return cls(ends[-1], *(slice(a, b) for a, b in zip(starts, ends, strict=True)))
+        desired, speeds, thrusts, com, force, torque_com, torque_flu = (
+            slice(start, end) for start, end in zip(starts, ends, strict=True)
+        )
+        wrench = slice(com.start, torque_com.stop)
+        return cls(ends[-1], desired, speeds, thrusts, com, force, torque_com, torque_flu, wrench)
 
     def initial(self, arm_target_rad: Vec) -> Vec:
         """A vehicle at rest: the law's memory unset, the motors still, the arm at `arm_target_rad`."""

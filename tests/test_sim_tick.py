@@ -105,6 +105,7 @@ def test_the_layout_covers_the_memory_once() -> None:
     ]
     parts += [tick.ARM_TARGET, tick.ARM_TORQUE, LAYOUT.desired_speeds, LAYOUT.speeds, LAYOUT.thrusts]
     parts += [LAYOUT.com, LAYOUT.force, LAYOUT.torque_com, LAYOUT.torque_flu]
+    assert LAYOUT.wrench == slice(LAYOUT.com.start, LAYOUT.torque_com.stop)
     owners = np.zeros(LAYOUT.size, int)
     for part in parts:
         owners[part] += 1
