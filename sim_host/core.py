@@ -65,6 +65,8 @@ class SimCore:
         self.world_description = world or load_world(config.world_path)
         self._readings: Vec
         self._state: BaseState | None = None
+        self._aimed_at: Target | None = None
+        self._aim_array = _RESTING
         self.physics = PhysicsWorld(
             config.urdf_path,
             self.world_description,
@@ -119,13 +121,20 @@ class SimCore:
         if target is not None and not self._law_on:
             command = self.controller.update(self.state, target, self.applied, self.dt_s)
             wrench = np.concatenate(([command.thrust_n], command.torque_flu_nm))
-        aim, yaw_rad = (_RESTING, 0.0) if target is None else (target_array(target), target.yaw_rad)
+        aim, yaw_rad = (_RESTING, 0.0) if target is None else (self._aim(target), target.yaw_rad)
         drive = self.drive
         return tick.flight_maths(
             self.memory, self._readings, aim, yaw_rad, wrench, target is not None,
             self._law_on, arm_goal_rad, self._law_constants, drive.inverse,
             drive.allocation_matrix, drive.rotor, drive.com_offset_m, self._arm_constants, self.dt_s,
         )  # fmt: skip
+
+    def _aim(self, target: Target) -> Vec:
+        """target_array(target), made again only when the target changes (between setpoints and
+        when the stream is still, the controller tracks the same one tick after tick)."""
+        if target is not self._aimed_at:
+            self._aimed_at, self._aim_array = target, target_array(target)
+        return self._aim_array
 
     @property
     def rotor_speeds_rad_s(self) -> Vec:
