@@ -16,7 +16,6 @@ from schemas.fields import (
     check_struct,
     shallow_wire,
     since_version,
-    to_wire,
     wire_default,
 )
 from schemas.messages import MAX_PAYLOAD_BYTES as MAX_PAYLOAD_BYTES  # re-exported: the codec's limit
@@ -61,7 +60,7 @@ def check_header(value: object) -> Header:
 
 def header_wire(header: Header) -> dict[str, object]:
     """The header's map as its version has it (a version-1 header is written without `epoch`)."""
-    wire = to_wire(header)
+    wire = shallow_wire(header)  # numbers and a string: nothing nested
     if header.version >= SCHEMA_VERSION:
         return wire
     return {f.name: wire[f.name] for f in _HEADER_FIELDS if since_version(f) <= header.version}

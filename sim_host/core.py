@@ -18,6 +18,7 @@ from sim_host.drive import Drive
 from sim_host.physics import (
     HORIZONTAL_SPEED,
     POSITION,
+    RATES,
     ROTATION_RATE,
     VELOCITY,
     YAW,
@@ -35,6 +36,8 @@ from sim_host.vehicle import ARM_JOINTS, Airframe
 from sim_host.world import World, default_world_path, load_world
 
 SETTLE_S = 0.5
+Triple = tuple[float, float, float]
+Quadruple = tuple[float, float, float, float]
 _RESTING = np.zeros(9)  # the target handed to the tick's maths with the motors off (it reads none)
 _NO_WRENCH = np.zeros(4)  # the wrench handed to it when the geometric law makes its own
 
@@ -279,14 +282,17 @@ class SimCore:
         self._readings = self.physics.readings()
         self._state = None  # made of the readings when asked for
 
+    def pose(self) -> tuple[Triple, Triple, Quadruple, Triple]:
+        """The base's position, velocity, orientation and body rates as a message carries them."""
+        values = self._readings[POSITION.start : RATES.stop].tolist()
+        x, y, z, vx, vy, vz, qx, qy, qz, qw, p, q, r = values
+        return (x, y, z), (vx, vy, vz), (qx, qy, qz, qw), (p, q, r)
+
     def joints(self) -> JointReadings:
         return joints_of(self._readings)
 
     def objects(self) -> list[ObjectState]:
         return self.physics.objects()
-
-    def base_state(self) -> BaseState:
-        return self.state
 
     def close(self) -> None:
         self.physics.close()

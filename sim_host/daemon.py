@@ -242,16 +242,9 @@ class SimHost:
 
     def publish_pose(self) -> None:
         core = self.core
-        state = core.base_state()
+        position, velocity, orientation, rates = core.pose()
         self.pose_out.publish(
-            VehiclePose(
-                tuple(state.position_enu_m.tolist()),
-                tuple(state.orientation_xyzw.tolist()),
-                tuple(state.velocity_enu_mps.tolist()),
-                tuple(state.angular_velocity_flu_rps.tolist()),
-                core.sim_time_s,
-                self.setpoint_ref,
-            )
+            VehiclePose(position, orientation, velocity, rates, core.sim_time_s, self.setpoint_ref)
         )
 
     def publish_joints(self) -> None:
