@@ -232,11 +232,17 @@ def on_setpoint(state: FlightState, target: Target, now_s: float, config: Safety
     second) the vehicle flies on it (`offboard`), from armed on the ground too (PX4's offboard
     take-off). Applied iff the result is offboard."""
     recent = (*tuple(t for t in state.recent_setpoints_s if now_s - t < STREAM_WINDOW_S), now_s)
-    state = replace(state, last_setpoint_s=now_s, recent_setpoints_s=recent[-10:])
     streaming = state.offboard or len(recent) > config.min_stream_rate_hz * STREAM_WINDOW_S
-    if not streaming:
-        return state  # taken, not flown on: the stream has to prove it is alive first
-    return replace(state, mode="flying", target=target, offboard=True)
+    if not streaming:  # taken, not flown on: the stream has to prove it is alive first
+        return replace(state, last_setpoint_s=now_s, recent_setpoints_s=recent[-10:])
+    return replace(
+        state,
+        last_setpoint_s=now_s,
+        recent_setpoints_s=recent[-10:],
+        mode="flying",
+        target=target,
+        offboard=True,
+    )
 
 
 def on_tick(
