@@ -41,6 +41,7 @@ class OperatorConfig:
     input: str = "script"  # one of INPUTS
     rate_hz: float = 50.0  # the command stream's
     wait_for_vehicle_s: float = 60.0  # give up when no vehicle is online for this long
+    own_schedule: bool = False  # True: commands not timed to the sim's tick (operator_host/phase.py)
     gamepad_index: int = 0
     web: WebConfig = field(default_factory=WebConfig)
     mapping: MappingConfig = field(default_factory=MappingConfig)

@@ -34,15 +34,23 @@ class MissionPlayer(CommandLink):
     The mission's clock runs on while no vehicle is online; nothing is sent then, and when a
     vehicle is back it gets the commands of the mission's time at that moment."""
 
-    def __init__(self, bus: Bus, mission: Mission, rate_hz: float, limits: Limits | None = None) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        mission: Mission,
+        rate_hz: float,
+        limits: Limits | None = None,
+        tick_phase: bool = True,
+    ) -> None:
         self.bus = bus
         self.mission = mission
-        super().__init__(bus)
+        super().__init__(bus, tick_phase)
         self.period_s = 1.0 / rate_hz
         self.limits = limits or Limits()
         self.status = bus.inbox(VehicleStatus)
         self.pose = bus.inbox(VehiclePose)
         self._newest_pose: VehiclePose | None = None
+        self._newest_status: VehicleStatus | None = None
         # The mission's setpoints are shaped as the pilot's are (fence, speed, acceleration): a
         # waypoint is flown to, not jumped to. None while the mission streams no setpoint.
         self.shaped: ShapedSetpoint | None = None
@@ -50,10 +58,13 @@ class MissionPlayer(CommandLink):
     def _watch(self) -> bool:
         online = self.watch_presence()
         if not online:  # a vehicle that comes back is flown on from its own pose, not the old one
-            self.shaped, self._newest_pose = None, None
-        status = self.status.newest()
+            self.shaped, self._newest_pose, self._newest_status = None, None, None
+        status, pose = self.status.newest(), self.vehicle_pose() if online else None
         if online and status is not None:
+            self._newest_status = status.body
             self.log_status(status.body)
+        if online and pose is not None and self._newest_status is not None:
+            self.observe_phase(pose, self._newest_status)
         return online
 
     def play(self, stop: StopSignal) -> None:
@@ -76,7 +87,7 @@ class MissionPlayer(CommandLink):
                 self._send(previous_s, now_s)
             previous_s = now_s
             next_tick = self._next_tick(next_tick)
-            stop.wait(max(0.0, next_tick - time.monotonic()))
+            stop.wait(max(0.0, next_tick + self.phase.delay_s - time.monotonic()))
 
     def _shaped(self, waypoint: Setpoint) -> Setpoint:
         """One period on towards the mission's waypoint, from the vehicle's pose when the stream
@@ -141,6 +152,13 @@ def build_parser() -> argparse.ArgumentParser:
             "how long to wait for a vehicle before giving up, s",
         ),
     )
+    runtime.add_switch_argument(
+        parser,
+        "--own-schedule",
+        defaults.own_schedule,
+        "send on this host's own schedule, not timed to land just before the sim's tick takes the "
+        "commands in (operator_host/phase.py)",
+    )
     runtime.add_common_arguments(parser, ROLE)
     return parser
 
@@ -166,7 +184,8 @@ def _fly_mission(args: argparse.Namespace, options: ZenohOptions) -> int:
         return 2
     stop = StopSignal()
     with runtime.open_bus(options, ROLE) as bus:
-        player = MissionPlayer(bus, mission, args.rate_hz, mapping_config(args).limits)
+        limits = mapping_config(args).limits
+        player = MissionPlayer(bus, mission, args.rate_hz, limits, tick_phase=not args.own_schedule)
         bus.announce()
         return run_when_vehicle_online(player, stop, args.wait_for_vehicle_s, player.play)
 
@@ -191,7 +210,8 @@ def _teleoperate(args: argparse.Namespace, options: ZenohOptions) -> int:
             recorder = TraceRecorder(args.record, source.name)
             log.info("recording the controller trace to %s", args.record)
         with runtime.open_bus(options, ROLE) as bus:
-            teleop = Teleop(bus, source, Mapper(config), args.rate_hz, clock, recorder)
+            mapper = Mapper(config)
+            teleop = Teleop(bus, source, mapper, args.rate_hz, clock, recorder, not args.own_schedule)
             relay = StateRelay(bus, source.show_state) if source.draws_state else None
             bus.announce()
             if relay is not None:

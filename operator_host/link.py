@@ -12,7 +12,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from schemas import ArmCommand, ModeCommand, Setpoint, VehicleStatus
+from operator_host.phase import MARGIN_S, TickPhase
+from schemas import ArmCommand, ModeCommand, Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus
 from schemas.runtime import StopSignal
 
@@ -34,7 +35,7 @@ class _Seen:
 class CommandLink:
     """Declares the command publishers and watches the vehicle's presence (base of every input loop)."""
 
-    def __init__(self, bus: Bus) -> None:
+    def __init__(self, bus: Bus, tick_phase: bool = True) -> None:
         self.setpoints = bus.publisher(Setpoint)
         self.arm_commands = bus.publisher(ArmCommand)
         self.mode_commands = bus.publisher(ModeCommand)
@@ -42,6 +43,19 @@ class CommandLink:
         self._seen = _Seen()
         self.refusal = ""  # the newest refusal logged, for the pilot's screen
         self.refusals = 0
+        # The schedule's delay that lands commands just before the sim's tick (operator_host/phase.py).
+        self.phase = TickPhase(self.setpoints.source, tick_phase)
+
+    def observe_phase(self, pose: VehiclePose, status: VehicleStatus) -> None:
+        """Learn from a state message when this operator's commands reach the sim's tick; the first
+        change of the schedule is logged, the later ones (tracking) on the timing log."""
+        if self.phase.observe(pose.reflects, status.physics_rate_hz):
+            first = self.phase.corrections == 1
+            (log.info if first else timing_log.debug)(
+                "commands sent %.2f ms later in their schedule, to reach the sim %.2f ms before its tick",
+                self.phase.delay_s * 1e3,
+                MARGIN_S * 1e3,
+            )
 
     def wait_for_vehicle(self, stop: StopSignal, timeout_s: float) -> bool:
         """Until a vehicle is online and subscribed to every command key (or stop, or timeout)."""

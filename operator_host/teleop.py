@@ -48,8 +48,9 @@ class Teleop(CommandLink):
         rate_hz: float,
         clock: Clock,
         recorder: TraceRecorder | None = None,
+        tick_phase: bool = True,
     ) -> None:
-        super().__init__(bus)
+        super().__init__(bus, tick_phase)
         self.source, self.mapper, self.clock, self.recorder = source, mapper, clock, recorder
         self.period_s = 1.0 / rate_hz
         self.status_inbox = bus.inbox(VehicleStatus)
@@ -77,7 +78,7 @@ class Teleop(CommandLink):
                 skipped = int(lag_s / self.period_s)
                 timing_log.warning("operator loop %.0f ms behind: skipping %d ticks", lag_s * 1e3, skipped)
                 tick += skipped
-            stop.wait(max(0.0, tick * self.period_s - self.clock()))
+            stop.wait(max(0.0, tick * self.period_s + self.phase.delay_s - self.clock()))
 
     def tick(self, now_s: float, tick: int) -> Commands:
         online = self._watch()
@@ -153,4 +154,6 @@ class Teleop(CommandLink):
         if status is not None:
             self.status = status.body
             self.log_status(status.body)
+        if pose is not None and self.status is not None:
+            self.observe_phase(pose.body, self.status)
         return True

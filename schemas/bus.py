@@ -93,6 +93,11 @@ class Publisher(Generic[M]):
         self._epoch_ns = epoch_ns
         self._next_seq = 0
 
+    @property
+    def source(self) -> str:
+        """The header.source this publisher stamps."""
+        return self._source
+
     def publish(self, body: M) -> Header:
         if not isinstance(body, self._message_type):
             raise TypeError(f"publisher of {self._message_type.__name__} got {type(body).__name__}")
