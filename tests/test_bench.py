@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from harness.hosts import BIN_DIR
+from operator_host.phase import MARGIN_S
 from teleop_bench.analysis import TICK_WAIT
 
 HOPS = (
@@ -101,6 +102,15 @@ def test_local_prints_the_table_and_writes_a_png(local_run: tuple[dict[str, Any]
     for key in (*HOPS, "end to end", "floor"):
         assert f"| {key} |" in output
     assert (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_local_operator_times_its_commands_to_land_before_the_sims_tick(
+    local_run: tuple[dict[str, Any], str, Path],
+) -> None:
+    """operator-host learns from the sim's reflects when its commands reach the tick and delays its
+    schedule (operator_host/phase.py): the first change is logged."""
+    log_text = (local_run[2] / "logs" / "operator-host.log").read_text()
+    assert f"later in their schedule, to reach the sim {MARGIN_S * 1e3:.2f} ms before its tick" in log_text
 
 
 def test_an_injected_link_delay_adds_itself_to_every_hop_and_the_floor(
