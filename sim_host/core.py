@@ -110,12 +110,10 @@ class SimCore:
         self.physics.sim_time_s = 0.0
 
     def _load_flight_kernels(self) -> None:
-        """Call the compiled kernels only flying uses (settling ran the others) on the resting state,
-        keeping nothing: each loads on its first call (~10 ms from numba's cache), which must not
-        happen on a tick in flight."""
-        hold = Target(self.state.position_enu_m, np.zeros(3), 0.0)
-        self._maths(hold, self.arm_target_rad)
-        self._new_controller().update(self.state, hold, self.applied, self.dt_s)
+        """Run the tick's maths (and the controller, if not the geometric law) once flying, on the
+        resting state, keeping nothing: a kernel loads on its first call (~10 ms from numba's
+        cache), which must not happen on a tick in flight (settling ran them with the motors off)."""
+        self._maths(Target(self.state.position_enu_m, np.zeros(3), 0.0), self.arm_target_rad)
 
     def _maths(self, target: Target | None, arm_goal_rad: Vec) -> Vec:
         """The next tick's memory (sim_host/tick.py), flying toward `target`, or with the motors off

@@ -3,8 +3,8 @@
 The parts live and are tested in their own modules (`sim_host/control.py`'s law, `drive.py`'s
 allocation and motors, `arm.py`'s PD); this chains them in the order the tick runs them, so the
 tick goes from Python to compiled code once between two physics steps instead of three times, with
-no Python object built per part (with the physics read in one array, the tick went from ≈ 93 to
-≈ 83 µs). The arithmetic is the parts' own, in the same order, so every flight figure is the same
+no Python object built per part (with the physics read in one array too, the tick went from ≈ 93
+to ≈ 72 µs). The arithmetic is the parts' own, in the same order, so every flight figure is the same
 to the last bit.
 
 What a tick leaves for the next is one array, `memory` (the layout below): the controller's memory,
