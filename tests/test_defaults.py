@@ -128,7 +128,7 @@ def test_sim_default_flags_give_the_default_config() -> None:
 def operator_flags(config: OperatorConfig) -> dict[str, Any]:
     mapping, limits, web = config.mapping, config.mapping.limits, config.web
     return {
-        **same_named(config, "input", "rate_hz", "wait_for_vehicle_s", "gamepad_index"),
+        **same_named(config, "input", "rate_hz", "wait_for_vehicle_s", "gamepad_index", "own_schedule"),
         **same_named(web, "https", "certificate", "private_key"),
         "web_host": web.host,
         "web_port": web.port,
