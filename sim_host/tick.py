@@ -32,8 +32,10 @@ FRESH = MEMORY_SIZE  # 1.0: the law's memory is unset (its first tick is next)
 THRUST_COMMAND = MEMORY_SIZE + 1  # the collective thrust asked for, N (0 with the motors off)
 ARM_TARGET = slice(MEMORY_SIZE + 2, MEMORY_SIZE + 5)  # the arm's rate-limited target, rad
 ARM_TORQUE = slice(MEMORY_SIZE + 5, MEMORY_SIZE + 8)  # its PD torques, N*m
+ARM = slice(ARM_TARGET.start, ARM_TORQUE.stop)  # both, as arm._tick returns them
 DRIVEN = MEMORY_SIZE + 8  # where Drive's tick starts
 WRENCH = 12  # Drive's tick after the rotors: centre of mass, force, torque about it, torque (FLU)
+FORCE_AFTER_ROTORS, TORQUE_FLU_AFTER_ROTORS = 3, 9  # the force's and the FLU torque's place in it
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,8 +102,11 @@ def flight_maths(
     `arm`: arm_constants()."""
     out = memory.copy()
     rotors = (len(memory) - DRIVEN - WRENCH) // 3
-    applied = memory[DRIVEN + 3 * rotors + 3 : DRIVEN + 3 * rotors + 6]  # last tick's force, world
-    applied_torque = memory[DRIVEN + 3 * rotors + 9 :]  # and torque, body
+    wrench_at = DRIVEN + 3 * rotors
+    applied = memory[
+        wrench_at + FORCE_AFTER_ROTORS : wrench_at + FORCE_AFTER_ROTORS + 3
+    ]  # last tick's, world
+    applied_torque = memory[wrench_at + TORQUE_FLU_AFTER_ROTORS : wrench_at + TORQUE_FLU_AFTER_ROTORS + 3]
     position, velocity, omega = readings[POSITION], readings[VELOCITY], readings[RATES]
     rotation, angles, rates = readings[ROTATION].reshape(3, 3), readings[ARM_ANGLES], readings[ARM_RATES]
     thrust_n, torque_flu_nm = wrench[0], wrench[1:4]
@@ -124,7 +129,7 @@ def flight_maths(
         memory[DRIVEN : DRIVEN + rotors], memory[DRIVEN + rotors : DRIVEN + 2 * rotors],
         position, rotation, com_offset_m,
     )  # fmt: skip
-    out[MEMORY_SIZE + 2 : MEMORY_SIZE + 8] = arm_tick(
+    out[ARM] = arm_tick(
         angles, rates, memory[ARM_TARGET], arm_goal_rad, arm[0], arm[1:4],
         arm[4:7], arm[7:10], dt_s,
     )  # fmt: skip
