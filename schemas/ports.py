@@ -1,4 +1,4 @@
-"""Free TCP ports on this machine, for sessions and processes that a run starts side by side."""
+"""Free TCP and UDP ports on this machine, for sessions and processes that a run starts side by side."""
 
 from __future__ import annotations
 
@@ -8,6 +8,14 @@ import socket
 def free_tcp_port() -> int:
     """A loopback TCP port nothing listens on now (the kernel's pick)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port: int = probe.getsockname()[1]
+        return port
+
+
+def free_udp_port() -> int:
+    """A loopback UDP port nothing is bound to now (the kernel's pick): a MAVLink listener's."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port: int = probe.getsockname()[1]
         return port

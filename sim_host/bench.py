@@ -86,7 +86,7 @@ def run_loop(
         host.run(StopSignal(()))
         wall_s = time.perf_counter() - started
         subscriber.undeclare()
-        host.core.close()
+        host.close()
         lateness_ms = host.lateness_ms()
         return {
             "sim_s": host.core.sim_time_s,

@@ -15,6 +15,8 @@ from schemas import runtime
 from schemas.runtime import StartupError
 from sim_host.core import CoreConfig
 from sim_host.daemon import ROLE, SimConfig, SimHost
+from sim_host.mavlink.frames import parse_home
+from sim_host.mavlink.link import MavlinkConfig, parse_address
 from sim_host.physics import default_urdf
 from sim_host.realtime import MAX_PRIORITY
 from sim_host.safety import SafetyConfig
@@ -32,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_arguments(parser, defaults)
     _add_world_arguments(parser, defaults.core)
     _add_safety_arguments(parser, defaults)
+    _add_mavlink_arguments(parser, defaults)
     runtime.add_file_argument(
         parser,
         "--stats-json",
@@ -138,6 +141,62 @@ def _add_safety_arguments(parser: argparse.ArgumentParser, defaults: SimConfig) 
     )
 
 
+def _add_mavlink_arguments(parser: argparse.ArgumentParser, sim: SimConfig) -> None:
+    defaults = sim.mavlink or MavlinkConfig()
+    home = defaults.home
+    group = parser.add_argument_group("MAVLink (QGroundControl, MAVSDK, MAVROS)")
+    runtime.add_switch_argument(
+        group,
+        "--mavlink",
+        sim.mavlink is not None,
+        "speak MAVLink 2 as PX4 SITL does: telemetry, parameters, commands and offboard setpoints, under the "
+        "same safety rules as the Zenoh commands; one commander at a time",
+    )
+    group.add_argument(
+        "--mavlink-api",
+        default=defaults.api_address,
+        metavar="HOST:PORT",
+        help="where the offboard API listens (MAVSDK, MAVROS; 'off': none) (default: %(default)s)",
+    )
+    group.add_argument(
+        "--mavlink-gcs",
+        default=defaults.gcs_address,
+        metavar="HOST:PORT",
+        help="where the ground station listens (QGroundControl; 'off': none) (default: %(default)s)",
+    )
+    group.add_argument(
+        "--home",
+        default=f"{home.latitude_deg},{home.longitude_deg},{home.altitude_m}",
+        metavar="LAT,LON,ALT",
+        help="the world origin on the earth: degrees, degrees, metres above sea level (default: PX4 SITL's, "
+        "%(default)s)",
+    )
+    runtime.add_number_arguments(
+        group,
+        (
+            "--commander-silence-s",
+            sim.core.safety.commander_silence_s,
+            "a commander (the Zenoh operator or a MAVLink client) silent this long loses command to whoever "
+            "commands next (PX4 COM_DL_LOSS_T), s",
+        ),
+    )
+
+
+def mavlink_config(args: argparse.Namespace) -> MavlinkConfig | None:
+    if not args.mavlink:
+        return None
+    try:
+        for flag, text in (("--mavlink-api", args.mavlink_api), ("--mavlink-gcs", args.mavlink_gcs)):
+            try:
+                parse_address(text)
+            except ValueError as error:
+                raise StartupError(f"{flag}: {error}") from None
+        home = parse_home(args.home)
+    except ValueError as error:
+        raise StartupError(f"--home: {error}") from None
+    return MavlinkConfig(args.mavlink_api, args.mavlink_gcs, home)
+
+
 def config_from(args: argparse.Namespace) -> SimConfig:
     for name in (
         "physics_rate_hz",
@@ -147,6 +206,7 @@ def config_from(args: argparse.Namespace) -> SimConfig:
         "max_command_age_s",
         "command_budget_s",
         "setpoint_timeout_s",
+        "commander_silence_s",
     ):
         if getattr(args, name) <= 0:
             raise StartupError(f"--{name.replace('_', '-')} must be positive")
@@ -176,7 +236,8 @@ def config_from(args: argparse.Namespace) -> SimConfig:
         world_path=world_path,
         safety=safety,
     )
-    return runtime.from_flags(SimConfig, args, core=core, duration_s=args.duration)
+    mavlink = mavlink_config(args)
+    return runtime.from_flags(SimConfig, args, core=core, duration_s=args.duration, mavlink=mavlink)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -191,7 +252,7 @@ def main(args: argparse.Namespace) -> int:
             host.run(stop)
         finally:
             bus.close()  # off the network before the teardown (open_bus closing it again is a no-op)
-            host.core.close()
+            host.close()
             if args.stats_json is not None:
                 summary = host.summary(time.monotonic() - started_s)
                 args.stats_json.write_text(json.dumps(summary, indent=2))

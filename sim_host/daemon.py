@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,9 +27,13 @@ from schemas.bus import Bus, Inbox, Received
 from schemas.codec import M
 from schemas.runtime import StopSignal, freeze_heap
 from sim_host import intake, scenarios
+from sim_host.commander import ZENOH_OPERATOR, Commander
 from sim_host.control import Target
 from sim_host.core import CoreConfig, SimCore
 from sim_host.gate import CommandGate
+from sim_host.mavlink.link import MavlinkConfig, MavlinkLink
+from sim_host.mavlink.vehicle import KEY as MAVLINK_KEY
+from sim_host.mavlink.vehicle import MavlinkVehicle
 from sim_host.realtime import request_realtime, tick_thread_policy
 from sim_host.refusal import Refusal
 from sim_host.world_wire import world_message
@@ -53,6 +57,8 @@ class SimConfig:
     command_budget_s: float = 0.3e-3
     realtime_priority: int = 0  # SCHED_FIFO priority of the tick thread; 0: the default policy
     scenario: str | None = None  # a flight of scenarios.SCENARIOS flown instead of taking commands
+    mavlink: MavlinkConfig | None = None  # sim-host --mavlink: speak MAVLink 2 as PX4 SITL does
+    mavlink_snapshot_rate_hz: float = 100.0  # how often the tick hands the MAVLink link its state
 
 
 def _percentiles(values: NDArray[np.float64]) -> dict[str, float]:
@@ -101,7 +107,13 @@ class SimHost:
         self.setpoint_ref: CommandRef | None = None
         self.arm_ref: CommandRef | None = None
         self.last_setpoint_seq = -1
-        command_keys = (Setpoint.KEY, ArmCommand.KEY, ModeCommand.KEY)
+        command_keys = (
+            Setpoint.KEY,
+            ArmCommand.KEY,
+            ModeCommand.KEY,
+            *((MAVLINK_KEY,) if config.mavlink else ()),
+        )
+        self.commander = Commander(config.core.safety.commander_silence_s)
         self.accepted = dict.fromkeys(command_keys, 0)  # valid, and neither refused nor malformed
         self.refused = dict.fromkeys(command_keys, 0)  # valid, but refused (stale, fence, mode, ...)
         self.newest_refusal = (0, "")  # (received_ns, reason) of the newest refused command
@@ -131,6 +143,35 @@ class SimHost:
         urdf = config.core.urdf_path.read_text(encoding="utf-8")
         bus.serve(RobotModel, RobotModel("aerial_manipulator", urdf))
         bus.serve(WorldDescription, world_message(self.core.world_description))
+        self.mavlink: MavlinkVehicle | None = None
+        if config.mavlink is not None:
+            link = MavlinkLink(config.mavlink, lambda: self.core.config.safety)
+            decide = (self._scenario_refusal, self._mavlink_outcome)
+            self.mavlink = MavlinkVehicle(link, self.core, self.commander, *decide)
+        self.every_snapshot = every_ticks(rate_hz, config.mavlink_snapshot_rate_hz)
+
+    def close(self) -> None:
+        """Off MAVLink (when on it), then the physics."""
+        if self.mavlink is not None:
+            self.mavlink.link.close()
+        self.core.close()
+
+    def _scenario_refusal(self) -> Refusal | None:
+        if self.config.scenario is not None:
+            return Refusal(f"sim-host is flying the scenario '{self.config.scenario}' (--scenario)")
+        return None
+
+    def _mavlink_outcome(self, what: str, refusal: Refusal | None) -> None:
+        """A MAVLink request decided: counted beside the Zenoh keys, a refusal in vehicle/status."""
+        if refusal is None:
+            self.accepted[MAVLINK_KEY] += 1
+            return
+        self.refused[MAVLINK_KEY] += 1
+        reason = Refusal(f"{what}: {refusal.reason}", refusal.field).text(MAVLINK_KEY)
+        self.newest_refusal = (time.time_ns(), reason)
+        count = self.refused[MAVLINK_KEY]
+        if count <= 10 or count % 100 == 0:
+            log.warning("refused #%d on %s: %s", count, MAVLINK_KEY, self.newest_refusal[1])
 
     def _refuse(self, key: str, message: Received[M], refusal: Refusal) -> None:
         self.refused[key] += 1
@@ -147,23 +188,36 @@ class SimHost:
             return False
         self.gate.take(key, message.header)
         self.accepted[key] += 1
+        self.commander.take(ZENOH_OPERATOR, self.core.sim_time_s)
         return True
 
     def _gate(self, key: str, message: Received[M]) -> Refusal | None:
-        """Stale, from the future, or out of order, or a scenario flying: the refusal, or None."""
-        if self.config.scenario is not None:
-            return Refusal(f"sim-host is flying the scenario '{self.config.scenario}' (--scenario)")
-        return self.gate.check(key, message.header, message.received_ns)
+        """A scenario flying, another commander, or stale, from the future, or out of order: the
+        refusal, or None."""
+        return (
+            self._scenario_refusal()
+            or self._commander_refusal()
+            or self.gate.check(key, message.header, message.received_ns)
+        )
+
+    def _commander_refusal(self) -> Refusal | None:
+        """Why the Zenoh operator's commands are refused (a MAVLink client commands), or None."""
+        core = self.core
+        self.commander.heard(ZENOH_OPERATOR, core.sim_time_s)
+        return self.commander.refusal(ZENOH_OPERATOR, core.sim_time_s, core.flight.armed)
 
     def commands_waiting(self) -> bool:
         """Whether any command (valid or not) has arrived since the last take_commands()."""
-        return bool(self.mode_commands.waiting() or self.setpoints.waiting() or self.arm_commands.waiting())
+        zenoh = self.mode_commands.waiting() or self.setpoints.waiting() or self.arm_commands.waiting()
+        return bool(zenoh or (self.mavlink is not None and self.mavlink.waiting()))
 
     def take_commands(self) -> None:
         """Drain the mode requests in order, then the setpoints and arm commands: all of them, or,
         on a tick that started behind, the newest its budget pays for (sim_host/intake.py; the older
         ones are dropped unread, counted). Every command looked at is accepted or refused; of the
         accepted ones, the newest on each key acts."""
+        if self.mavlink is not None:
+            self.mavlink.take()
         for request in self.mode_commands.drain():
             self._take_mode(request)
         inboxes: tuple[Inbox[Setpoint], Inbox[ArmCommand]] = (self.setpoints, self.arm_commands)
@@ -273,6 +327,8 @@ class SimHost:
 
     def publish_status(self) -> None:
         rejected = {inbox.key: inbox.stats.rejected + self.refused[inbox.key] for inbox in self._inboxes()}
+        if self.mavlink is not None:  # refused, and dropped as malformed, unknown, corrupt or a flood
+            rejected[MAVLINK_KEY] = self.refused[MAVLINK_KEY] + self.mavlink.link.stats.errors
         core = self.core
         flight = core.flight
         self.status_out.publish(
@@ -316,6 +372,13 @@ class SimHost:
                 "dropped_unread": stats.overflowed,
                 "restarts": stats.restarts,
                 "last_rejection": stats.last_rejection,
+            }
+        if self.mavlink is not None:
+            link = self.mavlink.link.stats
+            keys[MAVLINK_KEY] = {
+                "accepted": self.accepted[MAVLINK_KEY],
+                "refused": self.refused[MAVLINK_KEY],
+                **asdict(link),
             }
         return {
             "ticks": self.ticks,
@@ -362,6 +425,9 @@ class SimHost:
             core.world_description.name,
         )
         flight = None if config.scenario is None else scenarios.SCENARIOS[config.scenario](core)
+        if self.mavlink is not None:
+            self.mavlink.snapshot()
+            self.mavlink.link.start()
         freeze_heap()  # a full collection over the start-up objects made a tick in a thousand late
         scheduled = time.monotonic()
         while not stop.is_set() and (last_tick is None or self.ticks < last_tick):
@@ -391,18 +457,22 @@ class SimHost:
         core = self.core
         mode, failsafe = core.flight.mode, core.flight.failsafe
         setpoint_ref, arm_ref = self.setpoint_ref, self.arm_ref
-        intake_s = 0.0
+        intake_s, flew = 0.0, False
         if self.commands_waiting():  # most ticks have none: nothing to drain, count or time
             intake_start = time.thread_time()
             self.take_commands()
             intake_s = time.thread_time() - intake_start
+            flew = self.mavlink is not None and self.mavlink.flew_setpoint
         self.intake_s[self.ticks % JITTER_WINDOW] = intake_s
         core.step()
         self.ticks += 1
+        mavlink = self.mavlink
+        if mavlink is not None and self.ticks % self.every_snapshot == 0:
+            mavlink.snapshot()
         if self.ticks % self.every_objects == 0:
             self.publish_objects()
         self.publish_state(  # the avatar draws a tick once its pose and joints (same sim time) are in
-            pose=state_due(self.ticks, self.every_state, self.setpoint_ref is not setpoint_ref),
+            pose=state_due(self.ticks, self.every_state, self.setpoint_ref is not setpoint_ref or flew),
             joints=state_due(self.ticks, self.every_state, self.arm_ref is not arm_ref),
         )
         changed = core.flight.mode != mode or core.flight.failsafe != failsafe

@@ -58,6 +58,9 @@ class SafetyConfig:
     geofence_min_enu_m: tuple[float, float, float] = GEOFENCE_MIN_ENU_M
     geofence_max_enu_m: tuple[float, float, float] = GEOFENCE_MAX_ENU_M
     max_speed_mps: float = MAX_SPEED_MPS
+    # One commander at a time (sim_host/commander.py): silent this long, another may take command
+    # (PX4's data-link loss, COM_DL_LOSS_T).
+    commander_silence_s: float = 10.0
 
 
 @dataclass(frozen=True, slots=True)

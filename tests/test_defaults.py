@@ -30,6 +30,8 @@ from operator_host.mapping import MappingConfig
 from schemas import vehicle_limits
 from sim_host.core import CoreConfig
 from sim_host.daemon import SimConfig
+from sim_host.mavlink.frames import Home
+from sim_host.mavlink.link import MavlinkConfig
 from sim_host.physics import default_urdf
 from sim_host.safety import SafetyConfig
 from sim_host.scenarios import SCENARIOS
@@ -91,7 +93,14 @@ def numbers_in(text: str | None, values: list[float]) -> bool:
 
 def sim_flags(config: SimConfig) -> dict[str, Any]:
     core, safety = config.core, config.core.safety
+    mavlink = config.mavlink or MavlinkConfig()
+    home = mavlink.home
     return {
+        "mavlink": config.mavlink is not None,
+        "mavlink_api": mavlink.api_address,
+        "mavlink_gcs": mavlink.gcs_address,
+        "home": f"{home.latitude_deg},{home.longitude_deg},{home.altitude_m}",
+        **same_named(safety, "commander_silence_s"),
         **same_named(core, "physics_rate_hz"),
         **same_named(config, "state_rate_hz", "status_rate_hz", "objects_rate_hz", "fast", "scenario"),
         **same_named(config, "realtime_priority", "max_command_age_s", "command_budget_s"),
@@ -104,8 +113,9 @@ def sim_flags(config: SimConfig) -> dict[str, Any]:
 
 def changed_sim_config() -> SimConfig:
     core = dataclasses.replace(changed(CoreConfig()), safety=changed(SafetyConfig()))
+    mavlink = MavlinkConfig("192.168.7.2:14541", "192.168.7.3:14551", Home(10.5, -20.25, 100.0))
     return dataclasses.replace(
-        changed(SimConfig()), core=core, scenario=sorted(SCENARIOS)[0], duration_s=12.5
+        changed(SimConfig()), core=core, scenario=sorted(SCENARIOS)[0], duration_s=12.5, mavlink=mavlink
     )
 
 
