@@ -11,6 +11,7 @@ from typing import Any
 from conftest import wait_until
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action.action import Action
+from mavsdk.plugins.gripper.gripper import Gripper
 from mavsdk.plugins.offboard.offboard import Offboard, PositionNedYaw
 from mavsdk.plugins.param.param import Param
 from mavsdk.plugins.telemetry.telemetry import FlightMode, Telemetry
@@ -24,7 +25,7 @@ class Drone:
         assert system is not None, f"no autopilot on udp port {port} within {timeout_s} s"
         self.system = system
         self.action, self.telemetry = Action(system), Telemetry(system)
-        self.offboard, self.param = Offboard(system), Param(system)
+        self.offboard, self.param, self.gripper = Offboard(system), Param(system), Gripper(system)
         self.texts: list[str] = []
         self._lock = threading.Lock()
         self.telemetry.subscribe_status_text(self._text)

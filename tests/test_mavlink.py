@@ -23,8 +23,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from watcher import Watch, fly_up
 
 from harness.hosts import HostProcess, loopback_flags, start_host
-from schemas import ModeCommand, Setpoint
+from schemas import ArmJoints, ModeCommand, Setpoint, VehiclePose, VehicleStatus
 from schemas.ports import free_udp_port
+from schemas.vehicle_limits import ARM_PITCH_RANGE_RAD
 from sim_host.mavlink.frames import ned_of_enu
 
 TAKEOFF_ALTITUDE_M = 2.0  # MIS_TAKEOFF_ALT, set by the test (the sim's default is 1.5)
@@ -58,7 +59,7 @@ def mavlink_sim(tmp_path: Path, port: int) -> Iterator[MavlinkSim]:
     process = start_host(
         "sim-host", [*loopback_flags(port, listen=True), *flags, "--stats-json", str(stats)], tmp_path
     )
-    watch = Watch.client(port)
+    watch = Watch.client(port, (VehiclePose, VehicleStatus, ArmJoints))
     try:
         assert wait_until(watch.update, 30.0), (
             f"no state from the sim: {process.log_path.read_text()[-2000:]}"
@@ -100,6 +101,7 @@ def test_mavsdk_flies_a_square_in_ned_and_its_telemetry_agrees_with_vehicle_pose
             assert_agrees(drone, watch)
         status = watch.status
         assert status is not None and status.mode == "flying" and status.offboard
+        the_arm_and_gripper_follow_actuator_and_gripper_commands(drone, watch)
 
         drone.action.hold()
         drone.wait(lambda: drone.telemetry.flight_mode() == FlightMode.HOLD, 5.0, "holding")
@@ -118,6 +120,26 @@ def test_mavsdk_flies_a_square_in_ned_and_its_telemetry_agrees_with_vehicle_pose
         drone.close()
     summary = mavlink_sim.summary()["keys"]
     assert isinstance(summary, dict) and summary["mavlink"]["refused"] == 0, summary["mavlink"]
+
+
+def the_arm_and_gripper_follow_actuator_and_gripper_commands(drone: Drone, watch: Watch) -> None:
+    """DO_SET_ACTUATOR's first three are the joints, -1..1 of each range (MAVSDK: 1-based index);
+    DO_GRIPPER grabs and releases."""
+    low, high = ARM_PITCH_RANGE_RAD
+    drone.action.set_actuator(2, 0.5)  # arm_pitch to three quarters of its range
+    wanted_rad = low + 0.75 * (high - low)
+
+    def pitched() -> bool:
+        watch.take_in()
+        joints = watch.of(ArmJoints)
+        return bool(joints) and abs(joints[-1].body.positions_rad[1] - wanted_rad) < 0.02
+
+    drone.wait(pitched, 10.0, f"arm_pitch at {wanted_rad:.3f} rad")
+    drone.gripper.grab(1)
+    drone.wait(lambda: watch.update() and watch.of(ArmJoints)[-1].body.gripper_closed, 5.0, "gripper closed")
+    with pytest.raises(ActionError):
+        drone.action.set_actuator(7, 0.0)  # another actuator set: unsupported
+    drone.gripper.release(1)
 
 
 def packed(message: mavlink.MAVLink_message, system_id: int = 245) -> bytes:

@@ -110,6 +110,8 @@ def command(name: str, number: int, params: tuple[float, ...]) -> Interpreted:
     if number == mavlink.MAV_CMD_DO_SET_MODE:
         return _set_mode(name, p1, p2, p3)
     if number == mavlink.MAV_CMD_DO_SET_ACTUATOR:
+        if not math.isnan(p7) and p7 != 0.0:  # the actuator set: the arm's joints are set 0's first three
+            return Unsupported(f"actuator set {p7:g}: the arm's joints are set 0's param1..3")
         return _arm_targets(name, params)
     if number == mavlink.MAV_CMD_DO_GRIPPER:
         checked = _flag(name, "param2", p2, {1.0: "grab", 0.0: "release"})
