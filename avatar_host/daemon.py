@@ -32,11 +32,11 @@ from schemas import (
 )
 from schemas.bus import Bus, Inbox, InboxStats, Received
 from schemas.codec import M
+from schemas.keys import VEHICLE_ROLES
 from schemas.messages import STATE_TYPES
 from schemas.runtime import StopSignal, freeze_heap
 
 ROLE = "avatar-host"
-VEHICLE_ROLE = "sim-host"
 APPLICATION_ID = "aerial-avatar"
 IDLE_WAKE_S = 0.05  # with no message, wake this often for the freshness check and rates
 FRESHNESS_PERIOD_S = 0.1
@@ -187,7 +187,7 @@ class AvatarHost:
                 f"{change.role} {change.host_id} {'online' if change.online else 'offline'}",
                 "INFO" if change.online else "WARN",
             )
-            if change.role == VEHICLE_ROLE and change.online:
+            if change.role in VEHICLE_ROLES and change.online:
                 self.load_model_and_world()
         handled = self._log_poses() + self._log_joints() + self._log_status() + self._log_objects()
         self._log_commands()

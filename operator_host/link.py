@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from operator_host.phase import MARGIN_S, TickPhase
 from schemas import ArmCommand, ModeCommand, Setpoint, VehiclePose, VehicleStatus
 from schemas.bus import Bus
+from schemas.keys import VEHICLE_ROLES
 from schemas.runtime import StopSignal
 
-VEHICLE_ROLE = "sim-host"
 MAX_LAG_S = 0.2  # further behind the schedule than this: skip ahead rather than catch up in a burst
 log = logging.getLogger("operator_host")
 timing_log = logging.getLogger("operator_host.timing")  # the loops' lateness (a screen counts it)
@@ -63,10 +63,10 @@ class CommandLink:
         log.info(
             "no vehicle online yet: sending no commands, waiting up to %.0f s for one (%s)",
             timeout_s,
-            VEHICLE_ROLE,
+            " or ".join(VEHICLE_ROLES),
         )
         while not stop.is_set() and time.monotonic() < deadline:
-            if self.presence.wait_for(VEHICLE_ROLE, 0.1):
+            if any(self.presence.wait_for(role, 0.1 / len(VEHICLE_ROLES)) for role in VEHICLE_ROLES):
                 remaining = max(0.1, deadline - time.monotonic())
                 publishers = (self.setpoints, self.arm_commands, self.mode_commands)
                 if all(p.wait_matched(remaining) for p in publishers):
@@ -79,7 +79,7 @@ class CommandLink:
 
         Each presence event is one change, so the vehicle leaving and coming back are said once."""
         for event in self.presence.drain():
-            if event.role != VEHICLE_ROLE:
+            if event.role not in VEHICLE_ROLES:
                 log.info("%s %s %s", event.role, event.host_id, "online" if event.online else "offline")
             elif event.online:
                 log.info("vehicle %s online: streaming commands again", event.host_id)
@@ -88,7 +88,7 @@ class CommandLink:
                     "vehicle %s offline: not streaming commands until a vehicle is back", event.host_id
                 )
                 self._seen = _Seen()  # a vehicle that comes back has its mode logged afresh
-        return self.presence.is_online(VEHICLE_ROLE)
+        return any(self.presence.is_online(role) for role in VEHICLE_ROLES)
 
     def log_status(self, status: VehicleStatus) -> None:
         """Log the vehicle's mode, failsafe and refusals when they change."""

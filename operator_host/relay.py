@@ -17,9 +17,9 @@ from collections.abc import Callable
 
 from schemas import ArmJoints, RobotModel, VehiclePose, VehicleStatus, WorldDescription, WorldObjects
 from schemas.bus import Bus, Inbox, Presence
+from schemas.keys import VEHICLE_ROLES
 from schemas.messages import Message
 
-VEHICLE_ROLE = "sim-host"
 STATE_TYPES: tuple[type[Message], ...] = (VehiclePose, ArmJoints, WorldObjects, VehicleStatus)
 QUERY_TYPES: tuple[type[Message], ...] = (RobotModel, WorldDescription)
 QUERY_TIMEOUT_S = 2.0
@@ -58,7 +58,7 @@ class StateRelay:
     def _run(self) -> None:
         while not self._stop.is_set():
             self.bus.wait_for_messages(IDLE_WAKE_S)
-            if any(e.role == VEHICLE_ROLE and e.online for e in self.presence.drain()):
+            if any(e.role in VEHICLE_ROLES and e.online for e in self.presence.drain()):
                 self._unanswered = set(QUERY_TYPES)  # (again: a restarted sim may have another world)
                 self._next_try_s = 0.0
             for inbox in self.inboxes:

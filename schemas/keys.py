@@ -9,6 +9,9 @@ from schemas.messages import Message
 
 _NAMESPACE_PATTERN = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
 HOSTS_PREFIX = "hosts"
+# The roles of a host that is the vehicle on the bus: the simulator, or the bridge to a PX4 vehicle.
+# The ground hosts wait for, and follow, either.
+VEHICLE_ROLES = ("sim-host", "px4-bridge")
 CLOCK_PREFIX = "clock"
 
 

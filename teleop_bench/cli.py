@@ -18,6 +18,7 @@ from avatar_host.web_viewer import DEFAULT_WEB_MEMORY_LIMIT
 from harness import netns
 from operator_host.config import OperatorConfig
 from schemas import ArmJoints, VehiclePose
+from schemas.keys import VEHICLE_ROLES
 from schemas.runtime import add_common_arguments, add_number_arguments, add_output_arguments, from_flags
 from sim_host.bench import GOAL_JITTER_P99_MS, GOAL_OVERRUN_FRACTION
 from sim_host.daemon import SimConfig
@@ -77,6 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="MS",
         help="route every ground → vehicle connection through a TCP relay that delays each "
         "direction by MS (a stand-in for netem; default: none)",
+    )
+    attach.add_argument(
+        "--vehicle-role",
+        choices=VEHICLE_ROLES,
+        default=VEHICLE_ROLES[0],
+        help="the vehicle on the bus: the sim, or px4-bridge (a PX4 vehicle; its 'tick wait' is then a "
+        "command's wait in the bridge until it goes to PX4) (default: %(default)s)",
     )
     add_common_arguments(attach, "teleop-bench")
     _add_soak_arguments(soak_mode)
@@ -409,7 +417,14 @@ def _run(args: argparse.Namespace, reporter: Reporter) -> RawRun | int:
         return _guarded(
             reporter,
             lambda: run_attached(
-                flags, args.namespace, args.duration, args.floor_rate_hz, args.load, args.out, reporter
+                flags,
+                args.namespace,
+                args.duration,
+                args.floor_rate_hz,
+                args.load,
+                args.out,
+                reporter,
+                args.vehicle_role,
             ),
         )
     setup = from_flags(

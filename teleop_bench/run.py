@@ -417,8 +417,10 @@ def run_attached(
     load: bool,
     out: Path,
     progress: Progress,
+    vehicle_role: str = "sim-host",
 ) -> RawRun:
-    """attach: start only the probe and the floor's ping (and any hog) here, beside the running hosts."""
+    """attach: start only the probe and the floor's ping (and any hog) here, beside the running hosts
+    (`vehicle_role`: the sim's, or px4-bridge's)."""
     logs = out / "logs"
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("probe.json", "floor.json", "probe.ready"):
@@ -429,11 +431,13 @@ def run_attached(
         cleanup.callback(processes.stop_all)
         if load:
             processes.add(hosts.launch("load-here", [sys.executable, "-c", hosts.HOG_CODE], logs))
-        progress("waiting for a sim-host", 0.0)
-        probe = _launch_probe(processes, network, out, ["sim-host"], [])
+        progress(f"waiting for a {vehicle_role}", 0.0)
+        probe = _launch_probe(processes, network, out, [vehicle_role], [])
         if not hosts.wait_for_file(out / "probe.ready", probe, START_TIMEOUT_S):
-            raise BenchError(f"no sim-host came online in {START_TIMEOUT_S:.0f} s; see {probe.log_path}")
-        clock_key = f"{namespace}/clock/sim-host/*" if namespace else "clock/sim-host/*"
+            raise BenchError(
+                f"no {vehicle_role} came online in {START_TIMEOUT_S:.0f} s; see {probe.log_path}"
+            )
+        clock_key = f"{namespace}/clock/{vehicle_role}/*" if namespace else f"clock/{vehicle_role}/*"
         ping = processes.add(
             hosts.launch(
                 "floor-ping",

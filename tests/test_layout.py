@@ -8,8 +8,17 @@ from itertools import pairwise
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("schemas", "sim_host", "operator_host", "avatar_host", "deploy", "harness", "teleop_bench")
-HOSTS = ("schemas", "sim_host", "operator_host", "avatar_host")  # what runs on the machines
+PACKAGES = (
+    "schemas",
+    "sim_host",
+    "operator_host",
+    "avatar_host",
+    "px4_bridge",
+    "deploy",
+    "harness",
+    "teleop_bench",
+)
+HOSTS = ("schemas", "sim_host", "operator_host", "avatar_host", "px4_bridge")  # what runs on the machines
 SHIPPED = (*HOSTS, "deploy")
 
 

@@ -10,7 +10,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_host.commander import ZENOH_OPERATOR, Commander, mavlink_client
-from sim_host.mavlink import commands, frames, px4
+from sim_host.mavlink import commands, frames, params, px4
 from sim_host.mavlink.commands import Malformed, ModeRequest, PositionTarget, Unsupported
 from sim_host.rotation import matrix_from_quaternion
 from sim_host.safety import SafetyConfig
@@ -161,13 +161,13 @@ def test_modes_are_shown_as_px4_custom_modes() -> None:
 
 def test_parameters_read_and_set_the_safety_config_within_their_ranges() -> None:
     config = SafetyConfig()
-    takeoff = px4.BY_NAME["MIS_TAKEOFF_ALT"]
+    takeoff = params.BY_NAME["MIS_TAKEOFF_ALT"]
     assert takeoff.read(config) == config.takeoff_altitude_m
     assert takeoff.write is not None and takeoff.read(takeoff.write(config, 2.5)) == 2.5
     assert takeoff.refusal(NAN) and takeoff.refusal(100.0) and takeoff.refusal(2.0) is None
-    assert px4.BY_NAME["COM_OF_LOSS_T"].read(config) == config.setpoint_timeout_s
-    assert px4.BY_NAME["COM_OBL_RC_ACT"].refusal(5) is not None  # read only: set with sim-host's flags
-    assert px4.BY_NAME["GF_MAX_VER_DIST"].read(config) == config.geofence_max_enu_m[2]
+    assert params.BY_NAME["COM_OF_LOSS_T"].read(config) == config.setpoint_timeout_s
+    assert params.BY_NAME["COM_OBL_RC_ACT"].refusal(5) is not None  # read only: set with sim-host's flags
+    assert params.BY_NAME["GF_MAX_VER_DIST"].read(config) == config.geofence_max_enu_m[2]
 
 
 def test_integer_parameters_travel_bytewise_in_the_float() -> None:

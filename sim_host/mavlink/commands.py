@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from schemas.messages import WORLD_LIMIT_M
-from sim_host.mavlink import px4
+from sim_host.mavlink import params, px4
 from sim_host.mavlink.frames import enu_of_ned, yaw_enu_of_ned
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits: set = ignore that part.
@@ -95,9 +95,9 @@ def _flag(message: str, field: str, value: float, meanings: dict[float, str]) ->
     return Malformed(message, field, f"{value}, expected {expected}")
 
 
-def command(name: str, number: int, params: tuple[float, ...]) -> Interpreted:
-    """A COMMAND_LONG / COMMAND_INT's command and its seven params (COMMAND_INT's x, y as given)."""
-    p1, p2, p3, _p4, _p5, _p6, p7 = params
+def command(name: str, number: int, values: tuple[float, ...]) -> Interpreted:
+    """A COMMAND_LONG / COMMAND_INT's command and its seven values (COMMAND_INT's x, y as given)."""
+    p1, p2, p3, _p4, _p5, _p6, p7 = values
     if number == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
         checked = _flag(name, "param1", p1, {1.0: "arm", 0.0: "disarm"})
         return checked if isinstance(checked, Malformed) else ModeRequest("arm" if p1 else "disarm")
@@ -112,7 +112,7 @@ def command(name: str, number: int, params: tuple[float, ...]) -> Interpreted:
     if number == mavlink.MAV_CMD_DO_SET_ACTUATOR:
         if not math.isnan(p7) and p7 != 0.0:  # the actuator set: the arm's joints are set 0's first three
             return Unsupported(f"actuator set {p7:g}: the arm's joints are set 0's param1..3")
-        return _arm_targets(name, params)
+        return _arm_targets(name, values)
     if number == mavlink.MAV_CMD_DO_GRIPPER:
         checked = _flag(name, "param2", p2, {1.0: "grab", 0.0: "release"})
         return checked if isinstance(checked, Malformed) else Gripper(p2 == 1.0)
@@ -133,9 +133,9 @@ def _set_mode(name: str, base: float, main: float, sub: float) -> Interpreted:
     return Unsupported(f"{px4.mode_name(main_mode, sub_mode)}: the sim flies {flown}")
 
 
-def _arm_targets(name: str, params: tuple[float, ...]) -> Interpreted:
+def _arm_targets(name: str, values: tuple[float, ...]) -> Interpreted:
     targets: list[float | None] = []
-    for index, value in enumerate(params[:ARM_JOINT_PARAMS]):
+    for index, value in enumerate(values[:ARM_JOINT_PARAMS]):
         if math.isnan(value):
             targets.append(None)
         elif -1.0 <= value <= 1.0:
@@ -176,7 +176,7 @@ def position_target(message: mavlink.MAVLink_set_position_target_local_ned_messa
 
 def parameter_set(message: mavlink.MAVLink_param_set_message) -> Interpreted:
     name = param_name(message.param_id)
-    parameter = px4.BY_NAME.get(name)
+    parameter = params.BY_NAME.get(name)
     if parameter is None:
         return Malformed("PARAM_SET", "param_id", f"'{name}' is not a parameter of the sim")
     value = decoded_value(message.param_value, message.param_type)

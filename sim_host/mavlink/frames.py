@@ -73,6 +73,15 @@ def quaternion_ned_frd(q_enu_flu_xyzw: Quadruple) -> Quadruple:
     return _product(_product(NED_FROM_ENU, (w, x, y, z)), FLU_FROM_FRD)
 
 
+def quaternion_enu_flu(q_ned_frd_wxyz: Quadruple) -> Quadruple:
+    """quaternion_ned_frd()'s inverse: MAVLink's body FRD → local NED [w, x, y, z] as the world's
+    body FLU → ENU [x, y, z, w]. (Both fixed rotations are half turns: each is its own inverse.)"""
+    w, x, y, z = _product(_product(NED_FROM_ENU, q_ned_frd_wxyz), FLU_FROM_FRD)
+    if w < 0:  # the same rotation; a non-negative w, as the sim's own quaternions come
+        w, x, y, z = -w, -x, -y, -z
+    return x, y, z, w
+
+
 def euler_of(q_wxyz: Quadruple) -> Triple:
     """Roll, pitch, yaw (rad, Z-Y-X Tait-Bryan) of a body → world quaternion [w, x, y, z]."""
     w, x, y, z = q_wxyz

@@ -24,7 +24,7 @@ from typing import ClassVar
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_host.commander import mavlink_client
-from sim_host.mavlink import commands, px4, telemetry
+from sim_host.mavlink import commands, params, px4, telemetry
 from sim_host.mavlink.frames import Home
 from sim_host.safety import SafetyConfig
 
@@ -326,17 +326,17 @@ class MavlinkLink:
         number = message.command
         first: tuple[float, ...] = (message.param1, message.param2, message.param3, message.param4)
         if message.get_type() == "COMMAND_INT":
-            params = (*first, float(message.x), float(message.y), message.z)
+            values = (*first, float(message.x), float(message.y), message.z)
         else:
-            params = (*first, message.param5, message.param6, message.param7)
+            values = (*first, message.param5, message.param6, message.param7)
         if number == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            self._send_on_request(client, number, params[0])
+            self._send_on_request(client, number, values[0])
         elif number == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_on_request(client, number, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         elif number == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._set_interval(client, number, params[0], params[1])
+            self._set_interval(client, number, values[0], values[1])
         else:
-            self._queue(client, commands.command(message.get_type(), number, params), number)
+            self._queue(client, commands.command(message.get_type(), number, values), number)
 
     def _send_on_request(self, client: Client, number: int, wanted: float) -> None:
         builder = telemetry.ON_REQUEST.get(int(wanted)) if wanted == wanted else None
@@ -378,28 +378,28 @@ class MavlinkLink:
             self._note("malformed", f"{outcome.text()} (from {client.name}); not set")
             self._tell_sometimes(client, outcome.text())
             name = commands.param_name(message.param_id)
-            if name in px4.BY_NAME:  # answer with the value it keeps, as PX4 does
+            if name in params.BY_NAME:  # answer with the value it keeps, as PX4 does
                 self.reply(client, self.param_value(name))
             return
         self._queue(client, outcome, None)
 
     def param_value(self, name: str) -> mavlink.MAVLink_message:
-        parameter = px4.BY_NAME[name]
+        parameter = params.BY_NAME[name]
         value, kind = commands.encoded_value(parameter.read(self._safety()), parameter.integer)
-        index = px4.PARAMETERS.index(parameter)
-        return mavlink.MAVLink_param_value_message(name.encode(), value, kind, len(px4.PARAMETERS), index)
+        index = params.PARAMETERS.index(parameter)
+        return mavlink.MAVLink_param_value_message(name.encode(), value, kind, len(params.PARAMETERS), index)
 
     def _on_param_request_list(self, client: Client, message: mavlink.MAVLink_message) -> None:
-        for parameter in px4.PARAMETERS:
+        for parameter in params.PARAMETERS:
             self.reply(client, self.param_value(parameter.name))
 
     def _on_param_request_read(self, client: Client, message: mavlink.MAVLink_message) -> None:
         index = message.param_index
-        if 0 <= index < len(px4.PARAMETERS):
-            self.reply(client, self.param_value(px4.PARAMETERS[index].name))
+        if 0 <= index < len(params.PARAMETERS):
+            self.reply(client, self.param_value(params.PARAMETERS[index].name))
             return
         name = commands.param_name(message.param_id)
-        if name in px4.BY_NAME:
+        if name in params.BY_NAME:
             self.reply(client, self.param_value(name))
         else:
             self.tell(client, mavlink.MAV_SEVERITY_WARNING, f"PARAM_REQUEST_READ: no parameter '{name}'")

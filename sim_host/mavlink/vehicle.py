@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim_host.commander import Commander
 from sim_host.control import Target
 from sim_host.core import SimCore
-from sim_host.mavlink import commands, px4
+from sim_host.mavlink import commands, params
 from sim_host.mavlink.link import Client, Heard, Inbound, MavlinkLink
 from sim_host.mavlink.telemetry import Snapshot
 from sim_host.refusal import Refusal
@@ -154,7 +154,7 @@ class MavlinkVehicle:
         return core.arm_command(targets, core.gripper_closed)
 
     def _parameter(self, client: Client, intent: commands.SetParameter) -> Refusal | None:
-        parameter = px4.BY_NAME[intent.name]
+        parameter = params.BY_NAME[intent.name]
         assert parameter.write is not None  # commands.parameter_set() let only writable ones through
         core = self.core
         core.config = replace(core.config, safety=parameter.write(core.config.safety, intent.value))
