@@ -409,6 +409,17 @@ def _measure(
         raise BenchError(f"the floor's ping failed; see {ping.log_path}")
 
 
+def _floor_ping(
+    network: list[str], clock_key: str, out: Path, rate_hz: float, duration_s: float, size: int
+) -> hosts.HostProcess:
+    """The floor's ping of the vehicle's clock queryable, started here (attach)."""
+    flags = {"--query": clock_key, "--out": str(out / "floor.json"), "--rate-hz": str(rate_hz)}
+    flags |= {"--duration-s": str(duration_s), "--payload-bytes": str(size)}
+    arguments = [item for flag, value in flags.items() for item in (flag, value)]
+    command = hosts.module_command("teleop_bench.floor", "ping", *network, *arguments)
+    return hosts.launch("floor-ping", command, out / "logs")
+
+
 def run_attached(
     network: list[str],
     namespace: str,
@@ -438,27 +449,7 @@ def run_attached(
                 f"no {vehicle_role} came online in {START_TIMEOUT_S:.0f} s; see {probe.log_path}"
             )
         clock_key = f"{namespace}/clock/{vehicle_role}/*" if namespace else f"clock/{vehicle_role}/*"
-        ping = processes.add(
-            hosts.launch(
-                "floor-ping",
-                hosts.module_command(
-                    "teleop_bench.floor",
-                    "ping",
-                    *network,
-                    "--query",
-                    clock_key,
-                    "--out",
-                    str(out / "floor.json"),
-                    "--rate-hz",
-                    str(floor_rate_hz),
-                    "--duration-s",
-                    str(duration_s),
-                    "--payload-bytes",
-                    str(size),
-                ),
-                logs,
-            )
-        )
+        ping = processes.add(_floor_ping(network, clock_key, out, floor_rate_hz, duration_s, size))
         start = time.monotonic()
         while time.monotonic() - start < duration_s or ping.process.poll() is None:
             if time.monotonic() - start > duration_s + START_TIMEOUT_S:

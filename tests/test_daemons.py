@@ -138,7 +138,7 @@ def test_each_daemon_exits_within_two_seconds_of_a_signal(tmp_path: Path, port: 
         assert "Traceback" not in host.log_text()
 
 
-@pytest.mark.parametrize("executable", ["sim-host", "operator-host", "avatar-host"])
+@pytest.mark.parametrize("executable", ["sim-host", "operator-host", "avatar-host", "px4-bridge"])
 def test_help_describes_every_flag(executable: str) -> None:
     result = subprocess.run([str(BIN_DIR / executable), "--help"], capture_output=True, text=True, check=True)
     for flag in (
@@ -159,7 +159,11 @@ def test_help_describes_every_flag(executable: str) -> None:
             "--status-rate-hz",
             "--start-position",
             "--urdf",
+            "--mavlink",
+            "--mavlink-api",
+            "--home",
         ),
+        "px4-bridge": ("--px4", "--setpoint-rate-hz", "--operator-timeout-s", "--urdf", "--world"),
         "operator-host": ("--input", "--mission", "--rate-hz", "--wait-for-vehicle-s"),
         "avatar-host": ("--save", "--spawn"),
     }[executable]

@@ -21,13 +21,15 @@ import pytest
 import avatar_host.cli as avatar_cli
 import operator_host.daemon as operator_daemon
 import operator_host.options as operator_options
+import px4_bridge.cli as bridge_cli
 import sim_host.cli as sim_cli
 from avatar_host.daemon import AvatarConfig
 from avatar_host.web_viewer import WebViewerConfig
 from operator_host.config import OperatorConfig, WebConfig
 from operator_host.limits import Limits
 from operator_host.mapping import MappingConfig
-from schemas import vehicle_limits
+from px4_bridge.bridge import BridgeConfig
+from schemas import runtime, vehicle_limits
 from sim_host.core import CoreConfig
 from sim_host.daemon import SimConfig
 from sim_host.mavlink.frames import Home
@@ -130,6 +132,22 @@ def test_sim_default_flags_give_the_default_config() -> None:
     assert built.core.safety == default.core.safety
     take = ("physics_rate_hz", "start_position_enu_m", "urdf_path", "world_path")
     assert [getattr(built.core, n) for n in take] == [getattr(default.core, n) for n in take]
+
+
+# --- px4-bridge ---
+
+
+def test_bridge_flags_default_to_the_bridge_config() -> None:
+    config = BridgeConfig()
+    expected = {**same_named(config, *(f.name for f in dataclasses.fields(config)))}
+    assert_flags(bridge_cli.build_parser(), expected)
+    assert runtime.from_flags(BridgeConfig, bridge_cli.build_parser().parse_args([])) == config
+
+
+def test_bridge_flags_follow_a_changed_config(monkeypatch: pytest.MonkeyPatch) -> None:
+    config = dataclasses.replace(changed(BridgeConfig()), px4_url="serial:///dev/ttyUSB0:921600")
+    monkeypatch.setattr(bridge_cli, "BridgeConfig", lambda: config)
+    assert_flags(bridge_cli.build_parser(), same_named(config, *(f.name for f in dataclasses.fields(config))))
 
 
 # --- operator-host ---
