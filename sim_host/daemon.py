@@ -204,7 +204,10 @@ class SimHost:
         """Why the Zenoh operator's commands are refused (a MAVLink client commands), or None."""
         core = self.core
         self.commander.heard(ZENOH_OPERATOR, core.sim_time_s)
-        return self.commander.refusal(ZENOH_OPERATOR, core.sim_time_s, core.flight.armed)
+        refusal = self.commander.refusal(ZENOH_OPERATOR, core.sim_time_s, core.flight.armed)
+        if refusal is not None and self.mavlink is not None:  # the refusal is seen on both links
+            self.mavlink.tell_commander(f"refused {ZENOH_OPERATOR}'s commands: you command the vehicle")
+        return refusal
 
     def commands_waiting(self) -> bool:
         """Whether any command (valid or not) has arrived since the last take_commands()."""

@@ -266,6 +266,7 @@ def test_one_commander_at_a_time_the_other_is_refused_with_the_reason(mavlink_si
             after_ns, lambda s: "MAVLink system 245" in s.last_rejection, 5.0, "refused"
         )
         assert "cmd/setpoint" in refused.body.last_rejection and refused.body.mode == "flying"
+        drone.wait(lambda: drone.said("refused the Zenoh operator's commands"), 5.0, "told on MAVLink too")
         assert np.linalg.norm(watch.position - hold) < HOVER_TOLERANCE_M, (
             "the Zenoh operator's setpoints moved it"
         )

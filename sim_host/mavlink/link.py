@@ -289,9 +289,9 @@ class MavlinkLink:
         self._note("malformed", f"{problem.text()} (from {client.name}); not acted on")
         if command is not None:
             self.ack(client, command, mavlink.MAV_RESULT_DENIED)
-        self._tell_sometimes(client, problem.text())
+        self.tell_sometimes(client, problem.text())
 
-    def _tell_sometimes(self, client: Client, text: str) -> None:
+    def tell_sometimes(self, client: Client, text: str) -> None:
         """A warning to a client, at most once a TELL_EVERY_S per client: a flood of bad messages
         is not answered with a flood of texts."""
         now_s = time.monotonic()
@@ -305,7 +305,7 @@ class MavlinkLink:
         self.stats.unsupported += 1
         if command is not None:
             self.ack(client, command, mavlink.MAV_RESULT_UNSUPPORTED)
-        self._tell_sometimes(client, f"unsupported: {problem.reason}")
+        self.tell_sometimes(client, f"unsupported: {problem.reason}")
 
     def _queue(self, client: Client, outcome: commands.Interpreted, command: int | None) -> None:
         """An intent for the tick; a malformed or unsupported message answered here, not acted on."""
@@ -376,7 +376,7 @@ class MavlinkLink:
         if isinstance(outcome, commands.Malformed):
             self.stats.malformed += 1
             self._note("malformed", f"{outcome.text()} (from {client.name}); not set")
-            self._tell_sometimes(client, outcome.text())
+            self.tell_sometimes(client, outcome.text())
             name = commands.param_name(message.param_id)
             if name in params.BY_NAME:  # answer with the value it keeps, as PX4 does
                 self.reply(client, self.param_value(name))

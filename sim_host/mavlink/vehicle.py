@@ -56,6 +56,7 @@ class MavlinkVehicle:
         self.offboard_client: str | None = None
         self.kept: dict[str, Kept] = {}
         self._told_s: dict[str, float] = {}
+        self.clients: dict[str, Client] = {}  # by name, where each was last heard
         self.flew_setpoint = False  # this tick flew a MAVLink setpoint (a state publish is due)
 
     def waiting(self) -> bool:
@@ -68,6 +69,12 @@ class MavlinkVehicle:
         while inbound:
             item = inbound.popleft()
             self._take(item)
+
+    def tell_commander(self, text: str) -> None:
+        """Tell the MAVLink client that commands (if one does) what was refused to the other link."""
+        client = self.clients.get(self.commander.holder or "")
+        if client is not None:
+            self.link.tell_sometimes(client, text)
 
     def snapshot(self) -> None:
         core, flight = self.core, self.core.flight
@@ -83,6 +90,7 @@ class MavlinkVehicle:
     def _take(self, item: Inbound) -> None:
         client, intent, now_s = item.client, item.intent, self.core.sim_time_s
         who = client.name
+        self.clients[who] = client
         self.commander.heard(who, now_s)
         if isinstance(intent, Heard):
             return
