@@ -152,25 +152,28 @@ def _add_mavlink_arguments(parser: argparse.ArgumentParser, sim: SimConfig) -> N
         "speak MAVLink 2 as PX4 SITL does: telemetry, parameters, commands and offboard setpoints, under the "
         "same safety rules as the Zenoh commands; one commander at a time",
     )
-    group.add_argument(
-        "--mavlink-api",
-        default=defaults.api_address,
-        metavar="HOST:PORT",
-        help="where the offboard API listens (MAVSDK, MAVROS; 'off': none) (default: %(default)s)",
-    )
-    group.add_argument(
-        "--mavlink-gcs",
-        default=defaults.gcs_address,
-        metavar="HOST:PORT",
-        help="where the ground station listens (QGroundControl; 'off': none) (default: %(default)s)",
-    )
-    group.add_argument(
-        "--home",
-        default=f"{home.latitude_deg},{home.longitude_deg},{home.altitude_m}",
-        metavar="LAT,LON,ALT",
-        help="the world origin on the earth: degrees, degrees, metres above sea level (default: PX4 SITL's, "
-        "%(default)s)",
-    )
+    for flag, default, metavar, what in (
+        (
+            "--mavlink-api",
+            defaults.api_address,
+            "HOST:PORT",
+            "where the offboard API listens (MAVSDK, MAVROS)",
+        ),
+        (
+            "--mavlink-gcs",
+            defaults.gcs_address,
+            "HOST:PORT",
+            "where the ground station listens (QGroundControl)",
+        ),
+        (
+            "--home",
+            f"{home.latitude_deg},{home.longitude_deg},{home.altitude_m}",
+            "LAT,LON,ALT",
+            "the world origin on the earth: degrees, degrees, metres above sea level (PX4 SITL's)",
+        ),
+    ):
+        off = "; 'off': none" if metavar == "HOST:PORT" else ""
+        group.add_argument(flag, default=default, metavar=metavar, help=f"{what}{off} (default: %(default)s)")
     runtime.add_number_arguments(
         group,
         (

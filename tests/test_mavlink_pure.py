@@ -190,3 +190,13 @@ def test_one_commander_at_a_time_until_it_disarms_or_goes_silent() -> None:
     assert commander.refusal(ZENOH_OPERATOR, 1.0, armed=False) is None  # disarmed: anyone may take it
     commander.heard(ZENOH_OPERATOR, 30.0)  # not the holder: changes nothing
     assert commander.heard_s == 9.0
+
+
+@pytest.mark.parametrize("parameter", params.PARAMETERS, ids=lambda p: p.name)
+def test_every_parameter_reads_the_config_and_a_writable_one_sets_it(parameter: params.Parameter) -> None:
+    config = SafetyConfig()
+    value = parameter.read(config)
+    assert math.isfinite(value)
+    if parameter.write is not None:
+        changed = min(parameter.high, value + 0.5)
+        assert parameter.refusal(changed) is None and parameter.read(parameter.write(config, changed)) == changed

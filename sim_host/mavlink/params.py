@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 from sim_host.safety import SafetyConfig
 
@@ -44,46 +45,40 @@ def _fence_horizontal_m(config: SafetyConfig) -> float:
     return min(-low[0], high[0], -low[1], high[1])
 
 
+def _setting(name: str, low: float, high: float, field_name: str, meaning: str) -> Parameter:
+    """A parameter that reads and sets the SafetyConfig field `field_name` (a float)."""
+
+    def read(config: SafetyConfig) -> float:
+        value: float = getattr(config, field_name)
+        return value
+
+    def write(config: SafetyConfig, value: float) -> SafetyConfig:
+        changes: dict[str, Any] = {field_name: value}
+        return replace(config, **changes)
+
+    return Parameter(name, False, low, high, read, write, meaning)
+
+
+def _reading(name: str, integer: bool, read: Callable[[SafetyConfig], float], meaning: str) -> Parameter:
+    """A read-only parameter (what it says is set with sim-host's flags, or fixed)."""
+    return Parameter(name, integer, -math.inf, math.inf, read, None, meaning)
+
+
 PARAMETERS: tuple[Parameter, ...] = (
-    Parameter(
-        "MIS_TAKEOFF_ALT", False, 0.2, 10.0,
-        lambda c: c.takeoff_altitude_m, lambda c, v: replace(c, takeoff_altitude_m=v),
-        "take-off climb, m above where the vehicle rests",
-    ),
-    Parameter(
-        "COM_OF_LOSS_T", False, 0.1, 10.0,
-        lambda c: c.setpoint_timeout_s, lambda c, v: replace(c, setpoint_timeout_s=v),
-        "offboard setpoints missing this long: hold, s",
-    ),
-    Parameter(
-        "COM_FAIL_ACT_T", False, 0.0, 25.0,
-        lambda c: c.hold_before_land_s, lambda c, v: replace(c, hold_before_land_s=v),
-        "hold this long before the failsafe's landing, s",
-    ),
-    Parameter(
-        "COM_DISARM_LAND", False, 0.0, 20.0,
-        lambda c: c.disarm_after_touchdown_s, lambda c, v: replace(c, disarm_after_touchdown_s=v),
-        "disarm this long after touchdown, s",
-    ),
-    Parameter(
-        "COM_DL_LOSS_T", False, 1.0, 300.0, lambda c: c.commander_silence_s, None,
+    _setting("MIS_TAKEOFF_ALT", 0.2, 10.0, "takeoff_altitude_m", "take-off climb, m above where it rests"),
+    _setting("COM_OF_LOSS_T", 0.1, 10.0, "setpoint_timeout_s", "offboard setpoints lost this long: hold, s"),
+    _setting("COM_FAIL_ACT_T", 0.0, 25.0, "hold_before_land_s", "hold this long, then the failsafe lands, s"),
+    _setting("COM_DISARM_LAND", 0.0, 20.0, "disarm_after_touchdown_s", "disarm this long after touchdown, s"),
+    _reading(
+        "COM_DL_LOSS_T", False, lambda c: c.commander_silence_s,
         "a commander silent this long loses command to whoever commands next, s",
     ),
-    Parameter(
-        "COM_OBL_RC_ACT", True, 0, 7, lambda c: OFFBOARD_LOSS_HOLD, None,
-        "after offboard loss: 5, hold (then land after COM_FAIL_ACT_T)",
-    ),
-    Parameter(
-        "GF_MAX_HOR_DIST", False, 0.0, 1e4, _fence_horizontal_m, None,
+    _reading("COM_OBL_RC_ACT", True, lambda c: OFFBOARD_LOSS_HOLD, "offboard lost: 5, hold (then land)"),
+    _reading(
+        "GF_MAX_HOR_DIST", False, _fence_horizontal_m,
         "the geofence's horizontal reach from home, m (the sim's fence is a box: sim-host --geofence)",
     ),
-    Parameter(
-        "GF_MAX_VER_DIST", False, 0.0, 1e4, lambda c: c.geofence_max_enu_m[2], None,
-        "the geofence's ceiling above home, m",
-    ),
-    Parameter(
-        "GF_ACTION", True, 0, 5, lambda c: 0, None,
-        "0: setpoints outside the fence are refused, so the vehicle never crosses it",
-    ),
+    _reading("GF_MAX_VER_DIST", False, lambda c: c.geofence_max_enu_m[2], "the fence's top above home, m"),
+    _reading("GF_ACTION", True, lambda c: 0, "0: setpoints outside the fence are refused"),
 )  # fmt: skip
 BY_NAME = {parameter.name: parameter for parameter in PARAMETERS}
