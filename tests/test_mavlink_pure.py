@@ -199,4 +199,6 @@ def test_every_parameter_reads_the_config_and_a_writable_one_sets_it(parameter: 
     assert math.isfinite(value)
     if parameter.write is not None:
         changed = min(parameter.high, value + 0.5)
-        assert parameter.refusal(changed) is None and parameter.read(parameter.write(config, changed)) == changed
+        assert (
+            parameter.refusal(changed) is None and parameter.read(parameter.write(config, changed)) == changed
+        )
