@@ -1,5 +1,5 @@
-"""The bridge's loop: PX4's MAVLink telemetry out as vehicle/pose and vehicle/status, the operator's
-cmd/setpoint, cmd/mode and cmd/arm in as offboard setpoints and commands.
+"""The bridge's loop: PX4's MAVLink telemetry out as vehicle/pose, vehicle/status and arm/joints, the
+operator's cmd/setpoint, cmd/mode and cmd/arm in as offboard setpoints and commands.
 
 The bus's rules hold as on the sim (schemas/README.md): setpoints fly the vehicle once they stream
 (the bridge then asks PX4 for OFFBOARD), a hold or a landing blocks them until 'resume', and PX4
@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from px4_bridge import convert
 from schemas import (
     ArmCommand,
+    ArmJoints,
     CommandRef,
     ModeCommand,
     RobotModel,
@@ -34,19 +37,19 @@ from schemas import (
     decode,
     encode,
 )
-from schemas.bus import Bus, Received
+from schemas.bus import Bus, Publisher, Received
 from schemas.fields import MessageError
 from schemas.messages import SCHEMA_VERSION, Header
 from schemas.runtime import StopSignal
 from schemas.vehicle_limits import ARM_PITCH_RANGE_RAD, WRIST_RANGE_RAD
 from sim_host.gate import CommandGate
-from sim_host.mavlink import px4
+from sim_host.mavlink import arm_array, px4
 from sim_host.refusal import Refusal
 
 ROLE = "px4-bridge"
 log = logging.getLogger("px4_bridge")
 PX4_LOST_S = 3.0  # no heartbeat for this long: the autopilot's link is down (MAVSDK's own limit)
-POLL_S = 0.002  # the loop's longest wait for MAVLink; the bus's commands wait at most this
+MAX_WAIT_S = 0.05  # the loop's longest sleep (it wakes for MAVLink, commands and what is due)
 ACK_TIMEOUT_S = 1.5  # MAVSDK waits 0.5 s and resends three times
 MIN_SEND_INTERVAL_S = 0.01  # new setpoints go to PX4 as they come, at most 100 a second
 ENGAGE_EVERY_S = 1.0  # OFFBOARD asked for at most this often until PX4 shows it
@@ -98,10 +101,12 @@ class Bridge:
     ) -> None:
         self.bus, self.px4, self.config = bus, connection, config
         self.gate = CommandGate(config.max_command_age_s)
-        self.setpoints = bus.inbox(Setpoint, capacity=4096, stamp_arrival=True, ring=False)
-        self.modes = bus.inbox(ModeCommand, capacity=256, stamp_arrival=True, ring=False)
-        self.arm_commands = bus.inbox(ArmCommand, capacity=4096, stamp_arrival=True, ring=False)
+        self.setpoints = bus.inbox(Setpoint, capacity=4096, stamp_arrival=True)
+        self.modes = bus.inbox(ModeCommand, capacity=256, stamp_arrival=True)
+        self.arm_commands = bus.inbox(ArmCommand, capacity=4096, stamp_arrival=True)
+        self._from_px4: deque[mavlink.MAVLink_message] = deque(maxlen=4096)
         self.pose_out = bus.publisher(VehiclePose)
+        self.joints_out = bus.publisher(ArmJoints)
         self.status_out = bus.publisher(VehicleStatus)
         bus.serve(RobotModel, model)
         bus.serve(WorldDescription, world)
@@ -116,7 +121,8 @@ class Bridge:
         self.streaming_since_s: float | None = None
         self.blocked = ""  # why setpoints are refused until 'resume'
         self.pending: dict[int, Pending] = {}
-        self.arm_wanted: ArmCommand | None = None
+        self.arm_wanted: Received[ArmCommand] | None = None
+        self.arm_ref: CommandRef | None = None  # the newest cmd/arm sent to PX4
         self.arm_sent: tuple[tuple[float, ...], bool] | None = None
         self.px4_text = ""  # PX4's newest STATUSTEXT (why it refused a command, mostly)
         self._sent_s = -math.inf  # when a setpoint last went to PX4 (monotonic)
@@ -127,24 +133,45 @@ class Bridge:
 
     def run(self, stop: StopSignal) -> None:
         """Wait for PX4's first heartbeat, then come online on the bus (the ground hosts then know
-        a vehicle is there) and bridge until stopped."""
-        log.info("waiting for PX4's heartbeat on %s", self.config.px4_url)
-        while not stop.is_set() and self.heard_s == -math.inf:
-            self.read_px4()
-        self.bus.announce()
-        log.info("bridging PX4 at %s to the bus as %s", self.config.px4_url, ROLE)
-        while not stop.is_set():
-            self.read_px4()
-            self.take_commands()
-            now_s = time.monotonic()
-            self.stream(now_s)
-            self.expire_acks(now_s)
-            if now_s >= self._due["status"]:
-                self._due["status"] = now_s + 1.0 / self.config.status_rate_hz
-                self.publish_status()
-            if now_s >= self._due["heartbeat"]:
-                self._due["heartbeat"] = now_s + 1.0
-                self.send(HEARTBEAT)
+        a vehicle is there) and bridge until stopped. A thread reads MAVLink; it and the bus's
+        inboxes ring one doorbell, so the loop wakes for whatever comes first."""
+        reader = threading.Thread(target=self._read_px4, args=(stop,), name="mavlink-read", daemon=True)
+        reader.start()
+        try:
+            log.info("waiting for PX4's heartbeat on %s", self.config.px4_url)
+            while not stop.is_set() and self.heard_s == -math.inf:
+                self.bus.wait_for_messages(MAX_WAIT_S)
+                self.take_px4()
+            self.bus.announce()
+            log.info("bridging PX4 at %s to the bus as %s", self.config.px4_url, ROLE)
+            while not stop.is_set():
+                self.bus.wait_for_messages(self._sleep_s())
+                self.pass_once()
+        finally:
+            stop.set()
+            reader.join(timeout=2.0)
+
+    def pass_once(self) -> None:
+        """What a wake-up does: PX4's messages in, the bus's commands in, what is due out."""
+        self.take_px4()
+        self.take_commands()
+        now_s = time.monotonic()
+        self.stream(now_s)
+        self.expire_acks(now_s)
+        if now_s >= self._due["status"]:
+            self._due["status"] = now_s + 1.0 / self.config.status_rate_hz
+            self.publish_status()
+        if now_s >= self._due["heartbeat"]:
+            self._due["heartbeat"] = now_s + 1.0
+            self.send(HEARTBEAT)
+
+    def _sleep_s(self) -> float:
+        """Until the next thing due: the status, the heartbeat, the setpoint's keep-alive (while
+        streaming); at most MAX_WAIT_S (commands waiting for an answer expire on that beat)."""
+        due = [self._due["status"], self._due["heartbeat"]]
+        if self.streaming_since_s is not None:
+            due.append(self._due["setpoint"])
+        return max(0.0, min(min(due) - time.monotonic(), MAX_WAIT_S))
 
     def send(self, message: mavlink.MAVLink_message) -> None:
         try:
@@ -152,14 +179,21 @@ class Bridge:
         except OSError as error:  # no peer yet (udpin before PX4's first datagram), or a lost link
             log.debug("MAVLink send failed: %s", error)
 
-    def read_px4(self) -> None:
-        message = self.px4.recv_match(blocking=True, timeout=POLL_S)
-        while message is not None:
+    def _read_px4(self, stop: StopSignal) -> None:
+        """The reader thread: each MAVLink message from PX4 queued for the loop, which it wakes."""
+        while not stop.is_set():
+            message = self.px4.recv_match(blocking=True, timeout=MAX_WAIT_S)
+            if message is not None:
+                self._from_px4.append(message)
+                self.bus.doorbell.set()
+
+    def take_px4(self) -> None:
+        while self._from_px4:
+            message = self._from_px4.popleft()
             try:
                 self.on_mavlink(message)
             except Exception as error:  # a field no check foresaw: dropped, counted, never acted on
                 self._bad_mavlink(f"{message.get_type()}: {error!r}")
-            message = self.px4.recv_match(blocking=False)
 
     def _bad_mavlink(self, why: str) -> None:
         self.counts.bad_mavlink += 1
@@ -187,6 +221,8 @@ class Bridge:
             self.publish_pose(message)
         elif kind == "COMMAND_ACK":
             self.on_ack(message)
+        elif kind == "DEBUG_FLOAT_ARRAY" and arm_array.is_arm(message.name):
+            self.publish_joints(message)
         elif kind == "STATUSTEXT":
             log.info("PX4: %s", message.text)
             self.px4_text = str(message.text)
@@ -217,13 +253,30 @@ class Bridge:
         if self.attitude is None:
             return
         self.boot_ms = local.time_boot_ms
-        body = convert.pose(local, self.attitude, self.reflects)
-        try:  # the codec's own checks: what would be sent is decoded as a receiver would
-            decode(VehiclePose, encode(body, self._header_check), VehiclePose.KEY)
-        except MessageError as error:
-            self._bad_mavlink(f"LOCAL_POSITION_NED as vehicle/pose: {error}")
+        self._publish_checked(
+            self.pose_out, convert.pose(local, self.attitude, self.reflects), "LOCAL_POSITION_NED"
+        )
+
+    def publish_joints(self, array: mavlink.MAVLink_message) -> None:
+        """The arm's DEBUG_FLOAT_ARRAY 'arm' (sim_host/mavlink/arm_array.py) as arm/joints."""
+        state = arm_array.unpack(list(array.data))
+        if isinstance(state, str):
+            self._bad_mavlink(state)
             return
-        self.pose_out.publish(body)
+        body = ArmJoints(
+            state.positions_rad, state.velocities_rps, state.gripper_opening_m, state.finger_positions_m,
+            state.gripper_closed, array.time_usec * 1e-6, self.arm_ref,
+        )  # fmt: skip
+        self._publish_checked(self.joints_out, body, "DEBUG_FLOAT_ARRAY 'arm'")
+
+    def _publish_checked(self, publisher: Publisher[Any], body: Any, source: str) -> None:
+        """Publish what the codec's own checks pass: it is decoded as a receiver would decode it."""
+        try:
+            decode(type(body), encode(body, self._header_check), type(body).KEY)
+        except MessageError as error:
+            self._bad_mavlink(f"{source} as {type(body).KEY}: {error}")
+            return
+        publisher.publish(body)
 
     # --- commands from the bus ---
 
@@ -236,7 +289,7 @@ class Bridge:
                 self.setpoint = setpoint
         for command in self.arm_commands.drain():
             if self._settle(ArmCommand.KEY, command, self._gate(ArmCommand.KEY, command)):
-                self.arm_wanted = command.body
+                self.arm_wanted = command
 
     def _gate(self, key: str, message: Received[Any]) -> Refusal | None:
         silent_s = time.monotonic() - self.heard_s
@@ -354,7 +407,7 @@ class Bridge:
         wanted = self.arm_wanted
         if wanted is None or now_s < self._due["arm"]:
             return
-        joints, closed = tuple(wanted.joint_positions_rad), wanted.gripper_closed
+        joints, closed = tuple(wanted.body.joint_positions_rad), wanted.body.gripper_closed
         if self.arm_sent is not None and self.arm_sent == (joints, closed):
             return
         self._due["arm"] = now_s + ARM_EVERY_S
@@ -369,6 +422,10 @@ class Bridge:
             self.pending[mavlink.MAV_CMD_DO_GRIPPER] = Pending(ArmCommand.KEY, "gripper", now_s)
             self.send(convert.command(mavlink.MAV_CMD_DO_GRIPPER, 1.0, 1.0 if closed else 0.0))
         self.arm_sent = (joints, closed)
+        header = wanted.header
+        self.arm_ref = CommandRef(
+            header.seq, header.stamp_ns, header.source, time.time_ns(), wanted.received_ns
+        )
 
     # --- status ---
 

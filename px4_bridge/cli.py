@@ -1,7 +1,7 @@
 """px4-bridge: the operator and the avatar on a PX4 vehicle (SITL or real). Connects to the autopilot
-over MAVLink and is the vehicle on the Zenoh bus: publishes vehicle/pose and vehicle/status from its
-telemetry, serves vehicle/model (and world/description), and flies cmd/setpoint and cmd/mode as
-offboard setpoints and commands (cmd/arm as DO_SET_ACTUATOR and DO_GRIPPER)."""
+over MAVLink and is the vehicle on the Zenoh bus: publishes vehicle/pose, vehicle/status and
+arm/joints from its telemetry, serves vehicle/model (and world/description), and flies cmd/setpoint
+and cmd/mode as offboard setpoints and commands (cmd/arm as DO_SET_ACTUATOR and DO_GRIPPER)."""
 
 from __future__ import annotations
 

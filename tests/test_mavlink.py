@@ -197,7 +197,8 @@ def test_bad_mavlink_is_dropped_and_counted_while_the_vehicle_keeps_flying(mavli
     rng = random.Random(7)
     try:
         land = packed(command(mavlink.MAV_CMD_NAV_LAND))
-        for _ in range(100):
+        for _ in range(100):  # paced, so that the sim's socket buffer never overflows (UDP would drop)
+            time.sleep(0.002)
             intruder.send(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))))  # garbage
             corrupt = bytearray(land)
             corrupt[-3] ^= 0xFF  # the payload's last byte: the CRC no longer matches
@@ -209,6 +210,7 @@ def test_bad_mavlink_is_dropped_and_counted_while_the_vehicle_keeps_flying(mavli
         unknown = bytearray(packed(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
         unknown[7:10] = (0xFE, 0xFF, 0x00)  # a message id no dialect here knows
         for _ in range(50):
+            time.sleep(0.002)
             intruder.send(bytes(unknown))
         flood = packed(setpoint(math.nan, math.nan, math.nan))
         started = time.monotonic()
@@ -263,9 +265,14 @@ def test_one_commander_at_a_time_the_other_is_refused_with_the_reason(mavlink_si
             setpoints.publish(Setpoint((hold[0] + 1.0, hold[1], hold[2]), (0.0, 0.0, 0.0), 0.0))
             time.sleep(0.05)
         refused = watch.wait_status(
-            after_ns, lambda s: "MAVLink system 245" in s.last_rejection, 5.0, "refused"
+            after_ns,
+            lambda s: (
+                s.last_rejection.startswith("cmd/setpoint") and "MAVLink system 245" in s.last_rejection
+            ),
+            5.0,
+            "the Zenoh operator's setpoints refused",
         )
-        assert "cmd/setpoint" in refused.body.last_rejection and refused.body.mode == "flying"
+        assert refused.body.mode == "flying" and not refused.body.offboard
         drone.wait(lambda: drone.said("refused the Zenoh operator's commands"), 5.0, "told on MAVLink too")
         assert np.linalg.norm(watch.position - hold) < HOVER_TOLERANCE_M, (
             "the Zenoh operator's setpoints moved it"

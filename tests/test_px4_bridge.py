@@ -23,10 +23,10 @@ from harness.hosts import BIN_DIR, HostProcess, loopback_flags, start_host, wait
 from operator_host.mission import load_mission
 from px4_bridge import convert
 from px4_bridge.cli import mavutil_device
-from schemas import KeySpace, Setpoint
+from schemas import ArmJoints, KeySpace, Setpoint, VehiclePose, VehicleStatus
 from schemas.ports import free_tcp_port, free_udp_port
 from schemas.runtime import StartupError
-from sim_host.mavlink import px4
+from sim_host.mavlink import arm_array, px4
 from sim_host.mavlink.frames import quaternion_ned_frd
 
 SIM_NAMESPACE = "px4sim"  # the stand-in PX4's own Zenoh keys, apart from the bridge's
@@ -73,7 +73,7 @@ def test_the_operators_mission_through_the_bridge_flies_the_sim_and_the_avatar_r
         "avatar-host", [*loopback_flags(bridged.port, listen=False), "--save", str(recording)], bridged.logs
     )
     vehicle = Watch.client(bridged.sim_port, keys=KeySpace(SIM_NAMESPACE))
-    ground = Watch.client(bridged.port)
+    ground = Watch.client(bridged.port, (VehiclePose, VehicleStatus, ArmJoints))
     try:
         assert wait_for_hosts(bridged.port, ["px4-bridge", "avatar-host"], 30.0)
         assert wait_until(ground.update, 20.0), (
@@ -92,6 +92,11 @@ def test_the_operators_mission_through_the_bridge_flies_the_sim_and_the_avatar_r
         assert status is not None and status.offboard and status.accepted["mavlink"] > 0
         ground.take_in()
         assert np.linalg.norm(ground.position - vehicle.position) < 0.02  # the bridge's pose is the sim's
+        arm = ground.of(ArmJoints)[-1].body  # the arm too, through DEBUG_FLOAT_ARRAY 'arm'
+        commanded = load_mission(MISSION).steps[2].arm
+        assert commanded is not None and arm.gripper_closed == commanded.gripper_closed
+        assert np.allclose(arm.positions_rad, commanded.joint_positions_rad, atol=0.05), arm.positions_rad
+        assert arm.reflects is not None and arm.reflects.source.startswith("operator-host")
 
         # The operator has gone: the bridge stops streaming, and the vehicle fails safe by itself.
         held = vehicle.wait_status(0, lambda s: s.failsafe == "hold", 5.0, "holding after the stream stopped")
@@ -209,3 +214,13 @@ def test_px4_urls_name_mavutils_devices(url: str, device: tuple[str, int]) -> No
 def test_a_bad_px4_url_says_what_is_expected() -> None:
     with pytest.raises(StartupError, match="scheme"):
         mavutil_device("ftp://x")
+
+
+def test_the_arm_travels_as_one_float_array_and_a_bad_one_is_refused() -> None:
+    state = arm_array.ArmState((0.1, -0.2, 0.3), (0.0, 0.5, -0.5), 0.04, (0.01, -0.01), True)
+    data = arm_array.pack(state)
+    assert len(data) == 58 and arm_array.unpack(data) == state
+    assert isinstance(arm_array.unpack(data[:5]), str)
+    assert isinstance(arm_array.unpack([math.nan, *data[1:]]), str)
+    assert "data[9]" in str(arm_array.unpack([*data[:9], 0.5, *data[10:]]))
+    assert arm_array.is_arm("arm\x00\x00") and not arm_array.is_arm("other")

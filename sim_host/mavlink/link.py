@@ -104,7 +104,8 @@ class LinkStats:
 
 @dataclass(slots=True)
 class _Source:
-    parser: mavlink.MAVLink
+    """A source's flood budget: a token bucket of flood_limit_per_s datagrams a second."""
+
     tokens: float
     refilled_s: float
 
@@ -221,18 +222,24 @@ class MavlinkLink:
             except OSError:  # an ICMP "port unreachable" of an earlier send: nobody listens yet
                 continue
             self.stats.datagrams += 1
-            source = self._source(index, address)
-            if source is None:
+            if not self._within_limit(index, address):
                 self.stats.flooded += 1
                 self._note("flooded", f"datagrams from {address[0]}:{address[1]} beyond "
                            f"{self.config.flood_limit_per_s:g} a second dropped unread")  # fmt: skip
                 continue
+            parser = mavlink.MAVLink(None)  # a datagram is whole: a torn frame does not eat the next one
+            parser.robust_parsing = True
             try:
-                messages = source.parser.parse_buffer(data) or []
+                messages = parser.parse_buffer(data) or []
             except Exception as error:  # pymavlink raises on what robust parsing does not catch
                 self.stats.bad_data += 1
                 self._note("bad_data", f"unparsable datagram from {address[0]}:{address[1]}: {error}")
                 continue
+            if parser.buf_len():  # a frame cut short by the datagram's end
+                self.stats.bad_data += 1
+                self._note(
+                    "bad_data", f"a torn frame from {address[0]}:{address[1]} ({parser.buf_len()} bytes)"
+                )
             for message in messages:
                 try:
                     self._handle(message, index, address)
@@ -240,24 +247,22 @@ class MavlinkLink:
                     self.stats.malformed += 1
                     self._note("malformed", f"{message.get_type()} from {address[0]}:{address[1]}: {error!r}")
 
-    def _source(self, index: int, address: tuple[str, int]) -> _Source | None:
-        """The source's parser, or None when it is over its flood limit (a token bucket)."""
+    def _within_limit(self, index: int, address: tuple[str, int]) -> bool:
+        """Whether this datagram is within its source's flood limit (and spends its token)."""
         now_s = time.monotonic()
         limit = self.config.flood_limit_per_s
         key = (index, address)
         source = self._sources.get(key)
         if source is None:
-            parser = mavlink.MAVLink(None, px4.SYSTEM_ID, px4.COMPONENT_ID)
-            parser.robust_parsing = True
-            source = self._sources[key] = _Source(parser, limit, now_s)
+            source = self._sources[key] = _Source(limit, now_s)
             if len(self._sources) > MAX_SOURCES:
                 self._sources.popitem(last=False)
         source.tokens = min(limit, source.tokens + (now_s - source.refilled_s) * limit)
         source.refilled_s = now_s
         if source.tokens < 1.0:
-            return None
+            return False
         source.tokens -= 1.0
-        return source
+        return True
 
     def _handle(self, message: mavlink.MAVLink_message, index: int, address: tuple[str, int]) -> None:
         kind = message.get_type()

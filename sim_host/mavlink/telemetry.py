@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_host.mavlink import px4
+from sim_host.mavlink import arm_array, px4
+from sim_host.mavlink.arm_array import ArmState
 from sim_host.mavlink.frames import (
     Home,
     Quadruple,
@@ -58,6 +59,7 @@ class Snapshot:
     mode: str  # sim_host/safety.py's flight mode
     offboard: bool
     on_ground: bool
+    arm: ArmState
     errors: int = 0  # bad MAVLink datagrams and messages so far (SYS_STATUS errors_comm)
 
     @property
@@ -141,6 +143,14 @@ def extended_sys_state(s: Snapshot, home: Home) -> mavlink.MAVLink_message:
     return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed_state(s))
 
 
+def arm_joints(s: Snapshot, home: Home) -> mavlink.MAVLink_message:
+    """The arm's joints as this project's DEBUG_FLOAT_ARRAY 'arm' (sim_host/mavlink/arm_array.py)."""
+    data = arm_array.pack(s.arm)
+    return mavlink.MAVLink_debug_float_array_message(
+        s.boot_ms * 1000, arm_array.NAME.encode(), arm_array.ARRAY_ID, data
+    )
+
+
 def autopilot_version(s: Snapshot, home: Home) -> mavlink.MAVLink_message:
     return mavlink.MAVLink_autopilot_version_message(
         CAPABILITIES, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0, [0] * 18
@@ -159,6 +169,7 @@ STREAMS: dict[int, tuple[Builder, float]] = {
     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: (attitude_quaternion, 50.0),
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (local_position_ned, 30.0),
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (global_position_int, 30.0),
+    mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY: (arm_joints, 50.0),
 }
 ON_REQUEST: dict[int, Builder] = {
     **{message_id: builder for message_id, (builder, _) in STREAMS.items()},

@@ -21,6 +21,7 @@ from sim_host.commander import Commander
 from sim_host.control import Target
 from sim_host.core import SimCore
 from sim_host.mavlink import commands, params
+from sim_host.mavlink.arm_array import ArmState
 from sim_host.mavlink.link import Client, Heard, Inbound, MavlinkLink
 from sim_host.mavlink.telemetry import Snapshot
 from sim_host.refusal import Refusal
@@ -79,12 +80,18 @@ class MavlinkVehicle:
     def snapshot(self) -> None:
         core, flight = self.core, self.core.flight
         position, velocity, orientation, rates = core.pose()
+        joints = core.joints()
+        angles, joint_rates = joints.arm_positions_rad.tolist(), joints.arm_velocities_rps.tolist()
+        arm = ArmState(
+            (angles[0], angles[1], angles[2]), (joint_rates[0], joint_rates[1], joint_rates[2]),
+            joints.gripper_opening_m, joints.finger_positions_m, core.gripper_closed,
+        )  # fmt: skip
         if flight.blocked or not flight.armed:
             self.offboard_client = None  # a hold, a failsafe or a landing ends offboard: ask again
         self.link.snapshot = Snapshot(
             core.sim_time_s, position, velocity, orientation, rates, flight.mode,
             flight.offboard or (self.offboard_client is not None and flight.mode == "flying"),
-            core.vehicle().on_ground,
+            core.vehicle().on_ground, arm,
         )  # fmt: skip
 
     def _take(self, item: Inbound) -> None:
