@@ -56,11 +56,8 @@ ENGAGE_EVERY_S = 1.0  # OFFBOARD asked for at most this often until PX4 shows it
 ENGAGE_AFTER_S = 0.3  # ... and only once the setpoints have streamed to PX4 this long
 ARM_EVERY_S = 0.1  # a changed arm command goes to PX4 at most this often
 ARM_RANGES_RAD = ((-math.pi, math.pi), ARM_PITCH_RANGE_RAD, WRIST_RANGE_RAD)  # arm_yaw turns freely
-STREAM_RATES_HZ = {  # what the bridge asks PX4 to stream (SET_MESSAGE_INTERVAL)
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-}
+POSE_STREAMS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+LANDED_STATE_RATE_HZ = 5.0  # EXTENDED_SYS_STATE, asked for too
 # The bridge's own heartbeat, as a companion computer's: PX4 then knows its offboard peer is there.
 HEARTBEAT = mavlink.MAVLink_heartbeat_message(
     mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
@@ -73,6 +70,9 @@ COMMAND_KEYS = (Setpoint.KEY, ModeCommand.KEY, ArmCommand.KEY)
 class BridgeConfig:
     px4_url: str = "udpin://0.0.0.0:14540"  # where PX4 SITL sends its offboard-API link
     setpoint_rate_hz: float = 20.0
+    # LOCAL_POSITION_NED and ATTITUDE_QUATERNION asked of PX4: vehicle/pose's rate. Each waits for the
+    # next one, so this sets most of the command → pose delay; 50 Hz suits a 921,600 baud serial link.
+    telemetry_rate_hz: float = 50.0
     operator_timeout_s: float = 0.5  # no setpoint for this long: stop streaming (PX4 then fails safe)
     status_rate_hz: float = 10.0
     max_command_age_s: float = 0.5  # the sim's default: older commands are refused as stale
@@ -232,9 +232,12 @@ class Bridge:
         self.heard_s = time.monotonic()
         if first:
             log.info("PX4 found (system %d): asking for its streams", message.get_srcSystem())
-            for message_id, rate_hz in STREAM_RATES_HZ.items():
+            rates_hz = dict.fromkeys(POSE_STREAMS, self.config.telemetry_rate_hz)
+            rates_hz[mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE] = LANDED_STATE_RATE_HZ
+            for message_id, rate_hz in rates_hz.items():
+                interval_us = 1e6 / rate_hz
                 self.send(
-                    convert.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), 1e6 / rate_hz)
+                    convert.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), interval_us)
                 )
         before = self.flight
         self.flight = convert.flight(message, self.landed_state)

@@ -67,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
             defaults.operator_timeout_s,
             "no setpoint from the operator for this long: stop streaming (PX4 then fails safe), s",
         ),
+        (
+            "--telemetry-rate-hz",
+            defaults.telemetry_rate_hz,
+            "PX4's pose streams asked for (vehicle/pose's rate), Hz",
+        ),
         ("--status-rate-hz", defaults.status_rate_hz, "vehicle/status publish rate, Hz"),
         ("--max-command-age-s", defaults.max_command_age_s, "refuse commands stamped longer ago, s"),
     )
@@ -100,7 +105,13 @@ def _world(path: Path | None) -> WorldDescription:
 
 def main(args: argparse.Namespace) -> int:
     options = runtime.host_options(args)
-    for name in ("setpoint_rate_hz", "operator_timeout_s", "status_rate_hz", "max_command_age_s"):
+    for name in (
+        "setpoint_rate_hz",
+        "telemetry_rate_hz",
+        "operator_timeout_s",
+        "status_rate_hz",
+        "max_command_age_s",
+    ):
         if getattr(args, name) <= 0:
             raise StartupError(f"--{name.replace('_', '-')} must be positive")
     config = runtime.from_flags(BridgeConfig, args)
