@@ -41,7 +41,7 @@ from schemas.bus import Bus, Publisher, Received
 from schemas.fields import MessageError
 from schemas.messages import SCHEMA_VERSION, Header
 from schemas.runtime import StopSignal
-from schemas.vehicle_limits import ARM_PITCH_RANGE_RAD, WRIST_RANGE_RAD
+from schemas.vehicle_limits import ARM_JOINTS, ARM_PITCH_RANGE_RAD, WRIST_RANGE_RAD
 from sim_host.gate import CommandGate
 from sim_host.mavlink import arm_array, px4
 from sim_host.refusal import Refusal
@@ -291,7 +291,8 @@ class Bridge:
             if self._settle(Setpoint.KEY, setpoint, refusal):
                 self.setpoint = setpoint
         for command in self.arm_commands.drain():
-            if self._settle(ArmCommand.KEY, command, self._gate(ArmCommand.KEY, command)):
+            refusal = self._gate(ArmCommand.KEY, command) or _joint_refusal(command.body.joint_positions_rad)
+            if self._settle(ArmCommand.KEY, command, refusal):
                 self.arm_wanted = command
 
     def _gate(self, key: str, message: Received[Any]) -> Refusal | None:
@@ -416,11 +417,12 @@ class Bridge:
         self._due["arm"] = now_s + ARM_EVERY_S
         if self.arm_sent is None or self.arm_sent[0] != joints:
             normalised = [
-                max(-1.0, min(1.0, 2 * (j - low) / (high - low) - 1))
+                2 * (j - low) / (high - low) - 1
                 for j, (low, high) in zip(joints, ARM_RANGES_RAD, strict=True)
             ]
             self.pending[mavlink.MAV_CMD_DO_SET_ACTUATOR] = Pending(ArmCommand.KEY, "arm joints", now_s)
-            self.send(convert.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, *normalised, math.nan, math.nan, 0.0))
+            unused = (math.nan,) * 3  # param4..6; param7 0: actuator set 0, whose first three are the joints
+            self.send(convert.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, *normalised, *unused, 0.0))
         if self.arm_sent is None or self.arm_sent[1] != closed:
             self.pending[mavlink.MAV_CMD_DO_GRIPPER] = Pending(ArmCommand.KEY, "gripper", now_s)
             self.send(convert.command(mavlink.MAV_CMD_DO_GRIPPER, 1.0, 1.0 if closed else 0.0))
@@ -450,3 +452,16 @@ class Bridge:
         return {Setpoint.KEY: self.setpoints, ModeCommand.KEY: self.modes, ArmCommand.KEY: self.arm_commands}[
             key
         ]
+
+
+def _joint_refusal(targets_rad: tuple[float, ...]) -> Refusal | None:
+    """A joint target outside its range (sent on, it could not be said as -1..1 of it), or None."""
+    for index, (name, value, (low, high)) in enumerate(
+        zip(ARM_JOINTS, targets_rad, ARM_RANGES_RAD, strict=True)
+    ):
+        if not low <= value <= high:
+            return Refusal(
+                f"{name} target {value:.3f} rad is outside [{low:.3f}, {high:.3f}] rad",
+                f"joint_positions_rad[{index}]",
+            )
+    return None

@@ -22,6 +22,7 @@ from avatar_host.robot import read_base
 from harness.hosts import BIN_DIR, HostProcess, loopback_flags, start_host, wait_for_hosts
 from operator_host.mission import load_mission
 from px4_bridge import convert
+from px4_bridge.bridge import _joint_refusal
 from px4_bridge.cli import mavutil_device
 from schemas import ArmJoints, KeySpace, Setpoint, VehiclePose, VehicleStatus
 from schemas.ports import free_tcp_port, free_udp_port
@@ -224,3 +225,9 @@ def test_the_arm_travels_as_one_float_array_and_a_bad_one_is_refused() -> None:
     assert isinstance(arm_array.unpack([math.nan, *data[1:]]), str)
     assert "data[9]" in str(arm_array.unpack([*data[:9], 0.5, *data[10:]]))
     assert arm_array.is_arm("arm\x00\x00") and not arm_array.is_arm("other")
+
+
+def test_arm_targets_outside_their_ranges_are_refused_not_clamped() -> None:
+    assert _joint_refusal((0.0, 0.3, 0.6)) is None
+    refusal = _joint_refusal((0.0, 1.2, 0.6))
+    assert refusal is not None and refusal.field == "joint_positions_rad[1]" and "arm_pitch" in refusal.reason
