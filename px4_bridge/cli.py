@@ -105,15 +105,8 @@ def _world(path: Path | None) -> WorldDescription:
 
 def main(args: argparse.Namespace) -> int:
     options = runtime.host_options(args)
-    for name in (
-        "setpoint_rate_hz",
-        "telemetry_rate_hz",
-        "operator_timeout_s",
-        "status_rate_hz",
-        "max_command_age_s",
-    ):
-        if getattr(args, name) <= 0:
-            raise StartupError(f"--{name.replace('_', '-')} must be positive")
+    rates = ("setpoint_rate_hz", "telemetry_rate_hz", "status_rate_hz")
+    runtime.require_positive(args, *rates, "operator_timeout_s", "max_command_age_s")
     config = runtime.from_flags(BridgeConfig, args)
     device, baud = mavutil_device(config.px4_url)
     model, world = _model(args.urdf), _world(args.world)

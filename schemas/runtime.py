@@ -266,6 +266,13 @@ class StartupError(RuntimeError):
     """A host cannot start; the message says what to fix."""
 
 
+def require_positive(args: argparse.Namespace, *names: str) -> None:
+    """StartupError naming the first of these numeric flags that is not positive."""
+    for name in names:
+        if getattr(args, name) <= 0:
+            raise StartupError(f"--{name.replace('_', '-')} must be positive")
+
+
 def open_session(options: ZenohOptions) -> zenoh.Session:
     """Open the Zenoh session, turning config and endpoint problems into a StartupError."""
     try:

@@ -201,18 +201,9 @@ def mavlink_config(args: argparse.Namespace) -> MavlinkConfig | None:
 
 
 def config_from(args: argparse.Namespace) -> SimConfig:
-    for name in (
-        "physics_rate_hz",
-        "state_rate_hz",
-        "status_rate_hz",
-        "objects_rate_hz",
-        "max_command_age_s",
-        "command_budget_s",
-        "setpoint_timeout_s",
-        "commander_silence_s",
-    ):
-        if getattr(args, name) <= 0:
-            raise StartupError(f"--{name.replace('_', '-')} must be positive")
+    rates = ("physics_rate_hz", "state_rate_hz", "status_rate_hz", "objects_rate_hz")
+    runtime.require_positive(args, *rates, "max_command_age_s", "command_budget_s", "setpoint_timeout_s")
+    runtime.require_positive(args, "commander_silence_s")
     if not 0 <= args.realtime_priority <= MAX_PRIORITY:
         raise StartupError(f"--realtime-priority must be 0 (off) to {MAX_PRIORITY}")
     if args.realtime_priority and args.fast:
