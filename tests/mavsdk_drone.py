@@ -3,8 +3,8 @@ connected to sim-host --mavlink's offboard-API port, with its plugins and the st
 
 from __future__ import annotations
 
+import math
 import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -61,15 +61,16 @@ class Drone:
         return position.north_m, position.east_m, position.down_m
 
     def fly_to(self, north_m: float, east_m: float, down_m: float, timeout_s: float = 15.0) -> None:
-        """An offboard position target, then wait until the vehicle is within 5 cm of it."""
+        """An offboard position target, then wait until the vehicle has settled within 5 cm of it."""
         self.offboard.set_position_ned(PositionNedYaw(north_m, east_m, down_m, 0.0))
 
-        def there() -> bool:
-            n, e, d = self.ned()
-            return (n - north_m) ** 2 + (e - east_m) ** 2 + (d - down_m) ** 2 < 0.05**2
+        def settled_there() -> bool:  # within 5 cm and slower than 2 cm/s
+            state = self.telemetry.position_velocity_ned()
+            p, v = state.position, state.velocity
+            off_m = math.dist((p.north_m, p.east_m, p.down_m), (north_m, east_m, down_m))
+            return off_m < 0.05 and math.hypot(v.north_m_s, v.east_m_s, v.down_m_s) < 0.02
 
-        self.wait(there, timeout_s, f"at N {north_m} E {east_m} D {down_m} (at {self.ned()})")
-        time.sleep(0.5)  # settle
+        self.wait(settled_there, timeout_s, f"settled at N {north_m} E {east_m} D {down_m} (at {self.ned()})")
 
     def close(self) -> None:
         self.mavsdk.destroy()

@@ -230,9 +230,13 @@ def test_bad_mavlink_is_dropped_and_counted_while_the_vehicle_keeps_flying(mavli
         assert status is not None and status.mode == "flying" and status.armed, status
         assert np.linalg.norm(watch.position - hover) < HOVER_TOLERANCE_M, (watch.position, hover)
         intruder.received("SYS_STATUS")  # what came during the flood
-        time.sleep(1.5)
-        errors = [m.errors_comm for m in intruder.received("SYS_STATUS")]
-        assert errors and max(errors) > 0, intruder.seen
+        errors: list[int] = []
+
+        def counted_on_mavlink() -> bool:  # a SYS_STATUS since, its errors_comm counting the bad input
+            errors.extend(m.errors_comm for m in intruder.received("SYS_STATUS"))
+            return bool(errors) and max(errors) > 0
+
+        assert wait_until(counted_on_mavlink, 5.0), (errors, intruder.seen[-50:])
     finally:
         intruder.close()
     link = mavlink_sim.summary()["keys"]["mavlink"]  # type: ignore[index]
