@@ -166,16 +166,16 @@ class SimHost:
         if refusal is None:
             self.accepted[MAVLINK_KEY] += 1
             return
-        self.refused[MAVLINK_KEY] += 1
-        reason = Refusal(f"{what}: {refusal.reason}", refusal.field).text(MAVLINK_KEY)
-        self.newest_refusal = (time.time_ns(), reason)
-        count = self.refused[MAVLINK_KEY]
-        if count <= 10 or count % 100 == 0:
-            log.warning("refused #%d on %s: %s", count, MAVLINK_KEY, self.newest_refusal[1])
+        self._count_refusal(MAVLINK_KEY, time.time_ns(), Refusal(f"{what}: {refusal.reason}", refusal.field))
 
     def _refuse(self, key: str, message: Received[M], refusal: Refusal) -> None:
+        self._count_refusal(key, message.received_ns, refusal)
+
+    def _count_refusal(self, key: str, received_ns: int, refusal: Refusal) -> None:
+        """A refused command, of a Zenoh key or of MAVLink: counted, the newest kept, logged (the
+        first ten, then one in a hundred)."""
         self.refused[key] += 1
-        self.newest_refusal = (message.received_ns, refusal.text(key))
+        self.newest_refusal = (received_ns, refusal.text(key))
         count = self.refused[key]
         if count <= 10 or count % 100 == 0:
             log.warning("refused #%d on %s: %s", count, key, self.newest_refusal[1])

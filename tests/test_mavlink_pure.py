@@ -64,8 +64,10 @@ def test_local_and_geodetic_positions_round_trip_about_home() -> None:
     home = frames.Home(47.397742, 8.545594, 488.0)
     latitude, longitude, altitude = home.geodetic((10.0, -20.0, -3.0))
     assert latitude > home.latitude_deg and longitude < home.longitude_deg and altitude == 491.0
-    assert home.local(latitude, longitude, altitude) == pytest.approx((10.0, -20.0, -3.0))
-    assert (latitude - home.latitude_deg) * 111_319.5 == pytest.approx(10.0, rel=1e-3)
+    metres_per_degree = math.radians(1.0) * frames.EARTH_RADIUS_M
+    assert (latitude - home.latitude_deg) * metres_per_degree == pytest.approx(10.0)
+    east_scale = metres_per_degree * math.cos(math.radians(home.latitude_deg))
+    assert (longitude - home.longitude_deg) * east_scale == pytest.approx(-20.0)
 
 
 @pytest.mark.parametrize(

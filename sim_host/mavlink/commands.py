@@ -25,7 +25,6 @@ IGNORE_VELOCITY = 0b111 << 3
 IGNORE_ACCELERATION = 0b111 << 6
 FORCE = 1 << 9
 IGNORE_YAW = 1 << 10
-IGNORE_YAW_RATE = 1 << 11
 ARM_JOINT_PARAMS = 3
 AUTO_REQUESTS = {px4.SUB_LOITER: "hold", px4.SUB_TAKEOFF: "takeoff", px4.SUB_LAND: "land"}
 MAX_SPEED_FIELD_MPS = 100.0  # a velocity beyond this is not a setpoint (the sim's limit is lower)

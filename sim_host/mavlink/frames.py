@@ -106,12 +106,6 @@ class Home:
         scale = EARTH_RADIUS_M * math.cos(math.radians(self.latitude_deg))
         return latitude, self.longitude_deg + math.degrees(east / scale), self.altitude_m - down
 
-    def local(self, latitude_deg: float, longitude_deg: float, altitude_m: float) -> Triple:
-        """The local NED position of a geodetic one (geodetic()'s inverse)."""
-        north = math.radians(latitude_deg - self.latitude_deg) * EARTH_RADIUS_M
-        scale = EARTH_RADIUS_M * math.cos(math.radians(self.latitude_deg))
-        return north, math.radians(longitude_deg - self.longitude_deg) * scale, self.altitude_m - altitude_m
-
 
 def parse_home(text: str) -> Home:
     """'LAT,LON,ALT' (deg, deg, m AMSL) → Home; ValueError naming what is wrong."""

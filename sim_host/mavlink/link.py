@@ -155,11 +155,6 @@ class MavlinkLink:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="mavlink", daemon=True)
 
-    @property
-    def local_addresses(self) -> list[tuple[str, int]]:
-        """Where each endpoint's socket is bound (the vehicle's side, as PX4's 14580 / 18570)."""
-        return [endpoint.sock.getsockname() for endpoint in self._endpoints]
-
     def start(self) -> None:
         names = ", ".join(f"{e.destination[0]}:{e.destination[1]}" for e in self._endpoints)
         log.info("MAVLink 2 as PX4 (system %d): sending to %s", px4.SYSTEM_ID, names or "nowhere")
